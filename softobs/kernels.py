@@ -1,0 +1,310 @@
+"""Compiled kernels of the disc-thread model (MODEL.md 1-4).
+
+Plain loops compiled by numba (``cache=True``), over preallocated arrays, in the
+style of PyElastica: the :class:`softobs.model.Model` class is a thin wrapper that
+holds the robot's arrays and calls these. Every kernel is written generic in the
+dtype of ``q`` so that it also runs on complex input; ``Model.stiffness`` uses that
+for complex-step derivatives (exact to round-off, no step-size trade-off).
+
+Conventions (MODEL.md 1): N discs, disc 0 is the root (disc 1 in files), ``nt = N-1``
+threads, ``n = 5 nt`` coordinates ordered (alpha, beta, gamma, psi, phi) per thread.
+Thread t joins disc t to disc t+1 with (eq. 1 of the paper, made explicit)
+
+    T_t->t+1 = Rz(alpha) Rx(beta) Tz(l_t) Rz(gamma) Rx(psi) Ry(phi)
+
+so every coordinate is a revolute joint: joint j has a unit axis ``axes[j]`` (world
+frame) through the point ``origins[j]``. alpha and beta turn about O_t, gamma, psi
+and phi about O_t+1. A coordinate of thread t moves discs t+1 ... N-1, so a point
+on disc k depends on the first ``5 k`` coordinates only.
+
+Array shapes: R (N, 3, 3) disc orientations (columns = disc axes in world),
+o (N, 3) disc origins, axes/origins (n, 3).
+"""
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _cross(a, b):
+    return np.array([a[1] * b[2] - a[2] * b[1],
+                     a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+@njit(cache=True)
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@njit(cache=True)
+def _mv(A, x):
+    return np.array([A[0, 0] * x[0] + A[0, 1] * x[1] + A[0, 2] * x[2],
+                     A[1, 0] * x[0] + A[1, 1] * x[1] + A[1, 2] * x[2],
+                     A[2, 0] * x[0] + A[2, 1] * x[1] + A[2, 2] * x[2]])
+
+
+@njit(cache=True)
+def chain(q, lengths):
+    """Forward kinematics of the whole chain.
+
+    Parameters
+    ----------
+    q : (n,) array, float or complex
+    lengths : (nt,) array, thread lengths (m)
+
+    Returns
+    -------
+    R : (N, 3, 3) disc orientations in the world (= root) frame
+    o : (N, 3) disc origins O_i (the thread attachment points)
+    axes : (n, 3) joint axes in the world frame
+    origins : (n, 3) a point on each joint axis
+    """
+    nt = lengths.shape[0]
+    n = 5 * nt
+    dt = q.dtype
+    R = np.zeros((nt + 1, 3, 3), dt)
+    o = np.zeros((nt + 1, 3), dt)
+    axes = np.zeros((n, 3), dt)
+    origins = np.zeros((n, 3), dt)
+    for i in range(3):
+        R[0, i, i] = 1.0
+    A = np.empty((3, 3), dt)
+    p = np.empty(3, dt)
+    for t in range(nt):
+        j = 5 * t
+        A[:, :] = R[t]
+        p[:] = o[t]
+        # Rz(alpha): about z_t through O_t
+        axes[j] = A[:, 2]
+        origins[j] = p
+        c, s = np.cos(q[j]), np.sin(q[j])
+        x0 = A[:, 0].copy()
+        A[:, 0] = x0 * c + A[:, 1] * s
+        A[:, 1] = -x0 * s + A[:, 1] * c
+        # Rx(beta): about the axis n (the new x) through O_t
+        axes[j + 1] = A[:, 0]
+        origins[j + 1] = p
+        c, s = np.cos(q[j + 1]), np.sin(q[j + 1])
+        y0 = A[:, 1].copy()
+        A[:, 1] = y0 * c + A[:, 2] * s
+        A[:, 2] = -y0 * s + A[:, 2] * c
+        # Tz(l): along the inextensible thread to O_t+1
+        p += lengths[t] * A[:, 2]
+        # Rz(gamma): twist about the thread
+        axes[j + 2] = A[:, 2]
+        origins[j + 2] = p
+        c, s = np.cos(q[j + 2]), np.sin(q[j + 2])
+        x0 = A[:, 0].copy()
+        A[:, 0] = x0 * c + A[:, 1] * s
+        A[:, 1] = -x0 * s + A[:, 1] * c
+        # Rx(psi)
+        axes[j + 3] = A[:, 0]
+        origins[j + 3] = p
+        c, s = np.cos(q[j + 3]), np.sin(q[j + 3])
+        y0 = A[:, 1].copy()
+        A[:, 1] = y0 * c + A[:, 2] * s
+        A[:, 2] = -y0 * s + A[:, 2] * c
+        # Ry(phi)
+        axes[j + 4] = A[:, 1]
+        origins[j + 4] = p
+        c, s = np.cos(q[j + 4]), np.sin(q[j + 4])
+        x0 = A[:, 0].copy()
+        A[:, 0] = x0 * c - A[:, 2] * s
+        A[:, 2] = x0 * s + A[:, 2] * c
+        R[t + 1] = A
+        o[t + 1] = p
+    return R, o, axes, origins
+
+
+@njit(cache=True)
+def points(q, lengths, discs, local):
+    """World positions and Jacobians of points fixed on discs.
+
+    Parameters
+    ----------
+    q : (n,)
+    lengths : (nt,)
+    discs : (P,) int, 0-based disc index of each point
+    local : (P, 3) point coordinates in its disc frame (m)
+
+    Returns
+    -------
+    x : (P, 3) world positions
+    J : (P, 3, n) translational Jacobians, dx/dq
+    """
+    R, o, axes, origins = chain(q, lengths)
+    P = discs.shape[0]
+    n = axes.shape[0]
+    x = np.zeros((P, 3), q.dtype)
+    J = np.zeros((P, 3, n), q.dtype)
+    for a in range(P):
+        k = discs[a]
+        for r in range(3):
+            x[a, r] = o[k, r] + R[k, r, 0] * local[a, 0] + R[k, r, 1] * local[a, 1] \
+                + R[k, r, 2] * local[a, 2]
+        for j in range(5 * k):
+            col = _cross(axes[j], x[a] - origins[j])
+            J[a, :, j] = col
+    return x, J
+
+
+@njit(cache=True)
+def potential(q, lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k, sp_d0, kq, qrest):
+    """Potential energy V = V_gravity + V_springs + V_joint (MODEL.md 3), J."""
+    R, o, axes, origins = chain(q, lengths)
+    V = 0.0 * q[0]
+    for k in range(1, lengths.shape[0] + 1):
+        c = o[k] + _mv(R[k], cent[k])
+        V -= mass[k] * _dot(gravity, c)
+    for s in range(sp_pair.shape[0]):
+        t = sp_pair[s]
+        d = (o[t + 1] + _mv(R[t + 1], sp_b[s])) - (o[t] + _mv(R[t], sp_a[s]))
+        L = np.sqrt(_dot(d, d))
+        V += 0.5 * sp_k[s] * (L - sp_d0[s]) ** 2
+    for j in range(q.shape[0]):
+        V += 0.5 * kq[j] * (q[j] - qrest[j]) ** 2
+    return V
+
+
+@njit(cache=True)
+def static_terms(q, lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k, sp_d0, kq, qrest,
+                 area):
+    """Gradient of the potential and the pressure vector.
+
+    Returns
+    -------
+    dVdq : (n,) dV/dq (N m)
+    b : (n,) pressure generalized force per pascal, b = A J_cN^T z_N (N m / Pa);
+        Q(q, P) = P b(q) (MODEL.md 3, a follower force)
+    """
+    R, o, axes, origins = chain(q, lengths)
+    nt = lengths.shape[0]
+    n = 5 * nt
+    dVdq = np.zeros(n, q.dtype)
+    b = np.zeros(n, q.dtype)
+    # gravity: V = -sum m g.c  ->  dV/dq = -sum m J_c^T g
+    for k in range(1, nt + 1):
+        c = o[k] + _mv(R[k], cent[k])
+        for j in range(5 * k):
+            dVdq[j] -= mass[k] * _dot(_cross(axes[j], c - origins[j]), gravity)
+    # pressure: force P A z_N at c_N
+    cN = o[nt] + _mv(R[nt], cent[nt])
+    zN = R[nt, :, 2].copy()
+    for j in range(n):
+        b[j] = area * _dot(_cross(axes[j], cN - origins[j]), zN)
+    # wall springs: dV/dq_j = k (d - d0) u . (w_j x (p_b - o_j)); only the springs' own
+    # thread moves the two ends relative to each other (a proximal joint turns both
+    # ends rigidly, u . (w x d) = 0)
+    for s in range(sp_pair.shape[0]):
+        t = sp_pair[s]
+        pa = o[t] + _mv(R[t], sp_a[s])
+        pb = o[t + 1] + _mv(R[t + 1], sp_b[s])
+        d = pb - pa
+        L = np.sqrt(_dot(d, d))
+        f = sp_k[s] * (L - sp_d0[s]) / L
+        for j in range(5 * t, 5 * t + 5):
+            dVdq[j] += f * _dot(d, _cross(axes[j], pb - origins[j]))
+    for j in range(n):
+        dVdq[j] += kq[j] * (q[j] - qrest[j])
+    return dVdq, b
+
+
+@njit(cache=True)
+def dynamic_terms(q, qd, lengths, cent, mass, inertia, sp_pair, sp_a, sp_b, sp_c, jd, cm):
+    """Velocity-dependent terms of the equations of motion (MODEL.md 3-4).
+
+    Parameters
+    ----------
+    q, qd : (n,) coordinates (rad) and their rates (rad/s)
+    inertia : (N, 3) principal inertias about the centroid, disc frame (kg m^2)
+    sp_c : (S,) spring dampers (N s/m); jd : (n,) joint dampers; cm : float (1/s)
+
+    Returns
+    -------
+    M : (n, n) mass matrix, M = sum J_v^T m J_v + J_w^T R I R^T J_w
+    dTdq : (n,) dT/dq at fixed qd, = 1/2 qd^T (dM/dq) qd
+    h : (n,) bias of the velocity form, M qdd + h = -dV/dq + Q + tau - D;
+        h = Mdot qd - dT/dq (Newton-Euler projection with qdd = 0)
+    D : (n,) generalized damping force, entering as -D (MODEL.md 3)
+    """
+    R, o, axes, origins = chain(q, lengths)
+    nt = lengths.shape[0]
+    n = 5 * nt
+    dt = q.dtype
+    M = np.zeros((n, n), dt)
+    dTdq = np.zeros(n, dt)
+    h = np.zeros(n, dt)
+    D = np.zeros(n, dt)
+    # Om[i] = sum_{j <= i} w_j qd_j: angular velocity of the frame just after joint i
+    Om = np.zeros((n, 3), dt)
+    acc = np.zeros(3, dt)
+    for i in range(n):
+        acc += axes[i] * qd[i]
+        Om[i] = acc
+    Jc = np.zeros((3, n), dt)
+    Iw = np.zeros((3, 3), dt)
+    for k in range(1, nt + 1):
+        nk = 5 * k
+        c = o[k] + _mv(R[k], cent[k])
+        for j in range(nk):
+            Jc[:, j] = _cross(axes[j], c - origins[j])
+        # I_w = R I R^T, world-frame inertia about the centroid
+        for r in range(3):
+            for s in range(3):
+                Iw[r, s] = R[k, r, 0] * inertia[k, 0] * R[k, s, 0] \
+                    + R[k, r, 1] * inertia[k, 1] * R[k, s, 1] \
+                    + R[k, r, 2] * inertia[k, 2] * R[k, s, 2]
+        m = mass[k]
+        for a in range(nk):
+            Iwa = _mv(Iw, axes[a])
+            for bb in range(a, nk):
+                val = m * _dot(Jc[:, a], Jc[:, bb]) + _dot(axes[bb], Iwa)
+                M[a, bb] += val
+                if bb != a:
+                    M[bb, a] += val
+        v = np.zeros(3, dt)
+        for j in range(nk):
+            v += Jc[:, j] * qd[j]
+        w = Om[nk - 1].copy()
+        Iww = _mv(Iw, w)
+        Vcum = np.zeros(3, dt)
+        a_c = np.zeros(3, dt)     # centroid acceleration at qdd = 0, Jdot qd
+        alpha = np.zeros(3, dt)   # angular acceleration at qdd = 0, Jwdot qd
+        for i in range(nk):
+            Vcum += Jc[:, i] * qd[i]
+            # dv_c/dq_i = w_i x (v - V_<=i) + Om_i x (w_i x (c - o_i))
+            dv = _cross(axes[i], v - Vcum) + _cross(Om[i], Jc[:, i])
+            # dw/dq_i = w_i x (w - Om_i)
+            dw = _cross(axes[i], w - Om[i])
+            # dT/dq_i = m v.dv + (I w).dw + 1/2 w^T (dI_w/dq_i) w
+            dTdq[i] += m * _dot(v, dv) + _dot(Iww, dw) - _dot(axes[i], _cross(w, Iww))
+            a_c += dv * qd[i]
+            alpha += dw * qd[i]
+        # h += J_c^T m a_c + J_w^T (I_w alpha + w x I_w w)
+        tw = _mv(Iw, alpha) + _cross(w, Iww)
+        for j in range(nk):
+            h[j] += m * _dot(Jc[:, j], a_c) + _dot(axes[j], tw)
+    # spring dampers: force -c ddot along the spring; ddot only from the spring's own thread
+    for s in range(sp_pair.shape[0]):
+        if sp_c[s] == 0.0:
+            continue
+        t = sp_pair[s]
+        pa = o[t] + _mv(R[t], sp_a[s])
+        pb = o[t + 1] + _mv(R[t + 1], sp_b[s])
+        d = pb - pa
+        u = d / np.sqrt(_dot(d, d))
+        g = np.zeros(5, dt)
+        ddot = 0.0 * qd[0]
+        for jj in range(5):
+            j = 5 * t + jj
+            g[jj] = _dot(u, _cross(axes[j], pb - origins[j]))
+            ddot += g[jj] * qd[j]
+        for jj in range(5):
+            D[5 * t + jj] += sp_c[s] * ddot * g[jj]
+    for j in range(n):
+        Mqd = 0.0 * qd[0]
+        for i in range(n):
+            Mqd += M[j, i] * qd[i]
+        D[j] += jd[j] * qd[j] + cm * Mqd
+    return M, dTdq, h, D

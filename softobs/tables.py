@@ -1,0 +1,226 @@
+"""Operating-point tables of the switched LPV system (eqs. 4-5, MODEL.md 5).
+
+At every operating pressure P_j the equilibrium q_j and the matrices around it:
+M_j, dLdq_j = -dV/dq(q_j), Q_j = P_j b(q_j), b_j, K_j = -dr/dq(q_j), the damping
+matrix D_j = dD/dqdot (D is linear in qdot), the marker Jacobian C1_j and the marker
+positions y_j. Saved as an ``.npz`` without pickles, written byte-for-byte
+deterministically (fixed zip time stamps, sorted keys).
+"""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from softobs import __version__
+from softobs.atomic import atomic_write_bytes
+from softobs.errors import ComputationError, DataError
+from softobs.model import Model, rim_point
+from softobs.statics import PSI, continuation
+
+#: condition number of C1 above which an operating point is refused
+MAX_COND_C1 = 1e6
+
+
+@dataclass(frozen=True, eq=False)
+class OperatingTables:
+    """The switched LPV system's data; K operating points, n coordinates, m = 3 markers.
+
+    Array keys and shapes are those of FORMATS.md (SI units), plus ``D`` (K, n, n),
+    ``residual`` (K,), ``tip`` (K, 3), ``tip_angle`` (K,) deg, ``cond_M``, ``cond_C1``,
+    ``smin_C1``, ``f_min``, ``f_max`` (K,) Hz.
+    """
+
+    pressures: np.ndarray
+    coords: np.ndarray
+    marker_names: np.ndarray
+    q: np.ndarray
+    M: np.ndarray
+    dLdq: np.ndarray
+    Q: np.ndarray
+    b: np.ndarray
+    K: np.ndarray
+    D: np.ndarray
+    C1: np.ndarray
+    y: np.ndarray
+    residual: np.ndarray
+    tip: np.ndarray
+    tip_angle: np.ndarray
+    cond_M: np.ndarray
+    cond_C1: np.ndarray
+    smin_C1: np.ndarray
+    f_min: np.ndarray
+    f_max: np.ndarray
+    robot_yaml: str = ""
+    observer_yaml: str = ""
+    softobs_version: str = __version__
+
+    @property
+    def n_points(self) -> int:
+        return self.pressures.shape[0]
+
+    @property
+    def n(self) -> int:
+        return self.q.shape[1]
+
+    @property
+    def Theta(self) -> np.ndarray:
+        """Frozen model terms dLdq_j + Q_j, (K, n) (eq. 5)."""
+        return self.dLdq + self.Q
+
+    # ----------------------------------------------------------------- file I/O
+    def to_bytes(self) -> bytes:
+        """The ``.npz`` bytes, identical for identical tables."""
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for f in sorted(fields(self), key=lambda f: f.name):
+                value = getattr(self, f.name)
+                arr = np.asarray(value) if not isinstance(value, str) else np.array(value)
+                info = zipfile.ZipInfo(f.name + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                data = io.BytesIO()
+                np.lib.format.write_array(data, np.ascontiguousarray(arr), allow_pickle=False)
+                zf.writestr(info, data.getvalue())
+        return buf.getvalue()
+
+    def save(self, path) -> None:
+        """Write the tables to ``path`` atomically."""
+        atomic_write_bytes(path, self.to_bytes())
+
+    @classmethod
+    def load(cls, path) -> OperatingTables:
+        """Read tables written by :meth:`save`; DataError for anything else."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except FileNotFoundError:
+            raise DataError(f"{path}: tables file not found; make one with "
+                            f"'softobs precompute -o {path}'") from None
+        except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError ...
+            raise DataError(f"{path}: not a softobs tables file ({exc}); make one with "
+                            f"'softobs precompute'") from None
+        names = [f.name for f in fields(cls)]
+        missing = [k for k in names if k not in data]
+        if missing:
+            raise DataError(f"{path}: tables file lacks {', '.join(missing)}; it was written "
+                            f"by another softobs version (rerun 'softobs precompute')")
+        kw = {}
+        for k in names:
+            v = data[k]
+            kw[k] = str(v[()]) if v.dtype.kind == "U" and v.ndim == 0 else v
+        t = cls(**kw)
+        Kp, n = t.q.shape
+        expected = {"pressures": (Kp,), "M": (Kp, n, n), "K": (Kp, n, n), "D": (Kp, n, n),
+                    "dLdq": (Kp, n), "Q": (Kp, n), "b": (Kp, n), "coords": (n,),
+                    "C1": (Kp, 3 * len(t.marker_names), n), "y": (Kp, 3 * len(t.marker_names))}
+        for k, shape in expected.items():
+            if getattr(t, k).shape != shape:
+                raise DataError(f"{path}: key '{k}' has shape {getattr(t, k).shape}, "
+                                f"expected {shape}")
+        return t
+
+    def summary_rows(self) -> list[dict]:
+        """One dict per operating point for the printed summary table."""
+        return [dict(point=j + 1, psi=self.pressures[j] / PSI, residual=self.residual[j],
+                     tip_x=self.tip[j, 0], tip_y=self.tip[j, 1], tip_z=self.tip[j, 2],
+                     tip_angle=self.tip_angle[j], cond_M=self.cond_M[j],
+                     cond_C1=self.cond_C1[j], smin_C1=self.smin_C1[j],
+                     f_min=self.f_min[j], f_max=self.f_max[j])
+                for j in range(self.n_points)]
+
+
+def damping_matrix(model: Model, q) -> np.ndarray:
+    """D_j = dD/dqdot at q, (n, n); exact, since D is linear in qdot (MODEL.md 3)."""
+    n = model.n
+    eye = np.eye(n)
+    return np.column_stack([model.terms(q, eye[i]).D for i in range(n)])
+
+
+def natural_frequencies(M, K) -> np.ndarray:
+    """Undamped linearized frequencies sqrt|eig(M^-1 K)| / 2 pi, sorted, Hz."""
+    lam = np.linalg.eigvals(np.linalg.solve(M, K))
+    return np.sort(np.sqrt(np.abs(lam)) / (2 * np.pi))
+
+
+def _marker_hint(model: Model, q, v) -> str:
+    """Name the rim point whose motion best shows the unobserved direction v (n,)."""
+    best = (0.0, 1, 0)
+    for k in range(1, model.n_discs):
+        for th in range(0, 360, 45):
+            _, J = model.points(q, [k], rim_point(model.radius[k], th)[None, :])
+            g = np.linalg.norm(J[0] @ v)
+            if g > best[0]:
+                best = (g, k + 1, th)
+    return f"a marker on disc {best[1]} at rim {best[2]} deg would help"
+
+
+def check_point(model: Model, q, M, C1, where: str) -> tuple[float, float, float]:
+    """Refuse a non-positive-definite M or a (nearly) rank-deficient C1 (MODEL.md 5).
+
+    Returns (cond M, cond C1, smallest singular value of C1).
+    """
+    model.check_mass_matrix(M, where)
+    U, s, Vt = np.linalg.svd(C1)
+    cond_C1 = s[0] / s[-1] if s[-1] > 0 else np.inf
+    if not cond_C1 < MAX_COND_C1:
+        kind = "rank-deficient" if s[-1] <= s[0] * 1e-12 else "nearly singular"
+        raise ComputationError(
+            f"{where}: the marker Jacobian C1 is {kind} (condition number {cond_C1:.3g}, "
+            f"smallest singular value {s[-1]:.3g} m/rad): the markers cannot determine q; "
+            f"{_marker_hint(model, q, Vt[-1])}")
+    return float(np.linalg.cond(M)), float(cond_C1), float(s[-1])
+
+
+def compute_tables(model: Model, pressures, *, step: float = 0.05 * PSI, tol: float = 1e-10,
+                   max_iter: int = 50, robot_yaml: str = "", observer_yaml: str = "",
+                   progress=None) -> OperatingTables:
+    """Solve and tabulate the operating points (MODEL.md 5).
+
+    Parameters
+    ----------
+    model : the robot
+    pressures : (K,) operating pressures, Pa, strictly increasing
+    step, tol, max_iter : continuation step (Pa), residual tolerance (N m), Newton limit
+    robot_yaml, observer_yaml : the config texts, stored for provenance and checks
+    progress : callable(done, total) or None
+    """
+    eqs = continuation(model, pressures, step=step, tol=tol, max_iter=max_iter,
+                       progress=progress)
+    n, K = model.n, len(eqs)
+    out = {k: [] for k in ("q", "M", "dLdq", "Q", "b", "K", "D", "C1", "y", "residual", "tip",
+                           "tip_angle", "cond_M", "cond_C1", "smin_C1", "f_min", "f_max")}
+    for eq in eqs:
+        q, P = eq.q, eq.pressure
+        t = model.terms(q, np.zeros(n))
+        y, C1 = model.marker_jacobian(q)
+        where = f"operating point {P / PSI:.4g} psi"
+        cM, cC, smin = check_point(model, q, t.M, C1, where)
+        Kj = model.stiffness(q, P)
+        f = natural_frequencies(t.M, Kj)
+        out["q"].append(q)
+        out["M"].append(t.M)
+        out["dLdq"].append(-t.dVdq)
+        out["Q"].append(P * t.b)
+        out["b"].append(t.b)
+        out["K"].append(Kj)
+        out["D"].append(damping_matrix(model, q))
+        out["C1"].append(C1)
+        out["y"].append(y)
+        out["residual"].append(eq.residual)
+        out["tip"].append(model.frames(q)[1][-1])
+        out["tip_angle"].append(model.tip_angle_deg(q))
+        out["cond_M"].append(cM)
+        out["cond_C1"].append(cC)
+        out["smin_C1"].append(smin)
+        out["f_min"].append(f[0])
+        out["f_max"].append(f[-1])
+    arrays = {k: np.array(v, dtype=float) for k, v in out.items()}
+    assert arrays["q"].shape == (K, n)
+    return OperatingTables(
+        pressures=np.array([eq.pressure for eq in eqs]),
+        coords=np.array(model.coord_names), marker_names=np.array(model.marker_names),
+        robot_yaml=robot_yaml, observer_yaml=observer_yaml, **arrays)
