@@ -308,3 +308,50 @@ def dynamic_terms(q, qd, lengths, cent, mass, inertia, sp_pair, sp_a, sp_b, sp_c
             Mqd += M[j, i] * qd[i]
         D[j] += jd[j] * qd[j] + cm * Mqd
     return M, dTdq, h, D
+
+
+@njit(cache=True)
+def inverse_dynamics_batch(Q, V, A, P, lengths, cent, mass, inertia, gravity, sp_pair, sp_a,
+                           sp_b, sp_k, sp_c, sp_d0, kq, qrest, jd, cm, area):
+    """Generalized torque and momentum along a trajectory, full model (MODEL.md 4, 6).
+
+    tau = M(q) a + h(q, v) + dV/dq(q) - P b(q) + D(q, v), i.e. tau = M qdd - Theta with
+    Theta = -h - dV/dq + P b - D, and p = M(q) v.
+
+    Parameters
+    ----------
+    Q, V, A : (T, n) coordinates, velocities and accelerations; P : (T,) Pa
+
+    Returns
+    -------
+    tau, p : (T, n)
+    """
+    T, n = Q.shape
+    tau = np.empty((T, n))
+    p = np.empty((T, n))
+    for k in range(T):
+        M, dTdq, h, D = dynamic_terms(Q[k], V[k], lengths, cent, mass, inertia, sp_pair, sp_a,
+                                      sp_b, sp_c, jd, cm)
+        dVdq, b = static_terms(Q[k], lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k,
+                               sp_d0, kq, qrest, area)
+        for i in range(n):
+            acc = 0.0
+            mom = 0.0
+            for j in range(n):
+                acc += M[i, j] * A[k, j]
+                mom += M[i, j] * V[k, j]
+            tau[k, i] = acc + h[i] + dVdq[i] - P[k] * b[i] + D[i]
+            p[k, i] = mom
+    return tau, p
+
+
+@njit(cache=True)
+def markers_batch(Q, lengths, discs, local):
+    """Marker positions along a trajectory, (T, P, 3); NaN rows stay NaN."""
+    T = Q.shape[0]
+    out = np.full((T, discs.shape[0], 3), np.nan)
+    for k in range(T):
+        if np.all(np.isfinite(Q[k])):
+            x, _ = points(Q[k], lengths, discs, local)
+            out[k] = x
+    return out

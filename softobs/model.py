@@ -164,7 +164,6 @@ class Model:
     @classmethod
     def from_config(cls, cfg) -> Model:
         """Build the arrays from a :class:`softobs.config.RobotConfig`."""
-        N = len(cfg.discs)
         radius = [d.radius for d in cfg.discs]
         pair, a, b, k, c, rest = [], [], [], [], [], []
         for t, springs in enumerate(cfg.springs):
@@ -376,3 +375,19 @@ class Model:
                 f"{where}: the mass matrix is not positive definite (smallest eigenvalue "
                 f"{w[0]:.3g}); a beta angle is probably at 0, where alpha and gamma turn "
                 f"about one axis (MODEL.md 1)") from None
+
+    # ------------------------------------------------------------------ batches
+    def inverse_dynamics(self, Q, V, A, P):
+        """tau (T, n) and p (T, n) along a trajectory: tau = M(q) qdd - Theta(q, qd, P)."""
+        Q, V, A = (np.ascontiguousarray(x, dtype=float) for x in (Q, V, A))
+        return kernels.inverse_dynamics_batch(
+            Q, V, A, np.ascontiguousarray(P, dtype=float), self.lengths, self.centroid,
+            self.mass, self.inertia, self.gravity, self.spring_pair, self.spring_a,
+            self.spring_b, self.spring_k, self.spring_c, self.spring_rest,
+            self.joint_stiffness, self.rest, self.joint_damping, self.mass_damping,
+            self.pressure_area)
+
+    def markers_batch(self, Q) -> np.ndarray:
+        """Marker positions (T, n_markers, 3) for coordinates Q (T, n)."""
+        return kernels.markers_batch(np.ascontiguousarray(Q, dtype=float), self.lengths,
+                                     self.marker_disc, self.marker_local)

@@ -1,0 +1,57 @@
+# Observer settings of softobs (MODEL.md sections 5-6; format: FORMATS.md, "Configs
+# (YAML)"). Every key has a default except operating_points; unknown keys are errors.
+# Units: pressures in pressure_unit, everything else SI (rad, s, N m).
+#
+# These defaults are for real, noisy tracker logs (0.05-0.1 mm marker noise): the
+# nonlinear model (the only one that sees a sustained contact and stays exact along a
+# pressure ramp), the nonlinear measurement, a small L and a torque low-pass. For the
+# paper's noise-free LPV cases see observer-paper.yaml. docs/observer.md has the numbers.
+
+observer:
+  # Operating pressures of the switched LPV system (the paper's four), strictly
+  # increasing, in pressure_unit. One subsystem per point; the active one is the
+  # nearest to the measured pressure (boundaries at the midpoints).
+  operating_points: [1.5, 2.5, 3.0, 3.5]
+  pressure_unit: psi             # psi | kPa | Pa   (1 psi = 6894.757 Pa)
+
+  form: scaled                   # scaled (corrections multiplied by M_j) | literal (paper)
+  parameterization: acceleration # acceleration (tau^ algebraic) | torque (paper's x2 form)
+  model: nonlinear               # frozen (paper) | linearized | nonlinear: model for Theta
+  measurement: nonlinear         # linear (q_j + C1_j^+ (y - y_j)) | nonlinear (Levenberg-Marquardt)
+
+  discretization:
+    method: implicit             # implicit (chattering-free) | explicit (Euler)
+    substeps: 1                  # integration substeps per sample interval, >= 1
+
+  # Gains: one mapping shared by all subsystems, or a list with one mapping per
+  # operating point. k1, k3, k5 are Levant's lambda_2, lambda_1, lambda_0 (> 0);
+  # k2, k4, k6 linear gains (>= 0; they must keep the linear part Hurwitz for L);
+  # L > 0, with the scaled form a bound on the third derivative of q, rad/s^3.
+  gains:
+    k1: 2.0
+    k2: 0.0
+    k3: 1.5
+    k4: 0.0
+    k5: 1.1
+    k6: 0.0
+    L: 20.0                      # a smooth manual inflation: |q'''| stays well below 20 rad/s^3
+
+  switching:
+    hysteresis: 0.0              # >= 0, in pressure_unit; 0 = switch at the midpoints
+
+  initial:
+    q: operating_point           # operating_point | rest | a number (rad, every coordinate) | n numbers
+    qd: 0.0                      # rad/s: a number (every coordinate) or n numbers
+
+  torque_filter: 0.25            # s, >= 0: low-pass on tau^ (trades delay for noise); 0 = none
+
+  contact:
+    threshold: null              # N m on |tau^|; null = factor x the free-motion noise floor
+    factor: 4.0                  # > 0, used when threshold is null
+    release: 0.5                 # in (0, 1]: a contact ends below release x threshold
+    min_duration: 0.05           # s, >= 0: shorter intervals are not reported
+
+  precompute:
+    pressure_step: 0.05          # > 0, in pressure_unit: continuation step from rest
+    tolerance: 1.0e-10           # > 0, N m: equilibrium residual tolerance
+    max_iterations: 50           # >= 1: Newton iterations per continuation step

@@ -1,0 +1,401 @@
+"""Atomic, deterministic file output: nothing softobs writes is ever half-written.
+
+Every file is written to a temporary name in its own directory (``.<name>.<pid>.<rand>.tmp``),
+flushed and fsynced, then moved over the target with :func:`os.replace`, which is atomic
+on POSIX and Windows. A whole results folder is staged the same way by
+:class:`ResultsFolder`: it is built next to the target (``.<name>.tmp-<pid>``) and only
+renamed into place when everything in it has been written (FORMATS.md, "Estimation
+results").
+
+CSV files are written deterministically (:func:`write_csv`): the same data frame gives the
+same bytes, also when gzip-compressed (no time stamp, no file name in the gzip header).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gzip
+import hashlib
+import io
+import os
+import secrets
+import shutil
+import types
+
+import pandas as pd
+
+from softobs.errors import DataError
+
+__all__ = [
+    "ResultsFolder",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "csv_bytes",
+    "sha256_file",
+    "write_csv",
+]
+
+_CHUNK = 1 << 20
+
+
+def _fsync_dir(directory: str) -> None:
+    """Best-effort fsync of a directory, so a rename in it survives a power cut."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # e.g. Windows, where directories cannot be opened
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _open_temp(directory: str, name: str) -> tuple[int, str]:
+    """Create a fresh temporary file ``.<name>.<pid>.<rand>.tmp`` in `directory`.
+
+    Created with mode 0o666 so the process umask applies, as for an ordinary file
+    (``tempfile.mkstemp`` would make it 0o600).
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    while True:
+        tmp = os.path.join(directory, f".{name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+        try:
+            return os.open(tmp, flags, 0o666), tmp
+        except FileExistsError:  # pragma: no cover - 32 random bits collided
+            continue
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write `data` to `path` atomically.
+
+    The bytes go to a temporary file in the same directory (its name starts with ``.``
+    and ends with ``.tmp``), which is fsynced and then renamed over `path` with
+    :func:`os.replace`. A reader sees the old file or the new one, never a partial one.
+    On any exception (KeyboardInterrupt included) the temporary file is removed and the
+    exception propagates; an existing `path` is left untouched.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Target file. Its directory must exist.
+    data : bytes
+        The complete new contents.
+    """
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    fd, tmp = _open_temp(directory, os.path.basename(path))
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+    _fsync_dir(directory)
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8") -> None:
+    """Write `text` to `path` atomically (see :func:`atomic_write_bytes`).
+
+    The text is encoded as is: no newline translation, so ``"\\n"`` stays ``"\\n"`` on
+    every platform and the bytes are reproducible.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Target file. Its directory must exist.
+    text : str
+        The complete new contents.
+    encoding : str, optional
+        Text encoding, UTF-8 by default.
+    """
+    atomic_write_bytes(path, text.encode(encoding))
+
+
+def _gzip_bytes(data: bytes) -> bytes:
+    """Gzip `data` deterministically: level 9, mtime 0, no file name in the header."""
+    buf = io.BytesIO()
+    with gzip.GzipFile(fileobj=buf, mode="wb", mtime=0, filename="", compresslevel=6) as gz:
+        gz.write(data)
+    return buf.getvalue()
+
+
+def csv_bytes(df: pd.DataFrame, *, float_format: str = "%.9g", gz: bool = False) -> bytes:
+    """Render a data frame as deterministic CSV bytes (what :func:`write_csv` writes).
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Shape (T, n_columns). Written without its index; boolean columns are written as
+        0/1 integers (FORMATS.md uses 0/1 flags, e.g. ``measured``).
+    float_format : str, optional
+        printf-style format of floating-point cells, ``'%.9g'`` by default.
+    gz : bool, optional
+        Gzip the result deterministically.
+
+    Returns
+    -------
+    bytes
+        UTF-8 CSV, ``'\\n'`` line ends, NaN as an empty cell.
+    """
+    bool_cols = [c for c in df.columns if pd.api.types.is_bool_dtype(df[c])]
+    if bool_cols:
+        df = df.astype({c: "int8" for c in bool_cols})
+    # A callable is about twice as fast as pandas' own handling of a format string, and
+    # gives the same text.
+    fmt = (lambda x: float_format % x) if isinstance(float_format, str) else float_format
+    text = df.to_csv(None, index=False, lineterminator="\n", float_format=fmt, na_rep="")
+    data = text.encode("utf-8")
+    return _gzip_bytes(data) if gz else data
+
+
+def write_csv(
+    path: str | os.PathLike[str], df: pd.DataFrame, *, float_format: str = "%.9g"
+) -> None:
+    """Write a data frame as a deterministic CSV file, atomically.
+
+    Same data, same bytes: no index, ``'\\n'`` line ends, NaN as an empty cell, floats
+    formatted with `float_format`. A path ending in ``.gz`` is gzip-compressed at level
+    9 with mtime 0 and no file name in the header, so the compressed bytes are
+    reproducible too.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Target file (``.csv`` or ``.csv.gz``). Its directory must exist.
+    df : pandas.DataFrame
+        Shape (T, n_columns).
+    float_format : str, optional
+        printf-style format of floating-point cells, ``'%.9g'`` by default (about 1e-9
+        relative; pass ``'%.17g'`` for an exact float64 round trip).
+    """
+    path = os.fspath(path)
+    atomic_write_bytes(path, csv_bytes(df, float_format=float_format, gz=path.endswith(".gz")))
+
+
+def sha256_file(path: str | os.PathLike[str]) -> str:
+    """SHA-256 of a file's bytes, as 64 lowercase hex digits.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        File to hash (read in 1 MiB chunks).
+
+    Returns
+    -------
+    str
+        The hex digest.
+
+    Raises
+    ------
+    DataError
+        If the file cannot be read.
+    """
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for chunk in iter(lambda: fh.read(_CHUNK), b""):
+                h.update(chunk)
+    except OSError as exc:
+        raise DataError(
+            f"{os.fspath(path)}: cannot read file to hash it: {exc.strerror or exc}"
+        ) from exc
+    return h.hexdigest()
+
+
+class ResultsFolder:
+    """A results directory that appears complete or not at all.
+
+    ``with ResultsFolder(path, force=False) as rf: rf.write_csv('estimates.csv', df)``
+    writes every file into a staging directory next to the target,
+    ``<parent>/.<name>.tmp-<pid>``, and only on a clean exit from the block moves it
+    into place. If the block raises (KeyboardInterrupt included) the staging directory
+    is deleted and whatever was at `path` before is left as it was.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The results folder. Missing parent directories are created.
+    force : bool, optional
+        Allow replacing an existing, non-empty folder. Without it such a folder is an
+        error raised on entering the block, before any work is done. With it the old
+        folder is replaced only at the very end (renamed away, the new one renamed in,
+        the old one deleted). An existing empty folder is replaced without `force`.
+
+    Attributes
+    ----------
+    path : str
+        The final folder, absolute.
+    staging : str
+        The staging folder, absolute (exists only inside the ``with`` block).
+    files : list of str
+        Names (relative, ``/``-separated) of the files written so far, in the order
+        first written; for the manifest.
+
+    Raises
+    ------
+    DataError
+        On entering: `path` exists and is not a directory, or is a non-empty directory
+        and `force` is False.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], force: bool = False) -> None:
+        self._given = os.fspath(path)
+        self.path = os.path.abspath(self._given)
+        self.force = bool(force)
+        parent, name = os.path.split(self.path)
+        self._parent = parent
+        self._name = name
+        self.staging = os.path.join(parent, f".{name}.tmp-{os.getpid()}")
+        self._files: list[str] = []
+        self._state = "new"  # new -> open -> done
+
+    # -- checks ------------------------------------------------------------------------
+    def _target_state(self) -> str:
+        """'missing', 'empty' or 'full' (raises DataError if it is not a directory)."""
+        if not os.path.lexists(self.path):
+            return "missing"
+        if not os.path.isdir(self.path) or os.path.islink(self.path):
+            raise DataError(
+                f"{self._given}: exists and is not a folder; choose another -o "
+                "(softobs writes a results folder there)"
+            )
+        with os.scandir(self.path) as it:
+            return "full" if any(True for _ in it) else "empty"
+
+    def _refuse(self) -> DataError:
+        return DataError(
+            f"{self._given}: results folder exists; pass --force to overwrite or choose another -o"
+        )
+
+    # -- context manager ---------------------------------------------------------------
+    def __enter__(self) -> ResultsFolder:
+        if self._state != "new":
+            raise RuntimeError("a ResultsFolder can be entered only once")
+        if self._target_state() == "full" and not self.force:
+            raise self._refuse()
+        try:
+            os.makedirs(self._parent, exist_ok=True)
+            if os.path.lexists(self.staging):  # left over by an earlier run with our pid
+                _remove(self.staging)
+            os.mkdir(self.staging)
+        except OSError as exc:
+            raise DataError(
+                f"{self._given}: cannot create the results folder: {exc.strerror or exc}"
+            ) from exc
+        self._state = "open"
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: types.TracebackType | None,
+    ) -> None:
+        if self._state != "open":
+            return
+        self._state = "done"
+        if exc_type is not None:
+            shutil.rmtree(self.staging, ignore_errors=True)
+            return
+        try:
+            self._commit()
+        except BaseException:
+            shutil.rmtree(self.staging, ignore_errors=True)
+            raise
+
+    def _commit(self) -> None:
+        state = self._target_state()
+        if state == "full" and not self.force:
+            # Someone filled the folder while we worked: do not clobber it.
+            raise self._refuse()
+        try:
+            if state == "missing":
+                os.rename(self.staging, self.path)
+            elif state == "empty":
+                os.rmdir(self.path)
+                os.rename(self.staging, self.path)
+            else:
+                old = os.path.join(self._parent, f".{self._name}.old-{os.getpid()}")
+                if os.path.lexists(old):
+                    _remove(old)
+                os.rename(self.path, old)
+                try:
+                    os.rename(self.staging, self.path)
+                except BaseException:
+                    os.rename(old, self.path)  # put the previous results back
+                    raise
+                shutil.rmtree(old, ignore_errors=True)
+        except OSError as exc:
+            raise DataError(
+                f"{self._given}: cannot move the new results into place: {exc.strerror or exc}"
+            ) from exc
+        _fsync_dir(self._parent)
+
+    # -- writing -----------------------------------------------------------------------
+    def _staged(self, name: str) -> str:
+        if self._state != "open":
+            raise RuntimeError("write to a ResultsFolder only inside its 'with' block")
+        rel = str(name).replace("\\", "/")
+        parts = rel.split("/")
+        if not rel or os.path.isabs(rel) or any(p in ("", ".", "..") for p in parts):
+            raise ValueError(f"results file name must be a plain relative path, got {name!r}")
+        full = os.path.join(self.staging, *parts)
+        if len(parts) > 1:
+            os.makedirs(os.path.dirname(full), exist_ok=True)
+        if rel not in self._files:
+            self._files.append(rel)
+        return full
+
+    def file_path(self, name: str) -> str:
+        """Register `name` and return its path in the staging folder.
+
+        For writers that need a path (e.g. ``matplotlib``'s ``savefig``). The file is
+        listed in :attr:`files` whether or not it is then written.
+
+        Parameters
+        ----------
+        name : str
+            Relative name, may contain ``/`` (sub-folders are created).
+
+        Returns
+        -------
+        str
+            Absolute path inside :attr:`staging`.
+        """
+        return self._staged(name)
+
+    def write_bytes(self, name: str, data: bytes) -> str:
+        """Write `data` to `name` in the folder; return the staged path."""
+        full = self._staged(name)
+        atomic_write_bytes(full, data)
+        return full
+
+    def write_text(self, name: str, text: str) -> str:
+        """Write UTF-8 `text` to `name` in the folder; return the staged path."""
+        full = self._staged(name)
+        atomic_write_text(full, text)
+        return full
+
+    def write_csv(self, name: str, df: pd.DataFrame, *, float_format: str = "%.9g") -> str:
+        """Write `df` (shape (T, n_columns)) as deterministic CSV; see :func:`write_csv`."""
+        full = self._staged(name)
+        write_csv(full, df, float_format=float_format)
+        return full
+
+    @property
+    def files(self) -> list[str]:
+        """Names of the files written, in the order first written (a copy)."""
+        return list(self._files)
+
+
+def _remove(path: str) -> None:
+    if os.path.isdir(path) and not os.path.islink(path):
+        shutil.rmtree(path)
+    else:
+        os.remove(path)

@@ -1,0 +1,852 @@
+"""Reading input logs: time, chamber pressure and marker positions (FORMATS.md "Input logs").
+
+A log is a CSV file (``.csv`` or ``.csv.gz``) with a header line and the columns
+
+- ``time``: sample time in s, strictly increasing, not necessarily uniform;
+- ``pressure``: chamber gauge pressure (psi by default; ``pressure_unit``);
+- ``<m>_x``, ``<m>_y``, ``<m>_z`` for every marker ``m`` of the robot, in the root-disc
+  frame (m by default; ``marker_unit``);
+- optionally ``true_*`` columns (ground truth of simulated logs) and any other columns,
+  which are ignored.
+
+The pressure can come from a separate file with its own ``time`` column; it is then
+interpolated linearly onto the marker times and never extrapolated (or, on request, held
+at its first/last value). An empty cell or ``NaN`` is a missing sample; a marker with any
+of its three cells missing is missing as a whole at that sample.
+
+Everything a user can get wrong is reported as one :class:`~softobs.errors.DataError`
+whose message names the file, the line (1-based, the header is line 1 when it is the first
+line), the column, what was expected and how to fix it. Everything inside is SI.
+"""
+
+from __future__ import annotations
+
+import csv
+import difflib
+import gzip
+import io
+import math
+import os
+import re
+import zlib
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from softobs.errors import DataError
+
+__all__ = [
+    "LENGTH_UNITS",
+    "PRESSURE_UNITS",
+    "PSI_TO_PA",
+    "Log",
+    "length_factor",
+    "log_from_arrays",
+    "pressure_factor",
+    "read_log",
+]
+
+#: Pascal per psi (FORMATS.md, MODEL.md 3).
+PSI_TO_PA = 6894.757
+
+#: Pressure units accepted in logs and their factor to Pa (matched case-insensitively).
+PRESSURE_UNITS: dict[str, float] = {"psi": PSI_TO_PA, "kPa": 1.0e3, "Pa": 1.0}
+
+#: Length units accepted for marker positions and their factor to m.
+LENGTH_UNITS: dict[str, float] = {"m": 1.0, "cm": 1.0e-2, "mm": 1.0e-3}
+
+# Cells read as a missing sample (besides an empty or blank cell), compared lower-case.
+_NAN_TOKENS = ("nan", "-nan", "+nan")
+_NA_VALUES = ["", "nan", "NaN", "NAN", "-nan", "-NaN", "+nan", "+NaN"]
+
+# Plausibility window of the median marker distance from the root-disc origin, m.
+_MARKER_MAX_M = 5.0
+_MARKER_MIN_M = 1.0e-4
+_MARKER_TYPICAL_M = 0.1  # the scale a soft-robot marker sits at; picks the suggested unit
+
+_MAX_SHOWN_COLUMNS = 30
+_MAX_SHOWN_VALUE = 40
+
+
+# ---------------------------------------------------------------------------------------
+# Units
+# ---------------------------------------------------------------------------------------
+def _lookup_unit(table: Mapping[str, float], unit: object, what: str, option: str) -> str:
+    """Canonical spelling of `unit` in `table` (case-insensitive), else DataError."""
+    if isinstance(unit, str):
+        for name in table:
+            if unit.strip().lower() == name.lower():
+                return name
+    raise DataError(
+        f"unknown {what} unit {unit!r}; expected one of {', '.join(table)} "
+        f"(e.g. {option} {next(iter(table))})"
+    )
+
+
+def pressure_factor(unit: str) -> float:
+    """Factor that converts a pressure in `unit` (psi, kPa or Pa) to Pa.
+
+    Parameters
+    ----------
+    unit : str
+        ``'psi'``, ``'kPa'`` or ``'Pa'`` (case-insensitive).
+
+    Returns
+    -------
+    float
+        Pa per `unit`.
+
+    Raises
+    ------
+    DataError
+        For any other unit.
+    """
+    return PRESSURE_UNITS[_lookup_unit(PRESSURE_UNITS, unit, "pressure", "--pressure-unit")]
+
+
+def length_factor(unit: str) -> float:
+    """Factor that converts a length in `unit` (m, cm or mm) to m.
+
+    Parameters
+    ----------
+    unit : str
+        ``'m'``, ``'cm'`` or ``'mm'`` (case-insensitive).
+
+    Returns
+    -------
+    float
+        m per `unit`.
+
+    Raises
+    ------
+    DataError
+        For any other unit.
+    """
+    return LENGTH_UNITS[_lookup_unit(LENGTH_UNITS, unit, "marker", "--marker-unit")]
+
+
+# ---------------------------------------------------------------------------------------
+# The log
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Log:
+    """A validated input log, in SI units. Its arrays are read-only.
+
+    Attributes
+    ----------
+    path : str
+        The file it was read from (the marker file when the pressure came from a separate
+        file), or ``'<arrays>'`` for :func:`log_from_arrays`.
+    time : numpy.ndarray
+        Shape (T,), s, finite and strictly increasing; T >= 2.
+    pressure : numpy.ndarray
+        Shape (T,), gauge pressure in Pa, finite and >= 0.
+    markers : numpy.ndarray
+        Shape (T, n_markers, 3), marker positions in the root-disc frame, m. A marker
+        missing at a sample is NaN in all three coordinates.
+    marker_names : tuple of str
+        Length n_markers, the order of the second axis of `markers`.
+    truth : dict of str to numpy.ndarray
+        Every ``true_*`` column, keyed by its full column name; each of shape (T,), float,
+        NaN where the cell was empty.
+    warnings : tuple of str
+        Human-readable warnings (e.g. ignored columns of markers the robot does not have).
+    """
+
+    path: str
+    time: np.ndarray
+    pressure: np.ndarray
+    markers: np.ndarray
+    marker_names: tuple[str, ...]
+    truth: dict[str, np.ndarray] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples T."""
+        return int(self.time.shape[0])
+
+    @property
+    def n_markers(self) -> int:
+        """Number of markers."""
+        return len(self.marker_names)
+
+    @property
+    def missing(self) -> np.ndarray:
+        """Shape (T, n_markers), bool: True where a marker is missing at a sample."""
+        return np.isnan(self.markers[:, :, 0])
+
+    @property
+    def markers_flat(self) -> np.ndarray:
+        """Shape (T, 3 n_markers), m: rows ordered m1_x, m1_y, m1_z, m2_x, ... (as ``C1``)."""
+        return self.markers.reshape(self.markers.shape[0], 3 * self.markers.shape[1])
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+def _make_log(
+    path: str,
+    time: np.ndarray,
+    pressure: np.ndarray,
+    markers: np.ndarray,
+    marker_names: Sequence[str],
+    truth: Mapping[str, np.ndarray],
+    warnings: Iterable[str],
+) -> Log:
+    markers = np.array(markers, dtype=float)  # a copy: we write NaN into it
+    if markers.size:
+        markers[np.isnan(markers).any(axis=2)] = np.nan
+    return Log(
+        path=path,
+        time=_frozen(time),
+        pressure=_frozen(pressure),
+        markers=_frozen(markers),
+        marker_names=tuple(marker_names),
+        truth={k: _frozen(v) for k, v in truth.items()},
+        warnings=tuple(warnings),
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# Low-level CSV reading with line bookkeeping
+# ---------------------------------------------------------------------------------------
+def _short(value: object) -> str:
+    s = str(value)
+    if len(s) > _MAX_SHOWN_VALUE:
+        s = s[: _MAX_SHOWN_VALUE - 3] + "..."
+    return repr(s)
+
+
+def _read_text(path: str) -> str:
+    """The file's text: gunzipped if gzip, decoded, newlines normalized to ``'\\n'``."""
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except FileNotFoundError:
+        raise DataError(
+            f"{path}: file not found (looked for {os.path.abspath(path)}); check the path"
+        ) from None
+    except IsADirectoryError:
+        raise DataError(f"{path}: is a folder, not a CSV log; give the log file") from None
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
+
+    if raw[:2] == b"\x1f\x8b":
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError, zlib.error) as exc:
+            raise DataError(
+                f"{path}: gzip-compressed but corrupt or truncated ({exc}); "
+                "re-export or re-copy the file"
+            ) from None
+    elif path.lower().endswith(".gz"):
+        raise DataError(
+            f"{path}: the name ends in .gz but the file is not gzip-compressed; "
+            "rename it to .csv or compress it with gzip"
+        )
+
+    if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        raise DataError(f"{path}: the file is UTF-16 text; save it as UTF-8 (or ASCII) CSV")
+    if b"\x00" in raw:
+        line = raw[: raw.index(b"\x00")].count(b"\n") + 1
+        raise DataError(
+            f"{path}: line {line}: contains a NUL byte; this looks like a binary file "
+            "(e.g. a spreadsheet), not CSV text. Export the log as CSV"
+        )
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        # Numbers are ASCII; a stray non-UTF-8 byte in an ignored column (a comment in
+        # Latin-1, say) should not make the log unreadable.
+        text = raw.decode("latin-1")
+    return text.replace("\r\n", "\n").replace("\r", "\n")
+
+
+class _Csv:
+    """One CSV file, split into header and data lines, columns loaded on demand."""
+
+    def __init__(self, path: str, role: str) -> None:
+        self.path = path
+        self.role = role  # "log", "marker file" or "pressure file", for messages
+        text = _read_text(path)
+        lines = text.split("\n")
+        kept = [i for i, line in enumerate(lines) if line.strip()]
+        if not kept:
+            raise DataError(
+                f"{path}: the file is empty; expected a CSV {role} with a header line "
+                f"({self._expected_header()}) and one line per sample"
+            )
+        self.header_line = kept[0] + 1
+        header = lines[kept[0]]
+        try:
+            names = next(csv.reader([header]))
+        except (csv.Error, StopIteration) as exc:
+            raise DataError(
+                f"{path}: line {self.header_line}: the header cannot be parsed as CSV ({exc})"
+            ) from None
+        self.names = [n.strip() for n in names]
+        self._check_duplicates()
+
+        body_idx = kept[1:]
+        self.row_lines: list[int] | None = [i + 1 for i in body_idx]
+        self.body = "\n".join(lines[i] for i in body_idx)
+        self.n_rows = len(body_idx)
+        if self.n_rows == 0:
+            raise DataError(
+                f"{path}: has a header (line {self.header_line}) but no data lines; "
+                "a log needs at least 2 samples"
+            )
+        if '"' not in self.body:
+            self._check_field_counts(lines, body_idx)
+
+    def _expected_header(self) -> str:
+        return (
+            "time, pressure"
+            if self.role == "pressure file"
+            else ("time, pressure, <marker>_x, <marker>_y, <marker>_z, ...")
+        )
+
+    def _check_duplicates(self) -> None:
+        seen: dict[str, list[int]] = {}
+        for j, n in enumerate(self.names):
+            if n:
+                seen.setdefault(n, []).append(j + 1)
+        for n, where in seen.items():
+            if len(where) > 1:
+                cols = " and ".join(str(w) for w in where)
+                raise DataError(
+                    f"{self.path}: line {self.header_line}: column {n!r} appears "
+                    f"{len(where)} times (columns {cols}); column names must be unique. "
+                    "Rename or delete the extra column"
+                )
+
+    def _check_field_counts(self, lines: list[str], body_idx: list[int]) -> None:
+        nf = len(self.names)
+        for k, i in enumerate(body_idx):
+            got = lines[i].count(",") + 1
+            if got != nf:
+                if got < nf and k == len(body_idx) - 1:
+                    why = "the file looks truncated (its last line is incomplete)"
+                else:
+                    why = "the line is damaged or a cell contains a comma"
+                raise DataError(
+                    f"{self.path}: line {i + 1}: has {got} fields but the header "
+                    f"(line {self.header_line}) has {nf}; {why}. Repair or delete the line"
+                )
+
+    def where(self, row: int) -> str:
+        """'line N' of data row `row` (0-based), or 'data row k' if lines are unknown."""
+        if self.row_lines is not None:
+            return f"line {self.row_lines[row]}"
+        return f"data row {row + 1}"
+
+    def missing_error(self, missing: Sequence[str], expected: str, hint: str = "") -> DataError:
+        found = [n for n in self.names if n]
+        shown = ", ".join(found[:_MAX_SHOWN_COLUMNS])
+        if len(found) > _MAX_SHOWN_COLUMNS:
+            shown += f", ... ({len(found)} in all)"
+        hints = []
+        lower = {n.lower(): n for n in found}
+        for m in missing:
+            close = lower.get(m.lower()) or next(
+                iter(difflib.get_close_matches(m, found, n=1, cutoff=0.8)), None
+            )
+            if close is not None:
+                hints.append(f"{close!r} for {m!r}? (names are case-sensitive)")
+        msg = (
+            f"{self.path}: line {self.header_line}: missing column(s) {', '.join(missing)}; "
+            f"expected {expected}. Found columns: {shown or '(none)'}."
+        )
+        if hints:
+            msg += " Did you mean " + "; ".join(hints[:5])
+        if len(found) == 1 and any(c in found[0] for c in ";\t|"):
+            msg += (
+                " The header looks separated by ';', tab or '|': softobs reads "
+                "comma-separated files."
+            )
+        if hint:
+            msg += " " + hint
+        return DataError(msg)
+
+    def load(self, columns: Mapping[str, str]) -> dict[str, np.ndarray]:
+        """Parse `columns` (name -> what the column should hold) to float arrays (T,).
+
+        Empty and NaN cells become NaN; the first non-numeric or infinite cell (lowest line,
+        then leftmost column) is a DataError.
+        """
+        idx = [self.names.index(c) for c in columns]
+        try:
+            df = pd.read_csv(
+                io.StringIO(self.body),
+                header=None,
+                names=list(range(len(self.names))),
+                usecols=idx,
+                index_col=False,
+                keep_default_na=False,
+                na_values=_NA_VALUES,
+                skip_blank_lines=True,
+                engine="c",
+                low_memory=False,
+            )
+        except Exception as exc:  # any parser failure is bad data
+            lines = str(exc).strip().splitlines()
+            detail = lines[0] if lines else type(exc).__name__
+            raise DataError(
+                f"{self.path}: cannot be parsed as CSV ({detail}); "
+                "check that it is a comma-separated text file with one line per sample"
+            ) from None
+        if len(df) != self.n_rows:  # quoted cells spanning lines: line numbers unknown
+            self.row_lines = None
+            self.n_rows = len(df)
+
+        out: dict[str, np.ndarray] = {}
+        first_bad: tuple[int, int, str, str] | None = None  # (row, column index, name, value)
+        for name, j in zip(columns, idx, strict=True):
+            values, bad, raw = _to_float(df[j])
+            out[name] = values
+            if bad.any():
+                r = int(np.argmax(bad))
+                if first_bad is None or (r, j) < first_bad[:2]:
+                    first_bad = (r, j, name, raw(r))
+        if first_bad is not None:
+            r, _, name, value = first_bad
+            raise DataError(
+                f"{self.path}: {self.where(r)}, column {name!r}: {_short(value)} is not a "
+                f"finite number; expected {columns[name]}. Correct the cell"
+                + (
+                    ""
+                    if name in ("time", "pressure")
+                    else ", or leave it empty for a missing sample"
+                )
+            )
+        return out
+
+
+def _to_float(series: pd.Series) -> tuple[np.ndarray, np.ndarray, Callable[[int], str]]:
+    """Float values (T,), a mask (T,) of bad cells and a getter of a cell's raw text."""
+    dtype = series.dtype
+    if (
+        pd.api.types.is_numeric_dtype(dtype)
+        and not pd.api.types.is_bool_dtype(dtype)
+        and not (pd.api.types.is_complex_dtype(dtype))
+    ):
+        values = series.to_numpy(dtype=float, na_value=np.nan)
+        bad = np.isinf(values)
+        return values, bad, lambda r: repr(float(values[r]))
+
+    texts = [
+        "" if (v is None or (isinstance(v, float) and math.isnan(v))) else str(v).strip()
+        for v in series.astype(object).tolist()
+    ]
+    stripped = pd.Series(texts, dtype=object)
+    missing = (stripped == "") | stripped.str.lower().isin(_NAN_TOKENS)
+    candidates = stripped.where(~missing, None)
+    try:
+        values = np.array(pd.to_numeric(candidates, errors="coerce"), dtype=float)
+    except (ValueError, TypeError, OverflowError):
+        values = np.array(
+            [_py_float(t) if not m else np.nan for t, m in zip(texts, missing, strict=True)]
+        )
+    missing_arr = missing.to_numpy(dtype=bool)
+    values[missing_arr] = np.nan
+    bad = (~missing_arr & np.isnan(values)) | np.isinf(values)
+    return values, bad, lambda r: texts[r]
+
+
+def _py_float(text: str) -> float:
+    try:
+        return float(text)
+    except (ValueError, OverflowError):
+        return math.nan
+
+
+# ---------------------------------------------------------------------------------------
+# Checks shared by the log and the pressure file
+# ---------------------------------------------------------------------------------------
+def _check_count(table: _Csv, n: int) -> None:
+    if n < 2:
+        raise DataError(
+            f"{table.path}: only {n} sample ({table.where(0)}); a log needs at least 2 samples"
+        )
+
+
+def _check_time(table: _Csv, t: np.ndarray) -> None:
+    nan = np.isnan(t)
+    if nan.any():
+        r = int(np.argmax(nan))
+        raise DataError(
+            f"{table.path}: {table.where(r)}, column 'time': empty or NaN; every sample needs "
+            "a time in s. Fill it in or delete the line"
+        )
+    with np.errstate(invalid="ignore", over="ignore"):
+        d = np.diff(t)
+    bad = ~(d > 0)
+    if bad.any():
+        r = int(np.argmax(bad)) + 1
+        if d[r - 1] == 0:
+            raise DataError(
+                f"{table.path}: {table.where(r)}, column 'time': time {t[r]:.9g} s is "
+                f"duplicated (same as {table.where(r - 1)}); times must be strictly "
+                "increasing. Delete the duplicated sample"
+            )
+        raise DataError(
+            f"{table.path}: {table.where(r)}, column 'time': time {t[r]:.9g} s is before "
+            f"{t[r - 1]:.9g} s on {table.where(r - 1)}; times must be strictly increasing. "
+            "Sort the log by time or fix the line"
+        )
+
+
+def _check_pressure(table: _Csv, p: np.ndarray, unit: str) -> None:
+    nan = np.isnan(p)
+    if nan.any():
+        r = int(np.argmax(nan))
+        raise DataError(
+            f"{table.path}: {table.where(r)}, column 'pressure': empty or NaN; every sample "
+            f"needs a pressure ({unit}). Fill it in (e.g. interpolate) or delete the line"
+        )
+    neg = p < 0
+    if neg.any():
+        r = int(np.argmax(neg))
+        raise DataError(
+            f"{table.path}: {table.where(r)}, column 'pressure': {p[r]:.9g} {unit} is "
+            "negative; expected a gauge pressure >= 0. Check --pressure-unit and the "
+            "sensor's zero offset, or clip small negative readings to 0"
+        )
+
+
+def _check_marker_scale(path: str, markers_m: np.ndarray, unit: str) -> None:
+    """DataError if the median marker distance from the origin suggests a wrong unit."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        dist = np.sqrt(np.sum(markers_m * markers_m, axis=2)).ravel()
+    dist = dist[~np.isnan(dist)]
+    if dist.size == 0:
+        return
+    median = float(np.median(dist))
+    if _MARKER_MIN_M <= median <= _MARKER_MAX_M:
+        return
+    raw = median / LENGTH_UNITS[unit]
+    best, best_score = None, math.inf
+    for other, factor in LENGTH_UNITS.items():
+        cand = raw * factor
+        if other == unit or not (_MARKER_MIN_M <= cand <= _MARKER_MAX_M):
+            continue
+        score = abs(math.log10(cand / _MARKER_TYPICAL_M))
+        if score < best_score:
+            best, best_score = other, score
+    side = "more than 5 m" if median > _MARKER_MAX_M else "less than 0.1 mm"
+    msg = (
+        f"{path}: the markers' median distance from the root-disc origin is {raw:.4g} {unit} "
+        f"= {median:.4g} m, {side}; the marker columns look like the wrong unit."
+    )
+    if best is not None:
+        msg += (
+            f" Pass --marker-unit {best} (then {raw * LENGTH_UNITS[best]:.4g} m), "
+            "or convert the columns to m"
+        )
+    else:
+        msg += " Check the marker columns (expected positions in m, cm or mm)"
+    raise DataError(msg)
+
+
+_MARKER_COL = re.compile(r"^(.+)_([xyz])$")
+
+
+# ---------------------------------------------------------------------------------------
+# Public readers
+# ---------------------------------------------------------------------------------------
+def read_log(
+    path: str | os.PathLike[str],
+    marker_names: Sequence[str],
+    *,
+    pressure_path: str | os.PathLike[str] | None = None,
+    pressure_unit: str = "psi",
+    marker_unit: str = "m",
+    hold_pressure: bool = False,
+) -> Log:
+    """Read and validate an input log (FORMATS.md "Input logs").
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The log (``.csv`` or ``.csv.gz``; gzip is recognized by its content). It holds
+        ``time``, ``pressure`` (unless `pressure_path` is given) and ``<m>_x``, ``<m>_y``,
+        ``<m>_z`` for every name in `marker_names`.
+    marker_names : sequence of str
+        The robot's marker names, length n_markers, in the order wanted on the second axis
+        of :attr:`Log.markers`.
+    pressure_path : str or os.PathLike, optional
+        A separate pressure file with ``time`` and ``pressure`` columns. Its pressure is
+        linearly interpolated onto the log's times; a ``pressure`` column of the log is
+        then ignored (with a warning).
+    pressure_unit : {'psi', 'kPa', 'Pa'}, optional
+        Unit of the ``pressure`` column (1 psi = 6894.757 Pa). Case-insensitive.
+    marker_unit : {'m', 'cm', 'mm'}, optional
+        Unit of the marker columns. Case-insensitive.
+    hold_pressure : bool, optional
+        With `pressure_path`, hold the pressure file's first/last value for log times
+        before/after it, instead of refusing to extrapolate.
+
+    Returns
+    -------
+    Log
+        Time (T,) s, pressure (T,) Pa, markers (T, n_markers, 3) m with NaN where missing,
+        the ``true_*`` columns (T,) each, and warnings.
+
+    Raises
+    ------
+    DataError
+        For an unknown unit, a missing, empty, unreadable or malformed file, missing
+        columns, non-numeric or infinite cells, a bad ``time`` column (empty, not strictly
+        increasing), an empty or negative pressure, fewer than 2 samples, marker values
+        whose scale suggests a wrong ``marker_unit``, or log times outside the pressure
+        file's time range (without `hold_pressure`).
+    """
+    path = os.fspath(path)
+    p_factor = pressure_factor(pressure_unit)
+    p_unit = _lookup_unit(PRESSURE_UNITS, pressure_unit, "pressure", "--pressure-unit")
+    l_factor = length_factor(marker_unit)
+    l_unit = _lookup_unit(LENGTH_UNITS, marker_unit, "marker", "--marker-unit")
+    names = _check_marker_names(marker_names, "marker_names")
+
+    separate = pressure_path is not None
+    table = _Csv(path, "marker file" if separate else "log")
+    warnings: list[str] = []
+
+    # Which columns are there?
+    required = ["time"] if separate else ["time", "pressure"]
+    for m in names:
+        required += [f"{m}_x", f"{m}_y", f"{m}_z"]
+    present = set(table.names)
+    missing = [c for c in required if c not in present]
+    if missing:
+        expected = "time" + ("" if separate else ", pressure")
+        if names:
+            expected += f" and <m>_x, <m>_y, <m>_z for the robot's markers {', '.join(names)}"
+        hint = ""
+        if separate:
+            hint = f"(The pressure comes from {os.fspath(pressure_path)}.)"
+        elif "pressure" in missing:
+            hint = "If the pressure is in a separate file, give it with --pressure."
+        raise table.missing_error(missing, expected, hint)
+    if separate and "pressure" in present:
+        warnings.append(
+            f"{path}: its 'pressure' column is ignored; the pressure comes from "
+            f"{os.fspath(pressure_path)}"
+        )
+    known = set(names)
+    foreign: dict[str, list[str]] = {}
+    for c in table.names:
+        mt = _MARKER_COL.match(c)
+        if mt and not c.startswith("true_") and mt.group(1) not in known:
+            foreign.setdefault(mt.group(1), []).append(c)
+    if foreign:
+        listed = "; ".join(f"{m} ({', '.join(cols)})" for m, cols in foreign.items())
+        warnings.append(
+            f"{path}: ignored columns of markers the robot does not have: {listed}. "
+            f"The robot's markers are {', '.join(names) or '(none)'}"
+        )
+    truth_cols = [c for c in table.names if c.startswith("true_")]
+
+    # Parse the cells.
+    spec: dict[str, str] = {"time": "a time in s"}
+    if not separate:
+        spec["pressure"] = f"a pressure in {p_unit}"
+    for m in names:
+        for ax in "xyz":
+            spec[f"{m}_{ax}"] = f"a marker coordinate in {l_unit}"
+    for c in truth_cols:
+        spec[c] = "a number (ground truth)"
+    cols = table.load(spec)
+    n = table.n_rows
+    _check_count(table, n)
+    t = cols["time"]
+    _check_time(table, t)
+
+    if separate:
+        pressure_pa = _pressure_from_file(
+            os.fspath(pressure_path), t, path, p_unit, p_factor, hold_pressure
+        )
+    else:
+        _check_pressure(table, cols["pressure"], p_unit)
+        pressure_pa = cols["pressure"] * p_factor
+
+    markers = np.empty((n, len(names), 3))
+    for k, m in enumerate(names):
+        for a, ax in enumerate("xyz"):
+            markers[:, k, a] = cols[f"{m}_{ax}"]
+    markers *= l_factor
+    markers[np.isnan(markers).any(axis=2)] = np.nan
+    _check_marker_scale(path, markers, l_unit)
+    for k, m in enumerate(names):
+        if np.isnan(markers[:, k, 0]).all():
+            warnings.append(f"{path}: marker {m!r} has no valid sample (all its cells are empty)")
+
+    truth = {c: cols[c] for c in truth_cols}
+    return _make_log(path, t, pressure_pa, markers, names, truth, warnings)
+
+
+def _pressure_from_file(
+    ppath: str,
+    t: np.ndarray,
+    log_path: str,
+    unit: str,
+    factor: float,
+    hold: bool,
+) -> np.ndarray:
+    """Pressure (T,) in Pa at the log times `t`, interpolated from a pressure file."""
+    ptable = _Csv(ppath, "pressure file")
+    missing = [c for c in ("time", "pressure") if c not in ptable.names]
+    if missing:
+        raise ptable.missing_error(missing, "time and pressure")
+    cols = ptable.load({"time": "a time in s", "pressure": f"a pressure in {unit}"})
+    _check_count(ptable, ptable.n_rows)
+    tp, p = cols["time"], cols["pressure"]
+    _check_time(ptable, tp)
+    _check_pressure(ptable, p, unit)
+    early = tp[0] - t[0]
+    late = t[-1] - tp[-1]
+    if (early > 0 or late > 0) and not hold:
+        short = []
+        if early > 0:
+            short.append(f"starts {early:.6g} s after the first log sample")
+        if late > 0:
+            short.append(f"ends {late:.6g} s before the last log sample")
+        raise DataError(
+            f"{ppath}: covers {tp[0]:.9g} s to {tp[-1]:.9g} s but the log {log_path} runs "
+            f"from {t[0]:.9g} s to {t[-1]:.9g} s: it {' and '.join(short)}. The pressure is "
+            "never extrapolated: trim the log to the pressure's time range, or pass "
+            "--hold-pressure to hold its first/last value"
+        )
+    return np.interp(t, tp, p) * factor
+
+
+def _check_marker_names(marker_names: object, argname: str) -> tuple[str, ...]:
+    if isinstance(marker_names, str) or not isinstance(marker_names, Iterable):
+        raise DataError(
+            f"{argname}: expected a sequence of marker names (e.g. ['m1', 'm2']), "
+            f"got {marker_names!r}"
+        )
+    names = tuple(marker_names)
+    for m in names:
+        if not isinstance(m, str) or not m.strip():
+            raise DataError(f"{argname}: marker names must be non-empty strings, got {m!r}")
+    dupes = sorted({m for m in names if names.count(m) > 1})
+    if dupes:
+        raise DataError(f"{argname}: duplicated marker name(s) {', '.join(dupes)}")
+    return names
+
+
+def _as_float_array(value: object, argname: str, expected: str) -> np.ndarray:
+    try:
+        return np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise DataError(
+            f"log_from_arrays: {argname} must be a float array of shape {expected} ({exc})"
+        ) from None
+
+
+def log_from_arrays(
+    time: object,
+    pressure_pa: object,
+    markers: object,
+    marker_names: Sequence[str],
+    truth: Mapping[str, object] | None = None,
+) -> Log:
+    """Build a validated :class:`Log` from arrays (SI units), for programmatic use.
+
+    Parameters
+    ----------
+    time : array_like
+        Shape (T,), s, finite, strictly increasing, T >= 2.
+    pressure_pa : array_like
+        Shape (T,), gauge pressure in Pa, finite, >= 0.
+    markers : array_like
+        Shape (T, n_markers, 3), m, NaN where missing (a NaN in any of a marker's three
+        coordinates makes all three NaN). Shape (T, 3 n_markers), ordered m1_x, m1_y,
+        m1_z, m2_x, ..., is accepted too.
+    marker_names : sequence of str
+        Length n_markers, unique.
+    truth : mapping of str to array_like, optional
+        Ground-truth columns, names starting with ``true_``, each of shape (T,).
+
+    Returns
+    -------
+    Log
+        With ``path='<arrays>'`` and no warnings. The arrays are copies.
+
+    Raises
+    ------
+    DataError
+        Naming the argument and the expected shape or property when one is violated.
+    """
+    names = _check_marker_names(marker_names, "marker_names")
+    nm = len(names)
+    t = _as_float_array(time, "time", "(T,)")
+    if t.ndim != 1:
+        raise DataError(f"log_from_arrays: time must have shape (T,), got shape {t.shape}")
+    n = t.shape[0]
+    if n < 2:
+        raise DataError(f"log_from_arrays: time has {n} sample(s); a log needs at least 2")
+    if not np.isfinite(t).all():
+        r = int(np.argmax(~np.isfinite(t)))
+        raise DataError(f"log_from_arrays: time[{r}] = {t[r]} is not finite")
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = ~(np.diff(t) > 0)
+    if bad.any():
+        r = int(np.argmax(bad)) + 1
+        raise DataError(
+            f"log_from_arrays: time must be strictly increasing; time[{r}] = {t[r]:.9g} "
+            f"follows time[{r - 1}] = {t[r - 1]:.9g}"
+        )
+
+    p = _as_float_array(pressure_pa, "pressure_pa", f"(T,) = ({n},)")
+    if p.shape != (n,):
+        raise DataError(
+            f"log_from_arrays: pressure_pa must have shape (T,) = ({n},), got shape {p.shape}"
+        )
+    if not np.isfinite(p).all():
+        r = int(np.argmax(~np.isfinite(p)))
+        raise DataError(f"log_from_arrays: pressure_pa[{r}] = {p[r]} is not finite")
+    if (p < 0).any():
+        r = int(np.argmax(p < 0))
+        raise DataError(
+            f"log_from_arrays: pressure_pa[{r}] = {p[r]:.9g} Pa is negative; expected a "
+            "gauge pressure >= 0"
+        )
+
+    mk = _as_float_array(markers, "markers", f"(T, n_markers, 3) = ({n}, {nm}, 3)")
+    if mk.ndim == 2 and mk.shape == (n, 3 * nm):
+        mk = mk.reshape(n, nm, 3)
+    if mk.shape != (n, nm, 3):
+        raise DataError(
+            f"log_from_arrays: markers must have shape (T, n_markers, 3) = ({n}, {nm}, 3) "
+            f"(or (T, 3 n_markers) = ({n}, {3 * nm})), got shape {mk.shape}"
+        )
+    if np.isinf(mk).any():
+        r, k, a = (int(i) for i in np.argwhere(np.isinf(mk))[0])
+        raise DataError(
+            f"log_from_arrays: markers[{r}, {k}, {a}] (marker {names[k]!r}) is infinite; "
+            "use NaN for a missing sample"
+        )
+
+    tr: dict[str, np.ndarray] = {}
+    for key, val in (truth or {}).items():
+        if not isinstance(key, str) or not key.startswith("true_"):
+            raise DataError(
+                f"log_from_arrays: truth keys must be column names starting with 'true_', "
+                f"got {key!r}"
+            )
+        a = _as_float_array(val, f"truth[{key!r}]", f"(T,) = ({n},)")
+        if a.shape != (n,):
+            raise DataError(
+                f"log_from_arrays: truth[{key!r}] must have shape (T,) = ({n},), "
+                f"got shape {a.shape}"
+            )
+        tr[key] = a
+    return _make_log("<arrays>", t, p, mk, names, tr, ())

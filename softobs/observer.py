@@ -1,0 +1,214 @@
+"""The switched third-order sliding-mode observer (eq. 7 of the paper, MODEL.md 6).
+
+:func:`run_observer` estimates q, qdot, p = M qdot and the generalized contact torques
+tau (on the robot, MODEL.md 4) from a marker log. Its stages, each a pure function:
+
+1. switching, v(P): the subsystem nearest to the measured pressure, with hysteresis
+   (:mod:`softobs.switching`);
+2. the measurement q_m from the markers, linear or nonlinear
+   (:mod:`softobs.measurement`);
+3. the sliding-mode loop (:mod:`softobs.smo_kernels`): in the default mass-scaled
+   acceleration parameterization, Levant's differentiator of q_m giving (q^, qdot^, a);
+   or the paper's own state (q^, p^, tau^), literal or mass-scaled, frozen Theta;
+4. the torques, algebraically: tau^ = M a - Theta for the chosen model of Theta:
+
+   - ``frozen`` (the paper): Theta = dLdq_j + Q_j = r(q_j) = 0 at an equilibrium, so a
+     sustained contact on an elastic robot is invisible (MODEL.md 6);
+   - ``linearized``: Theta = Theta_j - K_j (q^ - q_j) + b_j (P - P_j) - D_j qdot^;
+   - ``nonlinear``: tau^ = M(q^) a + h(q^, qdot^) + dV/dq(q^) - P b(q^) + D(q^, qdot^),
+     the full inverse dynamics. (MODEL.md writes Theta = dL/dq + Q - D for pdot; the
+     differentiator estimates qdd, and pdot = M qdd + Mdot qdot, hence the bias h =
+     Mdot qdot - dT/dq in place of dT/dq.)
+
+5. optionally, a first-order low-pass of tau^ with time constant ``torque_filter``
+   (exact for irregular sample times): the torque is a static function of the noisy
+   q^ (through K), and this is where noise and delay are traded.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from softobs import smo_kernels, switching
+from softobs.errors import ComputationError, ConfigError
+from softobs.measurement import measure_linear, measure_nonlinear
+from softobs.model import Model
+from softobs.tables import OperatingTables
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """The observer's output along a log (T samples, n coordinates, SI units).
+
+    time (T,); pressure (T,) Pa; subsystem (T,) 0-based; measured (T,) bool;
+    q, qd, p, tau (T, n); tau_raw (T, n) before the torque filter; q_meas (T, n) the
+    measurement (NaN where not measured); cond (T,) of the marker rows used;
+    markers (T, n_markers, 3) the forward kinematics of q^.
+    """
+
+    time: np.ndarray
+    pressure: np.ndarray
+    subsystem: np.ndarray
+    measured: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    p: np.ndarray
+    tau: np.ndarray
+    tau_raw: np.ndarray
+    q_meas: np.ndarray
+    cond: np.ndarray
+    markers: np.ndarray
+    scheme: str
+    timings: dict = field(default_factory=dict)
+
+
+def check_settings(cfg) -> None:
+    """Refuse combinations that are not well-posed (MODEL.md 6.2), naming the fix."""
+    src = cfg.source
+    if cfg.form == "literal" and cfg.parameterization != "torque":
+        raise ConfigError(f"{src}: observer.form: the literal form is the paper's torque-state"
+                          f" observer; set parameterization: torque (or form: scaled)")
+    if cfg.parameterization == "torque" and cfg.model != "frozen":
+        raise ConfigError(f"{src}: observer.model: with parameterization: torque only the "
+                          f"frozen model is well-posed (a q-dependent Theta inside x2' makes a "
+                          f"stiff loop, MODEL.md 6.2); use parameterization: acceleration")
+    if cfg.parameterization == "torque" and cfg.method == "implicit":
+        raise ConfigError(f"{src}: observer.discretization.method: the implicit scheme "
+                          f"needs parameterization: acceleration (form: scaled); use "
+                          f"method: explicit for the torque-state form")
+
+
+def scheme_name(cfg) -> str:
+    """A one-line description of the discretization that runs (for the summary)."""
+    if cfg.method == "implicit":
+        return f"implicit Euler (chattering-free), {cfg.substeps} substep(s) per sample"
+    return f"explicit Euler, {cfg.substeps} substep(s) per sample"
+
+
+def gains_array(cfg, K: int) -> np.ndarray:
+    """(K, 7) rows (k1, k2, k3, k4, k5, k6, L) per subsystem."""
+    if len(cfg.gains) != K:
+        raise ConfigError(f"{cfg.source}: observer.gains: expected {K} gain sets (one per "
+                          f"operating point), got {len(cfg.gains)}")
+    return np.array([[g.k1, g.k2, g.k3, g.k4, g.k5, g.k6, g.L] for g in cfg.gains])
+
+
+def initial_state(cfg, model: Model, tables: OperatingTables, j0: int):
+    """Initial (q^, qdot^) from the settings, each (n,)."""
+    n = tables.n
+    iq = cfg.initial_q
+    if iq == "operating_point":
+        q0 = tables.q[j0].copy()
+    elif iq == "rest":
+        q0 = model.rest.copy()
+    else:
+        q0 = np.broadcast_to(np.asarray(iq, dtype=float), (n,)).copy()
+    qd0 = np.broadcast_to(np.asarray(cfg.initial_qd, dtype=float), (n,)).copy()
+    return q0, qd0
+
+
+def low_pass(t, x, tau_f: float):
+    """First-order low-pass y' = (x - y) / tau_f, exact for a held input, (T, n)."""
+    if tau_f <= 0.0:
+        return x.copy()
+    y = np.empty_like(x)
+    y[0] = x[0]
+    alpha = 1.0 - np.exp(-np.diff(t) / tau_f)
+    for k in range(1, x.shape[0]):
+        y[k] = y[k - 1] + alpha[k - 1] * (x[k] - y[k - 1])
+    return y
+
+
+def _diverged(cfg, t, k):
+    if cfg.form == "literal":
+        cause = ("the literal form's corrections are not scaled by M_j, whose eigenvalues "
+                 "reach 1e-7 (MODEL.md 6.1): use form: scaled")
+    elif cfg.method == "explicit":
+        cause = "the explicit steps are too long for the gains: use more substeps, " \
+                "method: implicit or a smaller L"
+    else:
+        cause = "check the gains and L (observer.gains)"
+    return ComputationError(f"the observer diverged at t = {t:.6g} s (sample {k + 1}); "
+                            f"likely cause: {cause}")
+
+
+def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, markers) -> Estimate:
+    """Run the switched observer over a log.
+
+    Parameters
+    ----------
+    model : the robot (for the nonlinear model, the measurement and the markers)
+    tables : the operating points of the switched LPV system
+    cfg : :class:`softobs.config.ObserverConfig` (its observer settings)
+    time : (T,) s, strictly increasing (need not be uniform)
+    pressure : (T,) measured pressure, Pa
+    markers : (T, n_markers, 3) marker positions, m, NaN where missing
+
+    Returns
+    -------
+    Estimate
+    """
+    check_settings(cfg)
+    t = np.ascontiguousarray(time, dtype=float)
+    P = np.ascontiguousarray(pressure, dtype=float)
+    Y = np.asarray(markers, dtype=float)
+    timings = {}
+    tic = _time.perf_counter()
+    sub = switching.sequence(tables.pressures, P, cfg.hysteresis_pa)
+    if cfg.measurement == "linear":
+        meas = measure_linear(tables, Y, sub)
+    else:
+        meas = measure_nonlinear(model, tables, Y, sub)
+    timings["measurement_s"] = _time.perf_counter() - tic
+
+    tic = _time.perf_counter()
+    q0, qd0 = initial_state(cfg, model, tables, int(sub[0]))
+    gains = gains_array(cfg, tables.n_points)
+    qm = np.where(meas.measured[:, None], meas.q, 0.0)
+    n = tables.n
+    if cfg.parameterization == "acceleration":
+        z0 = np.stack([q0, qd0, np.zeros(n)])
+        method = smo_kernels.IMPLICIT if cfg.method == "implicit" else smo_kernels.EXPLICIT
+        Z, fail = smo_kernels.differentiator_loop(t, qm, meas.measured, sub, gains, z0, method,
+                                                  cfg.substeps)
+        if fail >= 0:
+            raise _diverged(cfg, t[fail], fail)
+        q_hat, qd_hat, a_hat = Z[:, 0], Z[:, 1], Z[:, 2]
+    else:
+        Minv = np.linalg.inv(tables.M)
+        x0 = np.stack([q0, tables.M[sub[0]] @ qd0, np.zeros(n)])
+        X, fail = smo_kernels.torque_form_loop(t, qm, meas.measured, sub, gains, tables.M, Minv,
+                                               tables.Theta, x0, cfg.form == "scaled",
+                                               cfg.substeps)
+        if fail >= 0:
+            raise _diverged(cfg, t[fail], fail)
+        q_hat = X[:, 0]
+        qd_hat = np.einsum("tij,tj->ti", Minv[sub], X[:, 1])
+        # a = M_j^-1 (Theta_j + tau^): the same quantity as the differentiator's z3
+        a_hat = np.einsum("tij,tj->ti", Minv[sub], tables.Theta[sub] + X[:, 2])
+    timings["observer_loop_s"] = _time.perf_counter() - tic
+
+    tic = _time.perf_counter()
+    Mj = tables.M[sub]
+    if cfg.model == "nonlinear":
+        tau_raw, p_hat = model.inverse_dynamics(q_hat, qd_hat, a_hat, P)
+    else:
+        Theta = tables.Theta[sub].copy()                         # dLdq_j + Q_j
+        if cfg.model == "linearized":
+            Theta -= np.einsum("tij,tj->ti", tables.K[sub], q_hat - tables.q[sub])
+            Theta += tables.b[sub] * (P - tables.pressures[sub])[:, None]
+            Theta -= np.einsum("tij,tj->ti", tables.D[sub], qd_hat)
+        tau_raw = np.einsum("tij,tj->ti", Mj, a_hat) - Theta      # tau^ = M_j a - Theta
+        p_hat = np.einsum("tij,tj->ti", Mj, qd_hat)
+    if cfg.parameterization == "torque" and cfg.model == "frozen":
+        tau_raw = X[:, 2].copy()                                 # the state itself
+    tau = low_pass(t, tau_raw, cfg.torque_filter)
+    est_markers = model.markers_batch(q_hat)
+    timings["torques_s"] = _time.perf_counter() - tic
+    return Estimate(time=t, pressure=P, subsystem=sub, measured=meas.measured, q=q_hat,
+                    qd=qd_hat, p=p_hat, tau=tau, tau_raw=tau_raw,
+                    q_meas=np.where(meas.measured[:, None], meas.q, np.nan), cond=meas.cond,
+                    markers=est_markers, scheme=scheme_name(cfg), timings=timings)

@@ -1,0 +1,338 @@
+"""Tests of softobs.atomic: atomic writes, deterministic CSV, ResultsFolder."""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from softobs import atomic
+from softobs.atomic import (
+    ResultsFolder,
+    atomic_write_bytes,
+    atomic_write_text,
+    csv_bytes,
+    sha256_file,
+    write_csv,
+)
+from softobs.errors import DataError
+
+
+def _frame() -> pd.DataFrame:
+    return pd.DataFrame(
+        {
+            "time": [0.0, 0.01, 0.02],
+            "pressure": [1.0 / 3.0, np.nan, 2.5],
+            "subsystem": [1, 2, 2],
+            "measured": [True, False, True],
+        }
+    )
+
+
+def _listing(d) -> list[str]:
+    return sorted(os.listdir(d))
+
+
+# ---------------------------------------------------------------------------------------
+# atomic_write_bytes / atomic_write_text
+# ---------------------------------------------------------------------------------------
+def test_write_bytes_creates_and_replaces(tmp_path):
+    p = tmp_path / "a.bin"
+    atomic_write_bytes(p, b"one")
+    assert p.read_bytes() == b"one"
+    atomic_write_bytes(str(p), b"two")
+    assert p.read_bytes() == b"two"
+    assert _listing(tmp_path) == ["a.bin"]
+
+
+def test_temp_name_is_hidden_tmp_in_same_dir(tmp_path, monkeypatch):
+    seen = []
+    real = os.replace
+
+    def spy(src, dst):
+        seen.append((src, dst))
+        return real(src, dst)
+
+    monkeypatch.setattr(atomic.os, "replace", spy)
+    atomic_write_bytes(tmp_path / "x.csv", b"data")
+    ((src, dst),) = seen
+    assert os.path.dirname(src) == str(tmp_path)
+    name = os.path.basename(src)
+    assert name.startswith(".") and name.endswith(".tmp")
+    assert dst == str(tmp_path / "x.csv")
+
+
+@pytest.mark.parametrize("exc", [OSError("disk full"), KeyboardInterrupt()])
+def test_failed_write_removes_temp_and_keeps_old(tmp_path, monkeypatch, exc):
+    p = tmp_path / "keep.txt"
+    p.write_bytes(b"old")
+
+    def boom(*args, **kwargs):
+        raise exc
+
+    monkeypatch.setattr(atomic.os, "replace", boom)
+    with pytest.raises(type(exc)):
+        atomic_write_bytes(p, b"new")
+    assert p.read_bytes() == b"old"
+    assert _listing(tmp_path) == ["keep.txt"]
+
+
+def test_failed_fsync_removes_temp(tmp_path, monkeypatch):
+    def boom(fd):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(atomic.os, "fsync", boom)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_bytes(tmp_path / "f", b"x")
+    assert _listing(tmp_path) == []
+
+
+def test_write_text_no_newline_translation(tmp_path):
+    p = tmp_path / "t.json"
+    atomic_write_text(p, "a\nb\n\u00e9")
+    assert p.read_bytes() == b"a\nb\n\xc3\xa9"
+
+
+def test_file_mode_follows_umask(tmp_path):
+    old = os.umask(0o022)
+    try:
+        atomic_write_bytes(tmp_path / "m", b"x")
+    finally:
+        os.umask(old)
+    assert (os.stat(tmp_path / "m").st_mode & 0o777) == 0o644
+
+
+# ---------------------------------------------------------------------------------------
+# write_csv
+# ---------------------------------------------------------------------------------------
+def test_write_csv_format(tmp_path):
+    p = tmp_path / "e.csv"
+    write_csv(p, _frame())
+    assert p.read_bytes() == (
+        b"time,pressure,subsystem,measured\n0,0.333333333,1,1\n0.01,,2,0\n0.02,2.5,2,1\n"
+    )
+
+
+def test_write_csv_float_format(tmp_path):
+    p = tmp_path / "e.csv"
+    write_csv(p, pd.DataFrame({"x": [1.0 / 3.0]}), float_format="%.17g")
+    assert float(p.read_text().splitlines()[1]) == 1.0 / 3.0
+
+
+def test_write_csv_gz_deterministic(tmp_path):
+    a, b = tmp_path / "a.csv.gz", tmp_path / "sub_b.csv.gz"
+    write_csv(a, _frame())
+    write_csv(b, _frame())
+    da, db = a.read_bytes(), b.read_bytes()
+    assert da == db
+    assert da[:2] == b"\x1f\x8b"
+    assert da[3] == 0  # no FNAME (nor any other) flag
+    assert da[4:8] == b"\x00\x00\x00\x00"  # mtime 0
+    assert gzip.decompress(da) == csv_bytes(_frame())
+
+
+def test_write_csv_gz_differs_for_different_data(tmp_path):
+    df2 = _frame()
+    df2.loc[0, "time"] = 0.5
+    assert csv_bytes(_frame(), gz=True) != csv_bytes(df2, gz=True)
+
+
+def test_write_csv_is_atomic(tmp_path, monkeypatch):
+    p = tmp_path / "e.csv"
+    p.write_text("old")
+
+    def boom(*a, **k):
+        raise OSError("no")
+
+    monkeypatch.setattr(atomic.os, "replace", boom)
+    with pytest.raises(OSError):
+        write_csv(p, _frame())
+    assert p.read_text() == "old"
+    assert _listing(tmp_path) == ["e.csv"]
+
+
+# ---------------------------------------------------------------------------------------
+# sha256_file
+# ---------------------------------------------------------------------------------------
+def test_sha256_file(tmp_path):
+    data = os.urandom(3 * (1 << 20) + 17)
+    p = tmp_path / "blob"
+    p.write_bytes(data)
+    assert sha256_file(p) == hashlib.sha256(data).hexdigest()
+
+
+def test_sha256_missing(tmp_path):
+    with pytest.raises(DataError, match="nope"):
+        sha256_file(tmp_path / "nope")
+
+
+# ---------------------------------------------------------------------------------------
+# ResultsFolder
+# ---------------------------------------------------------------------------------------
+def test_results_folder_new(tmp_path):
+    out = tmp_path / "deep" / "run"
+    with ResultsFolder(out) as rf:
+        assert os.path.isdir(rf.staging)
+        assert os.path.basename(rf.staging) == f".run.tmp-{os.getpid()}"
+        assert os.path.dirname(rf.staging) == str(tmp_path / "deep")
+        assert not out.exists()
+        rf.write_text("summary.json", "{}\n")
+        rf.write_csv("estimates.csv", _frame())
+        rf.write_bytes("figs/a.bin", b"\x00\x01")
+        rf.write_text("summary.json", '{"a": 1}\n')  # rewritten: listed once
+        png = rf.file_path("figs/b.png")
+        with open(png, "wb") as fh:
+            fh.write(b"png")
+    assert rf.path == str(out)
+    assert rf.files == ["summary.json", "estimates.csv", "figs/a.bin", "figs/b.png"]
+    assert (out / "summary.json").read_text() == '{"a": 1}\n'
+    assert (out / "estimates.csv").read_bytes() == csv_bytes(_frame())
+    assert (out / "figs" / "b.png").read_bytes() == b"png"
+    assert _listing(tmp_path / "deep") == ["run"]
+
+
+def test_results_folder_refuses_nonempty_on_enter(tmp_path):
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    ran = False
+    with pytest.raises(DataError) as ei:
+        with ResultsFolder(str(out)):
+            ran = True
+    assert not ran
+    assert str(ei.value) == (
+        f"{out}: results folder exists; pass --force to overwrite or choose another -o"
+    )
+    assert _listing(out) == ["old.txt"]
+    assert _listing(tmp_path) == ["res"]
+
+
+def test_results_folder_empty_existing_ok(tmp_path):
+    out = tmp_path / "res"
+    out.mkdir()
+    with ResultsFolder(out) as rf:
+        rf.write_text("a.txt", "a")
+    assert _listing(out) == ["a.txt"]
+
+
+def test_results_folder_force_replaces(tmp_path):
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    with ResultsFolder(out, force=True) as rf:
+        rf.write_text("new.txt", "new")
+        # the old results stay in place until the very end
+        assert (out / "old.txt").read_text() == "old"
+    assert _listing(out) == ["new.txt"]
+    assert _listing(tmp_path) == ["res"]  # no staging or .old- dir left
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("solver failed"), KeyboardInterrupt()])
+def test_results_folder_exception_keeps_previous(tmp_path, exc):
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    with pytest.raises(type(exc)):
+        with ResultsFolder(out, force=True) as rf:
+            rf.write_text("new.txt", "half")
+            raise exc
+    assert _listing(out) == ["old.txt"]
+    assert (out / "old.txt").read_text() == "old"
+    assert not os.path.exists(rf.staging)
+    assert _listing(tmp_path) == ["res"]
+
+
+def test_results_folder_exception_without_previous(tmp_path):
+    out = tmp_path / "res"
+    with pytest.raises(ValueError):
+        with ResultsFolder(out) as rf:
+            rf.write_text("a", "a")
+            raise ValueError("x")
+    assert _listing(tmp_path) == []
+
+
+def test_results_folder_failed_swap_restores_old(tmp_path, monkeypatch):
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    real = os.rename
+    calls = []
+
+    def flaky(src, dst):
+        calls.append((src, dst))
+        if len(calls) == 2:  # moving the new folder in
+            raise OSError(28, "No space left on device")
+        return real(src, dst)
+
+    monkeypatch.setattr(atomic.os, "rename", flaky)
+    with pytest.raises(DataError, match="cannot move the new results into place"):
+        with ResultsFolder(out, force=True) as rf:
+            rf.write_text("new.txt", "new")
+    assert _listing(out) == ["old.txt"]
+    assert _listing(tmp_path) == ["res"]
+
+
+def test_results_folder_filled_meanwhile_is_not_clobbered(tmp_path):
+    out = tmp_path / "res"
+    with pytest.raises(DataError, match="results folder exists"):
+        with ResultsFolder(out) as rf:
+            rf.write_text("new.txt", "new")
+            out.mkdir()
+            (out / "theirs.txt").write_text("theirs")
+    assert _listing(out) == ["theirs.txt"]
+    assert _listing(tmp_path) == ["res"]
+
+
+def test_results_folder_target_is_file(tmp_path):
+    f = tmp_path / "res"
+    f.write_text("x")
+    with pytest.raises(DataError, match="not a folder"):
+        with ResultsFolder(f, force=True):
+            pass
+    assert f.read_text() == "x"
+
+
+def test_results_folder_stale_staging_removed(tmp_path):
+    stale = tmp_path / f".res.tmp-{os.getpid()}"
+    stale.mkdir()
+    (stale / "junk").write_text("junk")
+    with ResultsFolder(tmp_path / "res") as rf:
+        rf.write_text("a", "a")
+    assert _listing(tmp_path / "res") == ["a"]
+    assert _listing(tmp_path) == ["res"]
+
+
+@pytest.mark.parametrize("name", ["", "/abs", "../up", "a/../b", "a//b", "."])
+def test_results_folder_bad_names(tmp_path, name):
+    with ResultsFolder(tmp_path / "res") as rf:
+        with pytest.raises(ValueError):
+            rf.write_text(name, "x")
+
+
+def test_results_folder_misuse(tmp_path):
+    rf = ResultsFolder(tmp_path / "res")
+    with pytest.raises(RuntimeError):
+        rf.write_text("a", "a")
+    with rf:
+        pass
+    with pytest.raises(RuntimeError):
+        rf.write_text("a", "a")
+    with pytest.raises(RuntimeError):
+        rf.__enter__()
+    assert rf.files == []
+    assert _listing(tmp_path / "res") == []
+
+
+def test_csv_bytes_matches_pandas_format_string():
+    rng = np.random.default_rng(1)
+    df = pd.DataFrame(rng.normal(size=(200, 4)) * 10.0 ** rng.integers(-12, 12, (200, 4)))
+    df.iloc[::7, 1] = np.nan
+    df.iloc[3, 2] = -0.0
+    df.iloc[4, 2] = np.inf
+    df["k"] = np.arange(200)
+    expect = df.to_csv(None, index=False, lineterminator="\n", float_format="%.9g", na_rep="")
+    assert csv_bytes(df) == expect.encode()
