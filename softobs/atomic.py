@@ -79,12 +79,13 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     Parameters
     ----------
     path : str or os.PathLike
-        Target file. Its directory must exist.
+        Target file. Missing parent folders are created.
     data : bytes
         The complete new contents.
     """
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
     fd, tmp = _open_temp(directory, os.path.basename(path))
     try:
         with os.fdopen(fd, "wb") as fh:

@@ -502,7 +502,14 @@ def _check_time(table: _Csv, t: np.ndarray) -> None:
         )
 
 
-def _check_pressure(table: _Csv, p: np.ndarray, unit: str) -> None:
+#: negative gauge readings down to this (Pa, 0.05 psi) are sensor noise around zero:
+#: clipped to 0 with a warning; anything lower is an error
+NEGATIVE_PRESSURE_TOLERANCE_PA = 0.05 * PSI_TO_PA
+
+
+def _check_pressure(table: _Csv, p: np.ndarray, unit: str, warnings: list | None = None
+                    ) -> np.ndarray:
+    """Refuse NaN or clearly negative pressures; clip noise around zero (returns p)."""
     nan = np.isnan(p)
     if nan.any():
         r = int(np.argmax(nan))
@@ -510,7 +517,8 @@ def _check_pressure(table: _Csv, p: np.ndarray, unit: str) -> None:
             f"{table.path}: {table.where(r)}, column 'pressure': empty or NaN; every sample "
             f"needs a pressure ({unit}). Fill it in (e.g. interpolate) or delete the line"
         )
-    neg = p < 0
+    tol = NEGATIVE_PRESSURE_TOLERANCE_PA / pressure_factor(unit)
+    neg = p < -tol
     if neg.any():
         r = int(np.argmax(neg))
         raise DataError(
@@ -518,6 +526,13 @@ def _check_pressure(table: _Csv, p: np.ndarray, unit: str) -> None:
             "negative; expected a gauge pressure >= 0. Check --pressure-unit and the "
             "sensor's zero offset, or clip small negative readings to 0"
         )
+    small = p < 0
+    if small.any():
+        if warnings is not None:
+            warnings.append(f"{table.path}: {int(small.sum())} slightly negative pressure "
+                            f"reading(s) (down to {p.min():.3g} {unit}) clipped to 0")
+        p = np.maximum(p, 0.0)
+    return p
 
 
 def _check_marker_scale(path: str, markers_m: np.ndarray, unit: str) -> None:
@@ -673,8 +688,7 @@ def read_log(
             os.fspath(pressure_path), t, path, p_unit, p_factor, hold_pressure
         )
     else:
-        _check_pressure(table, cols["pressure"], p_unit)
-        pressure_pa = cols["pressure"] * p_factor
+        pressure_pa = _check_pressure(table, cols["pressure"], p_unit, warnings) * p_factor
 
     markers = np.empty((n, len(names), 3))
     for k, m in enumerate(names):
@@ -708,7 +722,7 @@ def _pressure_from_file(
     _check_count(ptable, ptable.n_rows)
     tp, p = cols["time"], cols["pressure"]
     _check_time(ptable, tp)
-    _check_pressure(ptable, p, unit)
+    p = _check_pressure(ptable, p, unit)
     early = tp[0] - t[0]
     late = t[-1] - tp[-1]
     if (early > 0 or late > 0) and not hold:

@@ -243,7 +243,8 @@ def measure(model: Model, truth: Truth, effects: Effects, rng):
     bias = effects.marker_bias * rng.standard_normal((nm, 3))
     noise = effects.marker_noise * rng.standard_normal((T, nm, 3))
     y = y + bias + noise
-    pressure = truth.pressure + effects.pressure_noise * rng.standard_normal(T)
+    # a gauge transducer reads >= 0
+    pressure = np.maximum(truth.pressure + effects.pressure_noise * rng.standard_normal(T), 0.0)
     if effects.dropout_rate > 0.0:
         duration = truth.time[-1] - truth.time[0]
         for m in range(nm):

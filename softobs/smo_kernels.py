@@ -105,9 +105,11 @@ def differentiator_loop(t, qm, measured, sub, gains, z0, method, substeps):
                 z1, z2, z3 = z[0, i], z[1, i], z[2, i]
                 f = qm[k, i] if hold else qm[k - 1, i] + frac * (qm[k, i] - qm[k - 1, i])
                 if not measured[k]:
-                    # no correction: open-loop prediction until the markers return
-                    z[0, i] = z1 + h * z2 + 0.5 * h * h * z3
-                    z[1, i] = z2 + h * z3
+                    # no correction until the markers return: hold the pose. The rate
+                    # estimates are the noisy states (noise ~ L^(1/3) and L^(2/3)); any
+                    # extrapolation with them drifts over a gap of a few tenths of a second
+                    z[1, i] = 0.0
+                    z[2, i] = 0.0
                     continue
                 if method == EXPLICIT:
                     e = z1 - f                                          # e = x1^ - q_m

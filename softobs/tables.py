@@ -83,7 +83,8 @@ class OperatingTables:
                 info.compress_type = zipfile.ZIP_DEFLATED
                 info.external_attr = 0o644 << 16
                 data = io.BytesIO()
-                np.lib.format.write_array(data, np.ascontiguousarray(arr), allow_pickle=False)
+                np.lib.format.write_array(data, np.require(arr, requirements='C'),
+                                         allow_pickle=False)   # keeps 0-d strings 0-d
                 zf.writestr(info, data.getvalue())
         return buf.getvalue()
 

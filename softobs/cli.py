@@ -1,0 +1,378 @@
+"""The ``softobs`` command line: a thin click layer over the Python API.
+
+Domain errors (:class:`softobs.errors.SoftobsError`) become one ``Error: ...`` line and
+exit status 1 here and only here; click's own usage errors exit with 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import click
+import numpy as np
+
+from softobs import __version__
+from softobs.errors import DataError, SoftobsError
+
+DEFAULT_ROBOT = "configs/robot.yaml"
+DEFAULT_OBSERVER = "configs/observer.yaml"
+DEFAULT_TABLES = "build/tables.npz"
+
+
+class _Group(click.Group):
+    """Turns every SoftobsError raised by a command into a ClickException."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except SoftobsError as exc:
+            raise click.ClickException(str(exc)) from None
+        except OSError as exc:          # unwritable output folder, disk full, ...
+            where = exc.filename or "output"
+            raise click.ClickException(f"{where}: {exc.strerror or exc}") from None
+
+
+def _say(msg: str, quiet: bool = False) -> None:
+    if not quiet:
+        click.echo(msg, err=True)
+
+
+class _Progress:
+    """A progress bar on stderr when it is a terminal (and not --quiet)."""
+
+    def __init__(self, label: str, total: float, quiet: bool):
+        self.on = not quiet and sys.stderr.isatty()
+        self.total = total
+        self.done = 0.0
+        self.bar = click.progressbar(length=1000, label=label, file=sys.stderr) \
+            if self.on else None
+
+    def __enter__(self):
+        if self.bar is not None:
+            self.bar.__enter__()
+        return self
+
+    def update(self, done, total=None):
+        if self.bar is None:
+            return
+        total = self.total if total is None else total
+        target = int(1000 * min(done / total, 1.0)) if total else 1000
+        self.bar.update(target - self.bar.pos)
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.__exit__(*exc)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="softobs")
+def main():
+    """States and contact torques of a fabric-reinforced inflatable soft robot.
+
+    The disc-thread model, operating-point tables of the switched LPV system and the
+    switched sliding-mode observer of Bui & Schultz (see docs/).
+    """
+
+
+# --------------------------------------------------------------------------- loading
+def _load_robot(path):
+    from softobs.config import load_robot_config
+    from softobs.model import Model
+
+    cfg = load_robot_config(path)
+    return cfg, Model.from_config(cfg)
+
+
+def _flat(d, prefix=""):
+    out = {}
+    if isinstance(d, dict):
+        for k, v in d.items():
+            out.update(_flat(v, f"{prefix}.{k}" if prefix else str(k)))
+    elif isinstance(d, list):
+        for i, v in enumerate(d):
+            out.update(_flat(v, f"{prefix}[{i}]"))
+    else:
+        out[prefix] = d
+    return out
+
+
+def config_diff(text_a: str, text_b: str) -> list[str]:
+    """Key paths whose values differ between two YAML texts."""
+    import yaml
+
+    a, b = _flat(yaml.safe_load(text_a) or {}), _flat(yaml.safe_load(text_b) or {})
+    return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+
+
+def resolve_tables(ctx, robot, observer, tables_path, quiet):
+    """Configs, model and tables for a run: from a tables file or computed in memory."""
+    from softobs.config import parse_observer_config, parse_robot_config
+    from softobs.tables import OperatingTables
+
+    explicit = {name: ctx.get_parameter_source(name) == click.core.ParameterSource.COMMANDLINE
+                for name in ("robot", "observer")}
+    if tables_path:
+        tables = OperatingTables.load(tables_path)
+        if explicit["robot"]:
+            rcfg, model = _load_robot(robot)
+            diff = config_diff(tables.robot_yaml, rcfg.text)
+            if diff:
+                raise DataError(f"{tables_path}: the tables were computed for another robot "
+                                f"config than {robot} (keys differ: {', '.join(diff[:6])}); "
+                                f"rerun 'softobs precompute --robot {robot}'")
+        else:
+            from softobs.model import Model
+
+            rcfg = parse_robot_config(tables.robot_yaml, f"{tables_path} (robot_yaml)")
+            model = Model.from_config(rcfg)
+        if explicit["observer"]:
+            from softobs.config import load_observer_config
+
+            ocfg = load_observer_config(observer)
+        else:
+            ocfg = parse_observer_config(tables.observer_yaml, f"{tables_path} (observer_yaml)")
+        if not np.allclose(ocfg.operating_points_pa, tables.pressures, rtol=1e-12, atol=1e-9) \
+                or len(ocfg.operating_points_pa) != tables.n_points:
+            raise DataError(f"{tables_path}: the tables' operating points "
+                            f"({', '.join(f'{p / 6894.757:g}' for p in tables.pressures)} psi)"
+                            f" differ from observer.operating_points in {ocfg.source}; "
+                            f"rerun 'softobs precompute'")
+        note = f"read from {tables_path}"
+    else:
+        from softobs.config import load_observer_config
+        from softobs.tables import compute_tables
+
+        rcfg, model = _load_robot(robot)
+        ocfg = load_observer_config(observer)
+        with _Progress("precompute", len(ocfg.operating_points_pa), quiet) as bar:
+            tables = compute_tables(model, ocfg.operating_points_pa, step=ocfg.pressure_step_pa,
+                                    tol=ocfg.tolerance, max_iter=ocfg.max_iterations,
+                                    robot_yaml=rcfg.text, observer_yaml=ocfg.text,
+                                    progress=bar.update)
+        note = "computed in memory (no --tables given)"
+        _say(f"tables: {note}", quiet)
+    ocfg.check_against(rcfg)
+    return rcfg, ocfg, model, tables, note
+
+
+# --------------------------------------------------------------------------- info
+@main.command()
+@click.option("--robot", default=DEFAULT_ROBOT, show_default=True, help="Robot config (YAML).")
+def info(robot):
+    """Print a summary of the robot: discs, springs, markers, rest pose, conditioning."""
+    cfg, model = _load_robot(robot)
+    q = model.rest
+    M = model.mass_matrix(q)
+    _, C1 = model.marker_jacobian(q)
+    R, o = model.frames(q)
+    lines = [f"robot {cfg.name} ({robot})",
+             f"  discs {model.n_discs}, threads {model.n_threads}, coordinates {model.n}",
+             "  thread lengths (m): " + ", ".join(f"{x:g}" for x in model.lengths),
+             "  disc masses (kg):   " + ", ".join(f"{x:g}" for x in model.mass),
+             "  disc radii (m):     " + ", ".join(f"{x:g}" for x in model.radius),
+             f"  wall springs: {len(model.spring_k)} ({len(model.spring_k) // model.n_threads}"
+             f" per pair), stiffness {np.unique(model.spring_k).tolist()} N/m, damping "
+             f"{np.unique(model.spring_c).tolist()} N s/m",
+             f"  joint stiffness {np.unique(model.joint_stiffness).tolist()} N m/rad, mass "
+             f"damping {model.mass_damping:g} 1/s, pressure area {model.pressure_area:.4g} m^2",
+             "  markers: " + ", ".join(f"{m} (disc {d + 1})" for m, d in
+                                       zip(model.marker_names, model.marker_disc, strict=True)),
+             "  rest pose (disc origin in the root frame, m; tip normal angle from z_1):"]
+    for i in range(model.n_discs):
+        ang = np.degrees(np.arccos(np.clip(R[i, 2, 2], -1, 1)))
+        lines.append(f"    disc {i + 1}: ({o[i, 0]: .4f}, {o[i, 1]: .4f}, {o[i, 2]: .4f})  "
+                     f"normal {ang:6.1f} deg")
+    w = np.linalg.eigvalsh(M)
+    lines += [f"  at rest: cond(M) = {np.linalg.cond(M):.3g} (eigenvalues {w[0]:.2e} .. "
+              f"{w[-1]:.2e} kg m^2), cond(C1) = {np.linalg.cond(C1):.3g}, rank(C1) = "
+              f"{np.linalg.matrix_rank(C1)} of {model.n}"]
+    click.echo("\n".join(lines))
+
+
+# --------------------------------------------------------------------------- precompute
+@main.command()
+@click.option("--robot", default=DEFAULT_ROBOT, show_default=True, help="Robot config.")
+@click.option("--observer", default=DEFAULT_OBSERVER, show_default=True,
+              help="Observer config (operating points).")
+@click.option("-o", "--output", default=DEFAULT_TABLES, show_default=True,
+              help="Tables file (.npz).")
+@click.option("--plot", "plot_path", default=None, help="Also draw the poses to this PNG.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def precompute(robot, observer, output, plot_path, quiet):
+    """Equilibria and matrices at every operating pressure (the switched LPV system)."""
+    from softobs.config import load_observer_config
+    from softobs.tables import compute_tables
+
+    rcfg, model = _load_robot(robot)
+    ocfg = load_observer_config(observer)
+    ocfg.check_against(rcfg)
+    tic = time.perf_counter()
+    with _Progress("precompute", len(ocfg.operating_points_pa), quiet) as bar:
+        tables = compute_tables(model, ocfg.operating_points_pa, step=ocfg.pressure_step_pa,
+                                tol=ocfg.tolerance, max_iter=ocfg.max_iterations,
+                                robot_yaml=rcfg.text, observer_yaml=ocfg.text,
+                                progress=bar.update)
+    Path(output).parent.mkdir(parents=True, exist_ok=True)
+    tables.save(output)
+    head = (f"{'point':>5} {'psi':>6} {'residual':>9} {'tip x':>8} {'tip y':>8} {'tip z':>8} "
+            f"{'angle':>6} {'cond M':>8} {'cond C1':>8} {'smin C1':>8} {'f min':>6} "
+            f"{'f max':>6}")
+    click.echo(head)
+    click.echo(f"{'':>5} {'':>6} {'N m':>9} {'m':>8} {'m':>8} {'m':>8} {'deg':>6} {'':>8} "
+               f"{'':>8} {'m/rad':>8} {'Hz':>6} {'Hz':>6}")
+    for r in tables.summary_rows():
+        click.echo(f"{r['point']:>5} {r['psi']:>6.3g} {r['residual']:>9.1e} {r['tip_x']:>8.4f} "
+                   f"{r['tip_y']:>8.4f} {r['tip_z']:>8.4f} {r['tip_angle']:>6.1f} "
+                   f"{r['cond_M']:>8.2e} {r['cond_C1']:>8.1f} {r['smin_C1']:>8.2e} "
+                   f"{r['f_min']:>6.2f} {r['f_max']:>6.0f}")
+    if plot_path:
+        from softobs.plots import plot_poses
+
+        plot_poses(model, tables, plot_path)
+        _say(f"poses drawn to {plot_path}", quiet)
+    _say(f"wrote {output} ({tables.n_points} operating points, "
+         f"{time.perf_counter() - tic:.2f} s)", quiet)
+
+
+# --------------------------------------------------------------------------- simulate
+@main.command()
+@click.argument("scenario", type=click.Path(dir_okay=False))
+@click.option("--robot", default=DEFAULT_ROBOT, show_default=True, help="Robot config.")
+@click.option("--observer", default=DEFAULT_OBSERVER, show_default=True,
+              help="Observer config: the operating points of an LPV truth.")
+@click.option("--tables", "tables_path", default=None,
+              help="Operating-point tables for an LPV truth (else computed in memory).")
+@click.option("-o", "--output", default=None,
+              help="Log file (.csv or .csv.gz); default build/logs/<scenario>.csv.gz.")
+@click.option("--quiet", is_flag=True, help="No progress bar or messages.")
+def simulate(scenario, robot, observer, tables_path, output, quiet):
+    """Simulate a scenario and write a log with ground-truth columns."""
+    from softobs.atomic import write_csv
+    from softobs.scenario import load_scenario, run_scenario
+
+    scen = load_scenario(scenario)
+    ctx = click.get_current_context()
+    if scen.truth == "lpv":
+        _, _, model, tables, _ = resolve_tables(ctx, robot, observer, tables_path, quiet)
+    else:
+        _, model = _load_robot(robot)
+        tables = None
+    output = output or f"build/logs/{scen.name}.csv.gz"
+    tic = time.perf_counter()
+    with _Progress(f"simulate {scen.name}", scen.duration, quiet) as bar:
+        df = run_scenario(scen, model, tables, progress=bar.update)
+    write_csv(output, df)
+    _say(f"wrote {output} ({len(df)} samples, {scen.duration:g} s, {scen.truth} truth, "
+         f"{time.perf_counter() - tic:.1f} s)", quiet)
+
+
+# --------------------------------------------------------------------------- estimate
+@main.command()
+@click.argument("logs", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--pressure", "pressure_path", default=None,
+              help="Separate pressure file (time, pressure), interpolated onto the log.")
+@click.option("--hold-pressure", is_flag=True,
+              help="Hold the pressure file's end values instead of refusing to extrapolate.")
+@click.option("--tables", "tables_path", default=None, help="Operating-point tables (.npz).")
+@click.option("--robot", default=DEFAULT_ROBOT, show_default=True, help="Robot config.")
+@click.option("--observer", default=DEFAULT_OBSERVER, show_default=True,
+              help="Observer config.")
+@click.option("--model", "model_name", type=click.Choice(["frozen", "linearized", "nonlinear"]),
+              default=None, help="Override observer.model.")
+@click.option("--measurement", type=click.Choice(["linear", "nonlinear"]), default=None,
+              help="Override observer.measurement.")
+@click.option("--pressure-unit", type=click.Choice(["psi", "kPa", "Pa"]), default="psi",
+              show_default=True, help="Unit of the log's pressure column.")
+@click.option("--marker-unit", type=click.Choice(["m", "cm", "mm"]), default="m",
+              show_default=True, help="Unit of the marker columns.")
+@click.option("-o", "--output", default=None,
+              help="Results folder (several logs: one sub-folder each); "
+                   "default build/estimate/<log name>.")
+@click.option("--force", is_flag=True, help="Replace an existing results folder.")
+@click.option("--quiet", is_flag=True, help="No progress bar or messages.")
+def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, model_name,
+             measurement, pressure_unit, marker_unit, output, force, quiet):
+    """Run the observer over marker logs and write one results folder per log."""
+    from softobs.logs import read_log
+    from softobs.observer import check_settings, run_observer
+    from softobs.results import write_results
+
+    ctx = click.get_current_context()
+    rcfg, ocfg, model, tables, note = resolve_tables(ctx, robot, observer, tables_path, quiet)
+    over = {k: v for k, v in (("model", model_name), ("measurement", measurement)) if v}
+    if over:
+        ocfg = dataclasses.replace(ocfg, **over)
+    check_settings(ocfg)
+    if pressure_path and len(logs) > 1:
+        raise click.UsageError("--pressure goes with a single log")
+    outs = []
+    for path in logs:
+        stem = Path(path).name.split(".")[0]
+        if output is None:
+            outs.append(os.path.join("build", "estimate", stem))
+        else:
+            outs.append(output if len(logs) == 1 else os.path.join(output, stem))
+    if len(set(outs)) != len(outs):
+        raise click.UsageError("two logs would write to the same results folder")
+    for path, out in zip(logs, outs, strict=True):
+        tic = time.perf_counter()
+        log = read_log(path, rcfg.marker_names, pressure_path=pressure_path,
+                       pressure_unit=pressure_unit, marker_unit=marker_unit,
+                       hold_pressure=hold_pressure)
+        warnings = list(log.warnings) + pressure_warnings(log, tables)
+        for w in warnings:
+            _say(f"Warning: {w}", quiet)
+        est = run_observer(model, tables, ocfg, log.time, log.pressure, log.markers)
+        inputs = [path] + ([pressure_path] if pressure_path else []) + \
+            ([tables_path] if tables_path else [])
+        summary = write_results(
+            out, est=est, log=log, model=model, tables=tables, cfg=ocfg, warnings=warnings,
+            inputs=inputs, command=shlex.join(["softobs", *sys.argv[1:]]),
+            configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
+                     "overrides": over}, force=force, tables_note=note)
+        line = (f"{path} -> {out}: {summary['samples']} samples, marker residual RMS "
+                f"{summary['marker_residual_rms_m'] * 1e3:.3f} mm, {summary['contacts']} "
+                f"contact(s), {time.perf_counter() - tic:.2f} s")
+        if "tau" in summary.get("errors_vs_truth", {}):
+            line += f", tau RMSE {summary['errors_vs_truth']['tau']['rmse']:.2e} N m"
+        _say(line, quiet)
+
+
+def pressure_warnings(log, tables) -> list[str]:
+    """Warn when the pressure leaves the operating range (the nearest subsystem is used)."""
+    out = []
+    dt = np.diff(log.time, append=log.time[-1])
+    lo, hi = tables.pressures[0], tables.pressures[-1]
+    for mask, side, ref in ((log.pressure < lo, "below", lo), (log.pressure > hi, "above", hi)):
+        if mask.any():
+            far = np.max(np.abs(log.pressure[mask] - ref)) / 6894.757
+            out.append(f"{log.path}: pressure {side} the operating range ({ref / 6894.757:g} "
+                       f"psi) for {dt[mask].sum():.2f} s of {log.time[-1] - log.time[0]:.2f} s,"
+                       f" by up to {far:.3g} psi; the nearest subsystem is used there")
+    return out
+
+
+# --------------------------------------------------------------------------- report
+@main.command()
+@click.argument("results_dir", type=click.Path(file_okay=False))
+@click.option("-o", "--output", default=None, help="Report folder; default DIR/report.")
+@click.option("--robot", default=None, help="Robot config for the 3-D poses "
+              "(default: the one recorded in the results' manifest).")
+@click.option("--all-coords", is_flag=True, help="Plot every coordinate, not a selection.")
+@click.option("--force", is_flag=True, help="Replace an existing report folder.")
+def report(results_dir, output, robot, all_coords, force):
+    """Figures, tables and an HTML page for a results folder."""
+    from softobs.report import build_report
+
+    out = output or os.path.join(results_dir, "report")
+    index = build_report(results_dir, out, robot=robot, all_coords=all_coords, force=force)
+    click.echo(index)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,75 @@
+"""Contact intervals from the estimated generalized torques.
+
+A sample is in contact while the torque score stays above a threshold, with
+hysteresis (a contact ends only below ``release`` x threshold) and a minimum duration.
+The score is max_i |tau_i| / sigma_i, the largest torque in units of its own
+free-motion noise floor sigma_i = 1.4826 MAD_t(tau_i) (robust as long as contact covers
+less than half the log); the default threshold is ``factor`` noise floors. An explicit
+threshold (N m) compares max_i |tau_i| itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Interval:
+    """One contact: start, end (s), peak |tau| (N m), 0-based coordinate of the peak."""
+
+    start: float
+    end: float
+    peak_tau: float
+    coord: int
+    first: int   # sample indices, inclusive
+    last: int
+
+
+def noise_floor(tau) -> np.ndarray:
+    """Robust per-coordinate noise scale 1.4826 MAD, (n,) N m (floored at 1e-12)."""
+    med = np.median(tau, axis=0)
+    return np.maximum(1.4826 * np.median(np.abs(tau - med), axis=0), 1e-12)
+
+
+def detect(time, tau, *, threshold=None, factor=4.0, release=0.5, min_duration=0.05):
+    """Contact intervals in a torque record.
+
+    Parameters
+    ----------
+    time : (T,) s; tau : (T, n) N m
+    threshold : N m, or None for ``factor`` x the noise floor
+    release : in (0, 1]; min_duration : s
+
+    Returns
+    -------
+    intervals : list of Interval
+    level : dict with the threshold used ('threshold_nm' or 'factor') and the noise floor
+    """
+    time = np.asarray(time, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    sigma = noise_floor(tau)
+    if threshold is None:
+        score, thr = np.max(np.abs(tau) / sigma, axis=1), float(factor)
+    else:
+        score, thr = np.max(np.abs(tau), axis=1), float(threshold)
+    on = False
+    out = []
+    start = 0
+    for k in range(score.shape[0] + 1):
+        s = score[k] if k < score.shape[0] else -np.inf
+        if not on and s > thr:
+            on, start = True, k
+        elif on and s < release * thr:
+            on = False
+            last = k - 1
+            if time[last] - time[start] >= min_duration:
+                seg = np.abs(tau[start:last + 1])
+                i, c = np.unravel_index(np.argmax(seg), seg.shape)
+                out.append(Interval(float(time[start]), float(time[last]), float(seg[i, c]),
+                                    int(c), start, last))
+    level = {"score": "max |tau_i| / noise_i" if threshold is None else "max |tau_i|",
+             "threshold": thr, "release": release * thr,
+             "noise_floor": sigma.tolist()}
+    return out, level

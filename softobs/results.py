@@ -1,0 +1,140 @@
+"""The results folder of ``softobs estimate`` (FORMATS.md, "Estimation results").
+
+``estimates.csv``, ``markers.csv``, ``contacts.csv``, ``summary.json`` and
+``manifest.json``, all staged and renamed into place by
+:class:`softobs.atomic.ResultsFolder`, so an interrupted run leaves the previous
+results or the new ones, never a mixture. Everything is deterministic for the same
+inputs except the timings in ``summary.json`` (``timings``) and the time stamp in
+``manifest.json``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+
+import numpy as np
+import pandas as pd
+
+from softobs import __version__
+from softobs.atomic import ResultsFolder, sha256_file
+from softobs.contacts import detect
+from softobs.statics import PSI
+
+
+def estimates_frame(est, coords, pressure_unit="psi") -> pd.DataFrame:
+    """``time, pressure, subsystem (1-based), measured, q_*, qd_*, p_*, tau_*``."""
+    scale = {"psi": PSI, "kPa": 1e3, "Pa": 1.0}[pressure_unit]
+    cols = {"time": est.time, "pressure": est.pressure / scale,
+            "subsystem": est.subsystem + 1, "measured": est.measured.astype(int)}
+    for key, arr in (("q", est.q), ("qd", est.qd), ("p", est.p), ("tau", est.tau)):
+        for i, c in enumerate(coords):
+            cols[f"{key}_{c}"] = arr[:, i]
+    return pd.DataFrame(cols)
+
+
+def markers_frame(est, log) -> pd.DataFrame:
+    """Measured and reconstructed markers with their distance ``<m>_err`` (m)."""
+    cols = {"time": est.time}
+    err = np.linalg.norm(log.markers - est.markers, axis=2)       # NaN where missing
+    for i, m in enumerate(log.marker_names):
+        for a, ax in enumerate("xyz"):
+            cols[f"{m}_{ax}"] = log.markers[:, i, a]
+        for a, ax in enumerate("xyz"):
+            cols[f"{m}_{ax}_est"] = est.markers[:, i, a]
+        cols[f"{m}_err"] = err[:, i]
+    return pd.DataFrame(cols)
+
+
+def contacts_frame(intervals, coords) -> pd.DataFrame:
+    return pd.DataFrame({"start": [iv.start for iv in intervals],
+                         "end": [iv.end for iv in intervals],
+                         "peak_tau": [iv.peak_tau for iv in intervals],
+                         "coord": [coords[iv.coord] for iv in intervals]},
+                        columns=["start", "end", "peak_tau", "coord"])
+
+
+def _rms(x):
+    x = np.asarray(x, dtype=float)
+    return float(np.sqrt(np.nanmean(x * x))) if x.size else float("nan")
+
+
+def truth_errors(est, log, coords, settle: float = 1.0) -> dict:
+    """Errors against the log's ``true_*`` columns, overall and after ``settle`` s."""
+    out = {}
+    late = est.time >= est.time[0] + settle
+    for key, arr in (("q", est.q), ("qd", est.qd), ("p", est.p), ("tau", est.tau)):
+        names = [f"true_{key}_{c}" for c in coords]
+        if not all(n in log.truth for n in names):
+            continue
+        true = np.column_stack([log.truth[n] for n in names])
+        err = arr - true
+        out[key] = {"rmse": _rms(err), f"rmse_after_{settle:g}s": _rms(err[late]),
+                    f"max_after_{settle:g}s": float(np.nanmax(np.abs(err[late])))
+                    if late.any() else float("nan"),
+                    "rms_truth": _rms(true)}
+    return out
+
+
+def _settings(cfg) -> dict:
+    return {"form": cfg.form, "parameterization": cfg.parameterization, "model": cfg.model,
+            "measurement": cfg.measurement, "method": cfg.method, "substeps": cfg.substeps,
+            "gains": [dict(k1=g.k1, k2=g.k2, k3=g.k3, k4=g.k4, k5=g.k5, k6=g.k6, L=g.L)
+                      for g in cfg.gains],
+            "hysteresis_pa": cfg.hysteresis_pa, "torque_filter_s": cfg.torque_filter,
+            "initial_q": cfg.initial_q if isinstance(cfg.initial_q, (str, float))
+            else list(cfg.initial_q),
+            "operating_points_pa": list(cfg.operating_points_pa)}
+
+
+def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=(),
+                  command="", configs=None, force=False, tables_note="") -> dict:
+    """Write the five files of a results folder; returns the summary dict."""
+    coords = model.coord_names
+    intervals, level = detect(est.time, est.tau, threshold=cfg.contact_threshold,
+                              factor=cfg.contact_factor, release=cfg.contact_release,
+                              min_duration=cfg.contact_min_duration)
+    missing = np.isnan(log.markers).any(axis=2)
+    err = np.linalg.norm(log.markers - est.markers, axis=2)
+    late = est.time >= est.time[0] + 1.0
+    summary = {
+        "softobs_version": __version__,
+        "log": log.path,
+        "settings": _settings(cfg),
+        "scheme": est.scheme,
+        "tables": tables_note,
+        "samples": int(est.time.shape[0]),
+        "duration_s": float(est.time[-1] - est.time[0]),
+        "measured_samples": int(est.measured.sum()),
+        "unmeasured_samples": int((~est.measured).sum()),
+        "missing_marker_samples": {m: int(missing[:, i].sum())
+                                   for i, m in enumerate(log.marker_names)},
+        "marker_residual_rms_m": _rms(err[~missing]),
+        "marker_residual_rms_after_1s_m": _rms(err[late][~missing[late]]),
+        "subsystem_samples": {str(j + 1): int((est.subsystem == j).sum())
+                              for j in range(tables.n_points)},
+        "contacts": len(intervals),
+        "contact_detection": level,
+        "warnings": list(warnings),
+        "warning_count": len(warnings),
+        "timings": dict(est.timings),
+    }
+    errors = truth_errors(est, log, coords)
+    if errors:
+        summary["errors_vs_truth"] = errors
+    with ResultsFolder(out_dir, force=force) as rf:
+        rf.write_csv("estimates.csv", estimates_frame(est, coords))
+        rf.write_csv("markers.csv", markers_frame(est, log))
+        rf.write_csv("contacts.csv", contacts_frame(intervals, coords))
+        rf.write_text("summary.json", json.dumps(summary, indent=2, sort_keys=True) + "\n")
+        files = [*rf.files, "manifest.json"]
+        manifest = {
+            "softobs_version": __version__,
+            "command": command,
+            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "inputs": {str(p): sha256_file(p) for p in inputs},
+            "configs": configs or {},
+            "files": files,
+        }
+        rf.write_text("manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    return summary
