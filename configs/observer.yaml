@@ -47,7 +47,7 @@ observer:
 
   contact:
     threshold: null              # N m on |tau^|; null = factor x the free-motion noise floor
-    factor: 4.0                  # > 0, used when threshold is null
+    factor: 15.0                 # > 0, used when threshold is null (free motion peaks near 12)
     release: 0.5                 # in (0, 1]: a contact ends below release x threshold
     min_duration: 0.05           # s, >= 0: shorter intervals are not reported
 

@@ -111,11 +111,11 @@ def config_diff(text_a: str, text_b: str) -> list[str]:
 
 def resolve_tables(ctx, robot, observer, tables_path, quiet):
     """Configs, model and tables for a run: from a tables file or computed in memory."""
-    from softobs.config import parse_observer_config, parse_robot_config
+    from softobs.config import parse_robot_config
     from softobs.tables import OperatingTables
 
     explicit = {name: ctx.get_parameter_source(name) == click.core.ParameterSource.COMMANDLINE
-                for name in ("robot", "observer")}
+                for name in ("robot",)}
     if tables_path:
         tables = OperatingTables.load(tables_path)
         if explicit["robot"]:
@@ -130,14 +130,13 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
 
             rcfg = parse_robot_config(tables.robot_yaml, f"{tables_path} (robot_yaml)")
             model = Model.from_config(rcfg)
-        if explicit["observer"]:
-            from softobs.config import load_observer_config
+        # observer settings always come from --observer: the tables hold only the robot
+        # and the operating points, which must match
+        from softobs.config import load_observer_config
 
-            ocfg = load_observer_config(observer)
-        else:
-            ocfg = parse_observer_config(tables.observer_yaml, f"{tables_path} (observer_yaml)")
-        if not np.allclose(ocfg.operating_points_pa, tables.pressures, rtol=1e-12, atol=1e-9) \
-                or len(ocfg.operating_points_pa) != tables.n_points:
+        ocfg = load_observer_config(observer)
+        if len(ocfg.operating_points_pa) != tables.n_points or not np.allclose(
+                ocfg.operating_points_pa, tables.pressures, rtol=1e-12, atol=1e-9):
             raise DataError(f"{tables_path}: the tables' operating points "
                             f"({', '.join(f'{p / 6894.757:g}' for p in tables.pressures)} psi)"
                             f" differ from observer.operating_points in {ocfg.source}; "

@@ -610,7 +610,7 @@ class ObserverConfig:
     initial_q: str | float | tuple[float, ...] = "operating_point"
     initial_qd: float | tuple[float, ...] = 0.0
     contact_threshold: float | None = None
-    contact_factor: float = 4.0
+    contact_factor: float = 15.0
     contact_release: float = 0.5
     contact_min_duration: float = 0.05
     pressure_step_pa: float = 0.05 * PSI
@@ -797,7 +797,7 @@ _OBSERVER_KEYS: tuple[_Key, ...] = (
     _Key("initial_qd", ("initial", "qd"), _read_initial_qd),
     _Key("contact_threshold", ("contact", "threshold"),
          _number(None, positive=True, nullable=True)),
-    _Key("contact_factor", ("contact", "factor"), _number(4.0, positive=True)),
+    _Key("contact_factor", ("contact", "factor"), _number(15.0, positive=True)),
     _Key("contact_release", ("contact", "release"), _read_release),
     _Key("contact_min_duration", ("contact", "min_duration"), _number(0.05, nonnegative=True)),
     _Key("pressure_step_pa", ("precompute", "pressure_step"), _pressure(0.05 * PSI,

@@ -3,8 +3,9 @@
 A sample is in contact while the torque score stays above a threshold, with
 hysteresis (a contact ends only below ``release`` x threshold) and a minimum duration.
 The score is max_i |tau_i| / sigma_i, the largest torque in units of its own
-free-motion noise floor sigma_i = 1.4826 MAD_t(tau_i) (robust as long as contact covers
-less than half the log); the default threshold is ``factor`` noise floors. An explicit
+free-motion noise floor sigma_i: the RMS of tau_i over the quietest quarter of 0.5-s
+windows (the true torque is zero in free motion, so this needs only a quarter of the
+log to be free of contact); the default threshold is ``factor`` noise floors. An explicit
 threshold (N m) compares max_i |tau_i| itself.
 """
 
@@ -27,10 +28,19 @@ class Interval:
     last: int
 
 
-def noise_floor(tau) -> np.ndarray:
-    """Robust per-coordinate noise scale 1.4826 MAD, (n,) N m (floored at 1e-12)."""
-    med = np.median(tau, axis=0)
-    return np.maximum(1.4826 * np.median(np.abs(tau - med), axis=0), 1e-12)
+def noise_floor(time, tau, window: float = 0.5) -> np.ndarray:
+    """Free-motion noise floor per coordinate, (n,) N m (floored at 1e-12).
+
+    The 25th percentile, over consecutive windows of ``window`` s, of the RMS of tau_i.
+    """
+    time = np.asarray(time, dtype=float)
+    edges = np.arange(time[0], time[-1] + window, window)
+    idx = np.searchsorted(edges, time, side="right") - 1
+    rms = [np.sqrt(np.mean(tau[idx == w] ** 2, axis=0)) for w in np.unique(idx)
+           if np.count_nonzero(idx == w) >= 2]
+    if not rms:
+        rms = [np.sqrt(np.mean(tau ** 2, axis=0))]
+    return np.maximum(np.percentile(np.array(rms), 25, axis=0), 1e-12)
 
 
 def detect(time, tau, *, threshold=None, factor=4.0, release=0.5, min_duration=0.05):
@@ -49,7 +59,7 @@ def detect(time, tau, *, threshold=None, factor=4.0, release=0.5, min_duration=0
     """
     time = np.asarray(time, dtype=float)
     tau = np.asarray(tau, dtype=float)
-    sigma = noise_floor(tau)
+    sigma = noise_floor(time, tau)
     if threshold is None:
         score, thr = np.max(np.abs(tau) / sigma, axis=1), float(factor)
     else:

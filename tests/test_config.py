@@ -146,7 +146,7 @@ def test_reference_observer_defaults():
     assert obs.hysteresis_pa == 0.0
     assert obs.initial_q == "operating_point" and obs.initial_qd == 0.0
     assert obs.contact_threshold is None
-    assert (obs.contact_factor, obs.contact_release, obs.contact_min_duration) == (4.0, 0.5, 0.05)
+    assert (obs.contact_factor, obs.contact_release, obs.contact_min_duration) == (15.0, 0.5, 0.05)
     assert obs.pressure_step_pa == pytest.approx(0.05 * PSI)
     assert (obs.tolerance, obs.max_iterations) == (1e-10, 50)
     assert obs.torque_filter == 0.25
@@ -300,7 +300,7 @@ def test_observer_initial_forms():
     assert obs.initial_q == tuple(float(i) for i in range(10))
     obs.check_against(robot)
     obs = parse_observer_config(observer_text(initial=None, contact=None))  # null sections
-    assert obs.initial_q == "operating_point" and obs.contact_factor == 4.0
+    assert obs.initial_q == "operating_point" and obs.contact_factor == 15.0
 
 
 def test_observer_other_settings():
