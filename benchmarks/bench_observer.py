@@ -1,0 +1,184 @@
+"""Acceptance numbers of the observer (issue 5) on the shipped data, and its speed.
+
+    python benchmarks/bench_observer.py            # prints Markdown tables
+
+Reads data/*.csv.gz (``make data`` regenerates them), runs the observer with
+configs/observer-paper.yaml on the paper's noise-free LPV cases 1-3 and with the
+default configs/observer.yaml on the nonlinear logs, and prints the achieved numbers
+next to the targets.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from softobs.config import load_observer_config, load_robot_config  # noqa: E402
+from softobs.logs import read_log  # noqa: E402
+from softobs.model import Model  # noqa: E402
+from softobs.observer import run_observer  # noqa: E402
+from softobs.tables import compute_tables  # noqa: E402
+
+DATA = ROOT / "data"
+
+
+def truth(log, key, coords):
+    return np.column_stack([log.truth[f"true_{key}_{c}"] for c in coords])
+
+
+def rms(x):
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def after_switch_error(t, err, switches, delay, length=1.0):
+    """Largest |err| from ``delay`` after each switch until the next one, per switch."""
+    return [float(np.abs(err[(t >= s + delay) & (t < s + length - 1e-9)]).max())
+            for s in switches]
+
+
+def step_metrics(t, tau_hat, tau, t0, delay=0.3, window=1.0):
+    """Error after ``delay`` and overshoot, both relative to the largest step (case 3)."""
+    before = tau[(t < t0)][-1]
+    after = tau[(t >= t0)][0]
+    step = after - before
+    big = np.abs(step).max()
+    sel = (t >= t0 + delay) & (t < t0 + window)
+    err = np.abs(tau_hat[sel] - tau[sel]).max() / big
+    span = (t >= t0) & (t < t0 + window)
+    over = np.max((tau_hat[span] - after) * np.sign(step)) / big
+    return err, max(over, 0.0)
+
+
+def main():
+    rcfg = load_robot_config(ROOT / "configs/robot.yaml")
+    model = Model.from_config(rcfg)
+    default = load_observer_config(ROOT / "configs/observer.yaml")
+    paper = load_observer_config(ROOT / "configs/observer-paper.yaml")
+    tables = compute_tables(model, default.operating_points_pa, robot_yaml=rcfg.text,
+                            observer_yaml=default.text)
+    coords = model.coord_names
+    logs = {n: read_log(DATA / f"{n}.csv.gz", model.marker_names)
+            for n in ("case1", "case2", "case3", "contact", "ramp_free", "experiment")}
+    # warm the compiled kernels so that the timings below are steady-state
+    run_observer(model, tables, default, logs["case1"].time, logs["case1"].pressure,
+                 logs["case1"].markers)
+    rows = []
+
+    def est(name, cfg):
+        lg = logs[name]
+        return run_observer(model, tables, cfg, lg.time, lg.pressure, lg.markers)
+
+    # case 1: angles within 1e-3 rad, 0.3 s after each switch
+    lg = logs["case1"]
+    e = est("case1", paper)
+    errs = after_switch_error(lg.time, e.q - truth(lg, "q", coords), [0, 1, 2, 3], 0.3)
+    rows.append(("case 1", "max |q^ - q| from 0.3 s after each switch", "< 1e-3 rad",
+                 f"{max(errs):.1e} rad", max(errs) < 1e-3))
+    # case 2: velocities within 1e-2 rad/s, 0.5 s after each switch
+    lg = logs["case2"]
+    e = est("case2", paper)
+    errs = after_switch_error(lg.time, e.qd - truth(lg, "qd", coords), [0, 1, 2, 3], 0.5)
+    rows.append(("case 2", "max |qd^ - qd| from 0.5 s after each switch", "< 1e-2 rad/s",
+                 f"{max(errs):.1e} rad/s", max(errs) < 1e-2))
+    # case 3: tau within 5 % of the step 0.3 s after it, overshoot <= 10 %
+    lg = logs["case3"]
+    e = est("case3", paper)
+    tt = truth(lg, "tau", coords)
+    for t0, what in ((2.0, "start"), (4.0, "end")):
+        err, over = step_metrics(lg.time, e.tau, tt, t0)
+        rows.append(("case 3", f"contact {what}: max |tau^ - tau| / step, from 0.3 s",
+                     "<= 5 %", f"{100 * err:.2g} %", err <= 0.05))
+        rows.append(("case 3", f"contact {what}: overshoot / step", "<= 10 %",
+                     f"{100 * over:.2g} %", over <= 0.10))
+    # contact.yaml: steady contact, default model; frozen beside it
+    lg = logs["contact"]
+    tt = truth(lg, "tau", coords)
+    steady = (lg.time >= 2.5) & (lg.time < 4.0)
+    contact_rms = rms(tt[steady])
+    model_errs = {}
+    for name in ("frozen", "linearized", "nonlinear"):
+        e = est("contact", dataclasses.replace(default, model=name))
+        model_errs[name] = rms((e.tau - tt)[steady]) / contact_rms
+    rows.append(("contact", f"steady tau RMS error / contact RMS ({default.model}, default)",
+                 "<= 10 %", f"{100 * model_errs[default.model]:.2g} %",
+                 model_errs[default.model] <= 0.10))
+    for name in ("frozen", "linearized"):
+        rows.append(("contact", f"  same with model {name}", "(for comparison)",
+                     f"{100 * model_errs[name]:.3g} %", None))
+    lg = logs["ramp_free"]
+    late = lg.time >= 1.0
+    e = est("ramp_free", default)
+    false = rms((e.tau - truth(lg, "tau", coords))[late]) / contact_rms
+    rows.append(("ramp_free", "false tau RMS (after 1 s) / contact RMS", "<= 5 %",
+                 f"{100 * false:.2g} %", false <= 0.05))
+    for name in ("frozen", "linearized"):
+        e2 = est("ramp_free", dataclasses.replace(default, model=name))
+        f2 = rms((e2.tau - truth(lg, "tau", coords))[late]) / contact_rms
+        rows.append(("ramp_free", f"  same with model {name}", "(for comparison)",
+                     f"{100 * f2:.3g} %", None))
+    # experiment: marker residual after the first second
+    lg = logs["experiment"]
+    e = est("experiment", default)
+    late = lg.time >= 1.0
+    miss = np.isnan(lg.markers).any(axis=2)
+    res = np.linalg.norm(lg.markers - e.markers, axis=2)[late][~miss[late]]
+    sigma = 1e-4
+    rows.append(("experiment", "marker residual RMS after 1 s / (sqrt(3) sigma), 3-D noise",
+                 "<= 2", f"{rms(res) / (np.sqrt(3) * sigma):.2f} ({rms(res) * 1e3:.3f} mm)",
+                 rms(res) <= 2 * np.sqrt(3) * sigma))
+    rows.append(("experiment", "  the same against the per-axis sigma = 0.1 mm", "(stricter)",
+                 f"{rms(res) / sigma:.2f}", None))
+
+    print("## Acceptance (issue 5)\n")
+    print("| log | quantity | target | achieved | pass |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        ok = "" if r[4] is None else ("yes" if r[4] else "**no**")
+        print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]} | {ok} |")
+
+    # speed on the 50-s, 240 Hz experiment
+    lg = logs["experiment"]
+    duration = lg.time[-1] - lg.time[0]
+    speed = []
+    for label, kw in (("frozen model, linear measurement", dict(model="frozen",
+                                                                measurement="linear")),
+                      ("nonlinear model, nonlinear measurement", dict(model="nonlinear",
+                                                                      measurement="nonlinear"))):
+        cfg = dataclasses.replace(default, **kw)
+        best = np.inf
+        for _ in range(3):
+            tic = time.perf_counter()
+            e = run_observer(model, tables, cfg, lg.time, lg.pressure, lg.markers)
+            best = min(best, time.perf_counter() - tic)
+        speed.append((label, best, duration / best, e.timings))
+    with tempfile.TemporaryDirectory() as tmp:
+        tab = Path(tmp) / "t.npz"
+        tables.save(tab)
+        cmd = [sys.executable, "-m", "softobs.cli", "estimate", str(DATA / "experiment.csv.gz"),
+               "--tables", str(tab), "-o", str(Path(tmp) / "out"), "--force", "--quiet"]
+        subprocess.run(cmd, check=True, cwd=ROOT)         # warm caches
+        tic = time.perf_counter()
+        subprocess.run(cmd, check=True, cwd=ROOT)
+        whole = time.perf_counter() - tic
+    print("\n## Speed on the 50-s, 240 Hz experiment log (12,001 samples)\n")
+    print("| run | wall time | x real time | target |")
+    print("|---|---|---|---|")
+    targets = (">= 200x", ">= 20x")
+    for (label, best, factor, tm), target in zip(speed, targets, strict=True):
+        parts = ", ".join(f"{k.replace('_s', '')} {v * 1e3:.0f} ms" for k, v in tm.items())
+        print(f"| observer, {label} ({parts}) | {best:.3f} s | {factor:.0f}x | {target} |")
+    print(f"| whole `softobs estimate` (process start, CSV read and write) | {whole:.2f} s "
+          f"| {duration / whole:.0f}x | < 5 s |")
+
+
+if __name__ == "__main__":
+    main()
