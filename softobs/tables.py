@@ -166,12 +166,15 @@ def check_point(model: Model, q, M, C1, where: str) -> tuple[float, float, float
     """
     model.check_mass_matrix(M, where)
     U, s, Vt = np.linalg.svd(C1)
+    if s.size < C1.shape[1]:           # fewer rows than coordinates: rank < n
+        s = np.concatenate([s, np.zeros(C1.shape[1] - s.size)])
     cond_C1 = s[0] / s[-1] if s[-1] > 0 else np.inf
     if not cond_C1 < MAX_COND_C1:
         kind = "rank-deficient" if s[-1] <= s[0] * 1e-12 else "nearly singular"
         raise ComputationError(
             f"{where}: the marker Jacobian C1 is {kind} (condition number {cond_C1:.3g}, "
-            f"smallest singular value {s[-1]:.3g} m/rad): the markers cannot determine q; "
+            f"smallest singular value {s[-1]:.3g} m/rad): the markers cannot determine q "
+            f"(at least {-(-C1.shape[1] // 3)} markers are needed); "
             f"{_marker_hint(model, q, Vt[-1])}")
     return float(np.linalg.cond(M)), float(cond_C1), float(s[-1])
 
