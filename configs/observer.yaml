@@ -34,13 +34,13 @@ observer:
     k4: 0.0
     k5: 1.1
     k6: 0.0
-    L: 20.0                      # a smooth manual inflation: |q'''| stays well below 20 rad/s^3
+    L: 100.0                     # rad/s^3: follows a contact onset; noise is left to torque_filter
 
   switching:
     hysteresis: 0.0              # >= 0, in pressure_unit; 0 = switch at the midpoints
 
   initial:
-    q: operating_point           # operating_point | rest | a number (rad, every coordinate) | n numbers
+    q: operating_point           # operating_point | rest | measurement (the first q_m) | a number (rad) | n numbers
     qd: 0.0                      # rad/s: a number (every coordinate) or n numbers
 
   torque_filter: 0.25            # s, >= 0: low-pass on tau^ (trades delay for noise); 0 = none
@@ -50,6 +50,7 @@ observer:
     factor: 15.0                 # > 0, used when threshold is null (free motion peaks near 12)
     release: 0.5                 # in (0, 1]: a contact ends below release x threshold
     min_duration: 0.05           # s, >= 0: shorter intervals are not reported
+    skip: 1.0                    # s, >= 0: no detection while the observer converges
 
   precompute:
     pressure_step: 0.05          # > 0, in pressure_unit: continuation step from rest

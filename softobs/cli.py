@@ -297,6 +297,7 @@ def simulate(scenario, robot, observer, tables_path, output, quiet):
 def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, model_name,
              measurement, pressure_unit, marker_unit, output, force, quiet):
     """Run the observer over marker logs and write one results folder per log."""
+    from softobs import checks
     from softobs.logs import read_log
     from softobs.observer import check_settings, run_observer
     from softobs.results import write_results
@@ -323,10 +324,11 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
         log = read_log(path, rcfg.marker_names, pressure_path=pressure_path,
                        pressure_unit=pressure_unit, marker_unit=marker_unit,
                        hold_pressure=hold_pressure)
-        warnings = list(log.warnings) + pressure_warnings(log, tables)
+        est = run_observer(model, tables, ocfg, log.time, log.pressure, log.markers)
+        warnings = [*log.warnings, *checks.pressure_warnings(log, tables),
+                    *checks.gap_warnings(log), *checks.estimate_warnings(log, est)]
         for w in warnings:
             _say(f"Warning: {w}", quiet)
-        est = run_observer(model, tables, ocfg, log.time, log.pressure, log.markers)
         inputs = [path] + ([pressure_path] if pressure_path else []) + \
             ([tables_path] if tables_path else [])
         summary = write_results(
@@ -335,25 +337,11 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
             configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
                      "overrides": over}, force=force, tables_note=note)
         line = (f"{path} -> {out}: {summary['samples']} samples, marker residual RMS "
-                f"{summary['marker_residual_rms_m'] * 1e3:.3f} mm, {summary['contacts']} "
-                f"contact(s), {time.perf_counter() - tic:.2f} s")
+                f"{summary['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm after the first "
+                f"second, {summary['contacts']} contact(s), {time.perf_counter() - tic:.2f} s")
         if "tau" in summary.get("errors_vs_truth", {}):
             line += f", tau RMSE {summary['errors_vs_truth']['tau']['rmse']:.2e} N m"
         _say(line, quiet)
-
-
-def pressure_warnings(log, tables) -> list[str]:
-    """Warn when the pressure leaves the operating range (the nearest subsystem is used)."""
-    out = []
-    dt = np.diff(log.time, append=log.time[-1])
-    lo, hi = tables.pressures[0], tables.pressures[-1]
-    for mask, side, ref in ((log.pressure < lo, "below", lo), (log.pressure > hi, "above", hi)):
-        if mask.any():
-            far = np.max(np.abs(log.pressure[mask] - ref)) / 6894.757
-            out.append(f"{log.path}: pressure {side} the operating range ({ref / 6894.757:g} "
-                       f"psi) for {dt[mask].sum():.2f} s of {log.time[-1] - log.time[0]:.2f} s,"
-                       f" by up to {far:.3g} psi; the nearest subsystem is used there")
-    return out
 
 
 # --------------------------------------------------------------------------- report

@@ -525,7 +525,7 @@ class Gains:
         Linear gains, >= 0 (default 0).
     L : float
         > 0; with mass scaling a bound on the third time derivative of q, rad/s^3
-        (default 20: a smooth manual inflation).
+        (default 100).
     """
 
     k1: float = 2.0
@@ -534,13 +534,13 @@ class Gains:
     k4: float = 0.0
     k5: float = 1.1
     k6: float = 0.0
-    L: float = 20.0
+    L: float = 100.0
 
 
 # (key, default, positive): positive -> > 0, else >= 0.
 _GAIN_KEYS: tuple[tuple[str, float, bool], ...] = (
     ("k1", 2.0, True), ("k2", 0.0, False), ("k3", 1.5, True), ("k4", 0.0, False),
-    ("k5", 1.1, True), ("k6", 0.0, False), ("L", 20.0, True),
+    ("k5", 1.1, True), ("k6", 0.0, False), ("L", 100.0, True),
 )
 
 
@@ -583,6 +583,9 @@ class ObserverConfig:
         Release at ``contact_release`` x threshold, in (0, 1].
     contact_min_duration : float
         s, >= 0.
+    contact_skip : float
+        s, >= 0: contacts are not detected in the first ``contact_skip`` seconds, while
+        the observer converges from its initial estimate.
     pressure_step_pa : float
         Continuation step of the equilibrium solve, Pa, > 0.
     tolerance : float
@@ -613,6 +616,7 @@ class ObserverConfig:
     contact_factor: float = 15.0
     contact_release: float = 0.5
     contact_min_duration: float = 0.05
+    contact_skip: float = 1.0
     pressure_step_pa: float = 0.05 * PSI
     tolerance: float = 1.0e-10
     max_iterations: int = 50
@@ -734,7 +738,7 @@ def _read_gains(s: Section, k: str, ctx: dict[str, Any]) -> tuple[Gains, ...]:
     return (_read_gain_mapping(value, loc),) * n
 
 
-_INITIAL_Q_WORDS = ("operating_point", "rest")
+_INITIAL_Q_WORDS = ("operating_point", "rest", "measurement")
 
 
 def _read_number_or_list(value: Any, loc: Loc, what: str) -> float | tuple[float, ...]:
@@ -752,8 +756,8 @@ def _read_initial_q(s: Section, k: str, ctx: dict[str, Any]) -> str | float | tu
     if isinstance(value, str):
         return to_str(value, loc, choices=_INITIAL_Q_WORDS)
     return _read_number_or_list(
-        value, loc, "operating_point, rest, a number (rad, every coordinate) or a list of n"
-        " numbers")
+        value, loc, "operating_point, rest, measurement, a number (rad, every coordinate) or "
+        "a list of n numbers")
 
 
 def _read_initial_qd(s: Section, k: str, ctx: dict[str, Any]) -> float | tuple[float, ...]:
@@ -800,6 +804,7 @@ _OBSERVER_KEYS: tuple[_Key, ...] = (
     _Key("contact_factor", ("contact", "factor"), _number(15.0, positive=True)),
     _Key("contact_release", ("contact", "release"), _read_release),
     _Key("contact_min_duration", ("contact", "min_duration"), _number(0.05, nonnegative=True)),
+    _Key("contact_skip", ("contact", "skip"), _number(1.0, nonnegative=True)),
     _Key("pressure_step_pa", ("precompute", "pressure_step"), _pressure(0.05 * PSI,
                                                                          positive=True)),
     _Key("tolerance", ("precompute", "tolerance"), _number(1.0e-10, positive=True)),

@@ -43,7 +43,8 @@ def noise_floor(time, tau, window: float = 0.5) -> np.ndarray:
     return np.maximum(np.percentile(np.array(rms), 25, axis=0), 1e-12)
 
 
-def detect(time, tau, *, threshold=None, factor=4.0, release=0.5, min_duration=0.05):
+def detect(time, tau, *, threshold=None, factor=15.0, release=0.5, min_duration=0.05,
+           skip=0.0):
     """Contact intervals in a torque record.
 
     Parameters
@@ -51,6 +52,8 @@ def detect(time, tau, *, threshold=None, factor=4.0, release=0.5, min_duration=0
     time : (T,) s; tau : (T, n) N m
     threshold : N m, or None for ``factor`` x the noise floor
     release : in (0, 1]; min_duration : s
+    skip : s; no detection in the first ``skip`` seconds (the observer's convergence
+        from its initial estimate is not a contact), nor in the noise floor
 
     Returns
     -------
@@ -59,6 +62,12 @@ def detect(time, tau, *, threshold=None, factor=4.0, release=0.5, min_duration=0
     """
     time = np.asarray(time, dtype=float)
     tau = np.asarray(tau, dtype=float)
+    keep = time >= time[0] + skip
+    if not keep.any():
+        return [], {"score": "none", "threshold": float("nan"), "release": float("nan"),
+                    "noise_floor": [], "skip": skip}
+    offset = int(np.argmax(keep))
+    time, tau = time[offset:], tau[offset:]
     sigma = noise_floor(time, tau)
     if threshold is None:
         score, thr = np.max(np.abs(tau) / sigma, axis=1), float(factor)
@@ -78,8 +87,8 @@ def detect(time, tau, *, threshold=None, factor=4.0, release=0.5, min_duration=0
                 seg = np.abs(tau[start:last + 1])
                 i, c = np.unravel_index(np.argmax(seg), seg.shape)
                 out.append(Interval(float(time[start]), float(time[last]), float(seg[i, c]),
-                                    int(c), start, last))
+                                    int(c), start + offset, last + offset))
     level = {"score": "max |tau_i| / noise_i" if threshold is None else "max |tau_i|",
              "threshold": thr, "release": release * thr,
-             "noise_floor": sigma.tolist()}
+             "noise_floor": sigma.tolist(), "skip": skip}
     return out, level

@@ -96,11 +96,13 @@ def gains_array(cfg, K: int) -> np.ndarray:
     return np.array([[g.k1, g.k2, g.k3, g.k4, g.k5, g.k6, g.L] for g in cfg.gains])
 
 
-def initial_state(cfg, model: Model, tables: OperatingTables, j0: int):
-    """Initial (q^, qdot^) from the settings, each (n,)."""
+def initial_state(cfg, model: Model, tables: OperatingTables, j0: int, q_first=None):
+    """Initial (q^, qdot^) from the settings, each (n,); ``q_first`` the first q_m."""
     n = tables.n
     iq = cfg.initial_q
-    if iq == "operating_point":
+    if iq == "measurement" and q_first is not None:
+        q0 = np.array(q_first, dtype=float)
+    elif iq in ("operating_point", "measurement"):
         q0 = tables.q[j0].copy()
     elif iq == "rest":
         q0 = model.rest.copy()
@@ -165,7 +167,9 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
     timings["measurement_s"] = _time.perf_counter() - tic
 
     tic = _time.perf_counter()
-    q0, qd0 = initial_state(cfg, model, tables, int(sub[0]))
+    first = np.flatnonzero(meas.measured)
+    q0, qd0 = initial_state(cfg, model, tables, int(sub[0]),
+                            meas.q[first[0]] if first.size else None)
     gains = gains_array(cfg, tables.n_points)
     qm = np.where(meas.measured[:, None], meas.q, 0.0)
     n = tables.n

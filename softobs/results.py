@@ -93,7 +93,7 @@ def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=
     coords = model.coord_names
     intervals, level = detect(est.time, est.tau, threshold=cfg.contact_threshold,
                               factor=cfg.contact_factor, release=cfg.contact_release,
-                              min_duration=cfg.contact_min_duration)
+                              min_duration=cfg.contact_min_duration, skip=cfg.contact_skip)
     missing = np.isnan(log.markers).any(axis=2)
     err = np.linalg.norm(log.markers - est.markers, axis=2)
     late = est.time >= est.time[0] + 1.0

@@ -142,7 +142,7 @@ def test_reference_observer_defaults():
     assert (obs.form, obs.parameterization, obs.model, obs.measurement) == (
         "scaled", "acceleration", "nonlinear", "nonlinear")
     assert (obs.method, obs.substeps) == ("implicit", 1)
-    assert obs.gains == (Gains(2.0, 0.0, 1.5, 0.0, 1.1, 0.0, 20.0),) * 4
+    assert obs.gains == (Gains(2.0, 0.0, 1.5, 0.0, 1.1, 0.0, 100.0),) * 4
     assert obs.hysteresis_pa == 0.0
     assert obs.initial_q == "operating_point" and obs.initial_qd == 0.0
     assert obs.contact_threshold is None
@@ -584,12 +584,13 @@ OBSERVER_ERRORS = [
     ({"switching": {"hysteresis": -0.1}},
      "observer.switching.hysteresis: expected a non-negative number, got -0.1"),
     ({"initial": {"q": "zero"}},
-     "observer.initial.q: expected one of operating_point, rest, got 'zero'"),
+     "observer.initial.q: expected one of operating_point, rest, measurement, got 'zero'"),
     ({"initial": {"q": ["a"]}}, "observer.initial.q[0]: expected a number, got 'a'"),
-    ({"initial": {"q": []}}, "observer.initial.q: expected operating_point, rest, a number"),
+    ({"initial": {"q": []}},
+     "observer.initial.q: expected operating_point, rest, measurement, a number"),
     ({"initial": {"q": True}},
-     "observer.initial.q: expected operating_point, rest, a number (rad, every coordinate) or "
-     "a list of n numbers, got true"),
+     "observer.initial.q: expected operating_point, rest, measurement, a number (rad, every "
+     "coordinate) or a list of n numbers, got true"),
     ({"initial": {"qd": "still"}},
      "observer.initial.qd: expected a number (rad/s, every coordinate) or a list of n "
      "numbers, got 'still'"),

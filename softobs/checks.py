@@ -1,0 +1,71 @@
+"""Warnings about a log and its estimate: things a user should know, not errors.
+
+Each is one line naming the file; ``softobs estimate`` prints them on stderr and counts
+them in ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from softobs.statics import PSI
+
+#: a marker gap longer than this (s) is reported
+LONG_GAP_S = 0.5
+#: measured samples whose marker rows have a condition number above this are reported
+POOR_COND = 1e4
+
+
+def _runs(mask):
+    """(start, stop) index pairs of the True runs of a boolean array."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.nonzero(d == 1)[0], np.nonzero(d == -1)[0], strict=True))
+
+
+def pressure_warnings(log, tables) -> list[str]:
+    """The pressure outside the operating range: the nearest subsystem is used there."""
+    out = []
+    dt = np.diff(log.time, append=log.time[-1])
+    lo, hi = tables.pressures[0], tables.pressures[-1]
+    total = log.time[-1] - log.time[0]
+    for mask, side, ref in ((log.pressure < lo, "below", lo), (log.pressure > hi, "above", hi)):
+        if mask.any():
+            far = np.max(np.abs(log.pressure[mask] - ref)) / PSI
+            out.append(f"{log.path}: pressure {side} the operating range ({ref / PSI:g} psi) "
+                       f"for {dt[mask].sum():.2f} s of {total:.2f} s, by up to {far:.3g} psi; "
+                       f"the nearest subsystem is used there")
+    return out
+
+
+def gap_warnings(log) -> list[str]:
+    """Markers missing for longer than LONG_GAP_S."""
+    out = []
+    missing = np.isnan(log.markers).any(axis=2)
+    for i, name in enumerate(log.marker_names):
+        gaps = [(a, b) for a, b in _runs(missing[:, i])
+                if log.time[b - 1] - log.time[a] >= LONG_GAP_S]
+        if gaps:
+            longest = max(log.time[b - 1] - log.time[a] for a, b in gaps)
+            a0 = gaps[0][0]
+            out.append(f"{log.path}: marker {name} missing for more than {LONG_GAP_S:g} s "
+                       f"{len(gaps)} time(s), the longest {longest:.2f} s (first at "
+                       f"t = {log.time[a0]:.3f} s)")
+    return out
+
+
+def estimate_warnings(log, est) -> list[str]:
+    """Samples the markers could not determine, and poorly conditioned ones."""
+    out = []
+    un = ~est.measured
+    if un.any():
+        runs = _runs(un)
+        out.append(f"{log.path}: the markers left could not determine q at {int(un.sum())} "
+                   f"sample(s) in {len(runs)} stretch(es) (first at t = "
+                   f"{log.time[runs[0][0]]:.3f} s); the observer ran without correction there "
+                   f"(measured = 0)")
+    poor = est.measured & (est.cond > POOR_COND)
+    if poor.any():
+        out.append(f"{log.path}: the measurement is poorly conditioned (cond > {POOR_COND:g}) "
+                   f"at {int(poor.sum())} sample(s), worst {est.cond[poor].max():.3g}: markers "
+                   f"missing there leave q barely determined")
+    return out

@@ -1,0 +1,915 @@
+"""The report of a results folder: paper-style figures, error tables and one HTML page.
+
+``build_report(results_dir, out_dir)`` reads the five files of a results folder
+(FORMATS.md, "Estimation results") and, when the input log named in its manifest is
+still there and unchanged, the log's ``true_*`` columns; it writes into `out_dir`
+(atomically, via :class:`softobs.atomic.ResultsFolder`):
+
+- ``fig3_angles``, ``fig4_momenta``, ``fig5_torques``, ``fig6_markers``, ``timeline``,
+  ``residuals``, ``pose3d`` (each ``.png`` and ``.pdf``);
+- with truth: ``errors.png``/``.pdf`` and ``errors.csv`` (:func:`error_table`);
+- ``animation.gif`` when Pillow is importable;
+- ``index.html``, a self-contained page that references the PNGs beside it.
+
+docs/report.md explains how to read it, and defines the error metrics.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import html
+import json
+import os
+import re
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from softobs import __version__
+from softobs.atomic import ResultsFolder, csv_bytes, sha256_file
+from softobs.errors import ConfigError, DataError
+
+__all__ = [
+    "CONVERGENCE_FRACTION",
+    "QUANTITIES",
+    "REPRESENTATIVE",
+    "Results",
+    "Truth",
+    "build_report",
+    "convergence_time",
+    "error_floor",
+    "error_table",
+    "load_results",
+    "load_truth",
+    "overshoot",
+    "report_files",
+    "settle_time",
+    "truth_events",
+]
+
+PSI = 6894.757
+#: Quantities of a results folder: key -> (name, unit).
+QUANTITIES = {"q": ("angles", "rad"), "qd": ("angular velocities", "rad/s"),
+              "p": ("generalized momenta", "kg m^2/s"), "tau": ("contact torques", "N m")}
+#: The coordinates plotted in Figs. 3 and 4 unless ``all_coords`` (as in the paper).
+REPRESENTATIVE = ("alpha1", "beta2", "gamma3", "psi2")
+#: The convergence band: a fraction of the initial error.
+CONVERGENCE_FRACTION = 0.10
+#: A transient counts only if its error exceeds this many times the final error level.
+DISTURBANCE_FACTOR = 2.0
+#: Overshoot percents only for torques whose true range is at least this fraction of the
+#: largest true torque range (the coordinates that carry the contact).
+OVERSHOOT_MIN_RANGE = 0.25
+#: Fig. 6 draws the first, the middle and the last marker unless ``all_coords``.
+N_MARKERS_SHOWN = 3
+#: Poses evenly spaced in time drawn in pose3d (plus one per contact).
+N_POSES = 5
+#: Frames of the GIF (<= 60).
+GIF_FRAMES = 40
+
+_FIGURES = ("fig3_angles", "fig4_momenta", "fig5_torques", "fig6_markers", "timeline",
+            "residuals", "pose3d")
+
+
+# --------------------------------------------------------------------------- reading
+@dataclass
+class Results:
+    """The contents of a results folder."""
+
+    path: str
+    estimates: pd.DataFrame
+    markers: pd.DataFrame
+    contacts: pd.DataFrame
+    summary: dict
+    manifest: dict
+    coords: tuple
+    marker_names: tuple
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.estimates["time"].to_numpy(dtype=float)
+
+    def block(self, key: str, coords=None) -> np.ndarray:
+        """(T, k) array of ``<key>_<coord>`` columns."""
+        coords = self.coords if coords is None else coords
+        return self.estimates[[f"{key}_{c}" for c in coords]].to_numpy(dtype=float)
+
+    @property
+    def n_sub(self) -> int:
+        ops = self.summary.get("settings", {}).get("operating_points_pa") or []
+        sub = self.estimates["subsystem"].to_numpy()
+        return max(len(ops), int(np.nanmax(sub)) if sub.size else 0)
+
+    @property
+    def op_psi(self) -> list:
+        ops = self.summary.get("settings", {}).get("operating_points_pa") or []
+        return [float(p) / PSI for p in ops]
+
+    @property
+    def intervals(self) -> list:
+        if self.contacts.empty:
+            return []
+        return [(float(a), float(b)) for a, b in
+                zip(self.contacts["start"], self.contacts["end"], strict=True)]
+
+
+@dataclass
+class Truth:
+    """The ``true_*`` columns of the input log, on the estimate's time grid."""
+
+    blocks: dict = field(default_factory=dict)       # key -> (T, n)
+    subsystem: np.ndarray | None = None              # (T,) 1-based
+    source: str = ""
+    note: str = ""
+
+    def __bool__(self) -> bool:
+        return bool(self.blocks)
+
+
+def _rerun(results_dir: str) -> str:
+    return f"rerun 'softobs estimate LOG -o {results_dir} --force'"
+
+
+def _read_csv(path: str, results_dir: str, required=()) -> pd.DataFrame:
+    if not os.path.isfile(path):
+        raise DataError(f"{path}: missing from the results folder; {_rerun(results_dir)}")
+    try:
+        df = pd.read_csv(path)
+    except pd.errors.EmptyDataError:
+        raise DataError(f"{path}: the file is empty; {_rerun(results_dir)}") from None
+    except (OSError, UnicodeDecodeError, pd.errors.ParserError, ValueError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise DataError(f"{path}: cannot be read as CSV ({msg}); {_rerun(results_dir)}") \
+            from None
+    missing = [c for c in required if c not in df.columns]
+    if missing:
+        raise DataError(f"{path}: missing column(s) {', '.join(missing)}; "
+                        f"{_rerun(results_dir)}")
+    return df
+
+
+def _read_json(path: str, results_dir: str) -> dict:
+    if not os.path.isfile(path):
+        raise DataError(f"{path}: missing from the results folder; {_rerun(results_dir)}")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(f"{path}: cannot be read as JSON ({exc}); {_rerun(results_dir)}") \
+            from None
+    if not isinstance(data, dict):
+        raise DataError(f"{path}: expected a JSON object; {_rerun(results_dir)}")
+    return data
+
+
+def load_results(results_dir: str | os.PathLike[str]) -> Results:
+    """Read and check a results folder.
+
+    Raises
+    ------
+    DataError
+        The folder or one of its files is missing, unreadable or malformed.
+    """
+    d = os.fspath(results_dir)
+    if not os.path.isdir(d):
+        what = "is not a folder" if os.path.exists(d) else "results folder not found"
+        raise DataError(f"{d}: {what}; give the folder written by 'softobs estimate -o DIR'")
+    j = os.path.join
+    est = _read_csv(j(d, "estimates.csv"), d, ("time", "pressure", "subsystem", "measured"))
+    coords = tuple(c[2:] for c in est.columns if c.startswith("q_"))
+    need = [f"{k}_{c}" for k in QUANTITIES for c in coords]
+    lacking = [c for c in need if c not in est.columns]
+    if not coords or lacking:
+        raise DataError(f"{j(d, 'estimates.csv')}: missing column(s) "
+                        f"{', '.join(lacking[:6]) or 'q_*'}; {_rerun(d)}")
+    if len(est) < 2:
+        raise DataError(f"{j(d, 'estimates.csv')}: fewer than 2 samples; {_rerun(d)}")
+    try:
+        est = est.astype(float)
+    except (TypeError, ValueError):
+        raise DataError(f"{j(d, 'estimates.csv')}: non-numeric cells; {_rerun(d)}") from None
+    mk = _read_csv(j(d, "markers.csv"), d, ("time",))
+    names = tuple(c[:-4] for c in mk.columns if c.endswith("_err"))
+    lacking = [f"{m}_{a}{s}" for m in names for a in "xyz" for s in ("", "_est")
+               if f"{m}_{a}{s}" not in mk.columns]
+    if lacking:
+        raise DataError(f"{j(d, 'markers.csv')}: missing column(s) {', '.join(lacking[:6])};"
+                        f" {_rerun(d)}")
+    if len(mk) != len(est):
+        raise DataError(f"{j(d, 'markers.csv')}: {len(mk)} rows but estimates.csv has "
+                        f"{len(est)}; the folder is inconsistent, {_rerun(d)}")
+    ct_path = j(d, "contacts.csv")
+    ct = _read_csv(ct_path, d, ("start", "end"))
+    summary = _read_json(j(d, "summary.json"), d)
+    manifest = _read_json(j(d, "manifest.json"), d)
+    return Results(path=d, estimates=est, markers=mk, contacts=ct, summary=summary,
+                   manifest=manifest, coords=coords, marker_names=names)
+
+
+def _log_candidates(res: Results) -> list[str]:
+    inputs = res.manifest.get("inputs") or {}
+    log = next(iter(inputs), None) or res.summary.get("log")
+    if not log:
+        return []
+    if os.path.isabs(log):
+        return [log]
+    # relative to the directory softobs estimate ran in: the current one, or an ancestor
+    # of the results folder (results in build/estimate/x, log in build/logs/...)
+    out = [log]
+    here = os.path.abspath(res.path)
+    while True:
+        out.append(os.path.join(here, log))
+        up = os.path.dirname(here)
+        if up == here:
+            break
+        here = up
+    return out
+
+
+def load_truth(res: Results) -> Truth:
+    """The input log's ``true_*`` columns, if the log exists and is unchanged.
+
+    The log is the first input of the manifest (also ``summary['log']``); a relative path
+    is tried against the current directory and every ancestor of the results folder. A
+    log whose SHA-256 differs from the manifest's is not used (its truth would belong to
+    another run). Without a usable log an empty :class:`Truth` with a `note` is returned.
+    """
+    inputs = res.manifest.get("inputs") or {}
+    log = next(iter(inputs), None) or res.summary.get("log")
+    if not log:
+        return Truth(note="the manifest names no input log")
+    want = inputs.get(log)
+    found = [p for p in dict.fromkeys(_log_candidates(res)) if os.path.isfile(p)]
+    if not found:
+        return Truth(source=log, note=f"input log {log} not found; report made without truth")
+    path = found[0]
+    for p in found:
+        try:
+            if want is None or sha256_file(p) == want:
+                path = p
+                break
+        except DataError:
+            continue
+    else:
+        return Truth(source=path, note=f"input log {path} changed since the estimate "
+                                        "(SHA-256 differs); its truth is not used")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            df = pd.read_csv(path, usecols=lambda c: c == "time" or str(c).startswith("true_"))
+    except Exception as exc:  # noqa: BLE001 - any unreadable log: no truth, say why
+        return Truth(source=path, note=f"input log {path} unreadable ({type(exc).__name__});"
+                                        " report made without truth")
+    if "time" not in df.columns or not any(c.startswith("true_") for c in df.columns):
+        return Truth(source=path, note=f"input log {path} has no true_* columns "
+                                        "(a measured log); report made without truth")
+    t_log = pd.to_numeric(df["time"], errors="coerce").to_numpy(dtype=float)
+    t = res.time
+    same = len(t_log) == len(t) and np.allclose(t_log, t, rtol=0, atol=1e-9)
+
+    def on_grid(col, step=False):
+        v = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=float)
+        if same:
+            return v
+        ok = np.isfinite(t_log) & np.isfinite(v)
+        if step:
+            i = np.clip(np.searchsorted(t_log[ok], t, side="right") - 1, 0, ok.sum() - 1)
+            return v[ok][i]
+        return np.interp(t, t_log[ok], v[ok])
+
+    blocks = {}
+    for key in QUANTITIES:
+        cols = [f"true_{key}_{c}" for c in res.coords]
+        if all(c in df.columns for c in cols):
+            blocks[key] = np.column_stack([on_grid(c) for c in cols])
+    sub = on_grid("true_subsystem", step=True) if "true_subsystem" in df.columns else None
+    note = f"truth from {path}" + ("" if same else " (interpolated onto the estimate times)")
+    if not blocks:
+        note = f"input log {path} has no complete true_q/qd/p/tau columns"
+    return Truth(blocks=blocks, subsystem=sub, source=path, note=note)
+
+
+# --------------------------------------------------------------------------- metrics
+def error_floor(e) -> float:
+    """The error level a run ends at: max |e| over its last 10 % (at least 2 samples)."""
+    e = np.abs(np.asarray(e, dtype=float))
+    tail = e[min(int(0.9 * e.size), max(e.size - 2, 0)):]
+    tail = tail[np.isfinite(tail)]
+    return float(tail.max()) if tail.size else float("nan")
+
+
+def _settled_after(t, e, i0, i1, band) -> float | None:
+    """Seconds from t[i0] after which e stays <= band until i1 (None: never)."""
+    above = np.flatnonzero(e[i0:i1] > band)          # NaN counts as inside
+    if above.size == 0:
+        return 0.0
+    last = i0 + int(above[-1])
+    if last + 1 >= i1:
+        return None
+    return float(t[last + 1] - t[i0])
+
+
+def convergence_time(t, e, fraction: float = CONVERGENCE_FRACTION,
+                     floor: float | None = None) -> tuple[float, str]:
+    """Time after which |error| stays within `fraction` of its initial value.
+
+    The band is ``max(fraction * e(t0), floor)`` where `floor` is the error level the
+    run ends at (:func:`error_floor`, by default); ``t_c`` is the first sample time after
+    which ``e <= band`` at every later sample, reported as ``t_c - t0`` in s.
+
+    Returns
+    -------
+    (seconds, status)
+        status ``'converged'``; ``'not converged'`` (still outside the band at the last
+        sample; seconds NaN); ``'no transient'`` when ``e(t0) <= 2 floor``
+        (:data:`DISTURBANCE_FACTOR`), i.e. the estimate starts about within its final
+        error level (seconds NaN).
+    """
+    t = np.asarray(t, dtype=float)
+    e = np.abs(np.asarray(e, dtype=float))
+    floor = error_floor(e) if floor is None else float(floor)
+    e0 = e[0] if e.size else np.nan
+    if not np.isfinite(e0) or not e0 > DISTURBANCE_FACTOR * floor:
+        return float("nan"), "no transient"
+    s = _settled_after(t, e, 0, e.size, max(fraction * e0, floor))
+    return (float("nan"), "not converged") if s is None else (s, "converged")
+
+
+def settle_time(t, e, events, fraction: float = CONVERGENCE_FRACTION,
+                floor: float | None = None) -> tuple[float, int, int]:
+    """Worst recovery time of |error| after the disturbances of a run.
+
+    `events` are the times where the truth is disturbed (the start, subsystem switches,
+    contact onsets and removals). In the window from one event to the next, with peak
+    error ``e_pk``, the recovery time is the time from the event after which ``e`` stays
+    within ``max(fraction * e_pk, floor)`` until the window ends; windows whose peak is
+    not above ``2 floor`` (:data:`DISTURBANCE_FACTOR`, :func:`error_floor`) are not
+    disturbances and are skipped.
+
+    Returns
+    -------
+    (seconds, n_events, n_unsettled)
+        The largest recovery time over the settled windows (NaN if none), the number of
+        windows with a disturbance, and how many of them never settled.
+    """
+    t = np.asarray(t, dtype=float)
+    e = np.abs(np.asarray(e, dtype=float))
+    floor = error_floor(e) if floor is None else float(floor)
+    edges = np.unique(np.searchsorted(t, np.asarray(sorted(events), dtype=float)))
+    edges = np.unique(np.concatenate([[0], edges[edges < t.size], [t.size]]))
+    worst, n, bad = float("nan"), 0, 0
+    for i0, i1 in zip(edges[:-1], edges[1:], strict=True):
+        seg = e[i0:i1]
+        if i1 - i0 < 2 or not np.isfinite(seg).any():
+            continue
+        pk = float(np.nanmax(seg))
+        if not pk > DISTURBANCE_FACTOR * floor:
+            continue
+        n += 1
+        s = _settled_after(t, e, int(i0), int(i1), max(fraction * pk, floor))
+        if s is None:
+            bad += 1
+        else:
+            worst = s if not np.isfinite(worst) else max(worst, s)
+    return worst, n, bad
+
+
+def overshoot(est, true, min_range: float = 0.0) -> tuple[float, float]:
+    """Overshoot of an estimate beyond the range of its truth.
+
+    ``overshoot = max_t dist(est(t), [min true, max true])``, absolute and as a percent
+    of the truth's range ``max true - min true``; the percent is NaN when that range is
+    not above `min_range`. For a contact torque stepping from 0 to -0.5 N m and back,
+    an estimate reaching -0.55 or +0.05 N m overshoots by 0.05 N m = 10 %.
+    """
+    est = np.asarray(est, dtype=float)
+    true = np.asarray(true, dtype=float)
+    ok = np.isfinite(est) & np.isfinite(true)
+    if not ok.any():
+        return float("nan"), float("nan")
+    lo, hi = float(true[ok].min()), float(true[ok].max())
+    out = np.maximum(est[ok] - hi, 0.0) + np.maximum(lo - est[ok], 0.0)
+    ab = float(out.max())
+    rng = hi - lo
+    return ab, (100.0 * ab / rng if rng > max(min_range, 0.0) else float("nan"))
+
+
+def truth_events(time, truth: Truth, subsystem=None, threshold: float = 0.05) -> list:
+    """Times where the truth is disturbed: the start, every change of the true (else the
+    estimated) subsystem, and every onset and removal of a true contact (max_i |true
+    tau_i| crossing `threshold` x its largest value)."""
+    t = np.asarray(time, dtype=float)
+    ev = [float(t[0])]
+    sub = truth.subsystem if truth.subsystem is not None else subsystem
+    if sub is not None:
+        s = np.asarray(sub)
+        ev += [float(x) for x in t[1:][s[1:] != s[:-1]]]
+    tau = truth.blocks.get("tau")
+    if tau is not None:
+        mag = np.nanmax(np.abs(tau), axis=1)
+        top = float(np.nanmax(mag)) if np.isfinite(mag).any() else 0.0
+        if top > 0:
+            on = mag > threshold * top
+            ev += [float(x) for x in t[1:][on[1:] != on[:-1]]]
+    return sorted(set(ev))
+
+
+def error_table(time, est_blocks: dict, truth: Truth, coords, subsystem=None) -> pd.DataFrame:
+    """One row per quantity and coordinate, plus one ``all`` row per quantity.
+
+    Columns: ``quantity, coord, unit, rmse, max_error, initial_error, final_error,
+    convergence_time_s, convergence, settle_time_s, disturbances, unsettled,
+    overshoot, overshoot_pct`` (overshoot for tau only); see docs/report.md. The ``all``
+    row uses the whole error matrix for RMSE and max and the RMS over the coordinates
+    ``sqrt(mean_i e_i(t)^2)`` for the time-based metrics; its overshoot is the largest of
+    the coordinates'. The overshoot percent is given only for the coordinates whose true
+    torque range is at least 25 % of the largest one (those that carry the contact).
+    """
+    rows = []
+    t = np.asarray(time, dtype=float)
+    events = truth_events(t, truth, subsystem)
+    for key, true in truth.blocks.items():
+        unit = QUANTITIES[key][1]
+        est = np.asarray(est_blocks[key], dtype=float)
+        ab = np.abs(est - true)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            rms_t = np.sqrt(np.nanmean(ab * ab, axis=1))
+            ranges = np.nanmax(true, axis=0) - np.nanmin(true, axis=0)
+        big = float(np.nanmax(ranges)) if np.isfinite(ranges).any() else 0.0
+
+        def row(coord, e, ov, ovp, rmse, mx, key=key, unit=unit):
+            tc, status = convergence_time(t, e)
+            ts, n_ev, bad = settle_time(t, e, events)
+            return {"quantity": key, "coord": coord, "unit": unit, "rmse": rmse,
+                    "max_error": mx, "initial_error": float(e[0]),
+                    "final_error": error_floor(e), "convergence_time_s": tc,
+                    "convergence": status, "settle_time_s": ts, "disturbances": n_ev,
+                    "unsettled": bad, "overshoot": ov, "overshoot_pct": ovp}
+
+        per = []
+        for i, c in enumerate(coords):
+            e = ab[:, i]
+            ov, ovp = overshoot(est[:, i], true[:, i],
+                                OVERSHOOT_MIN_RANGE * big if big > 0 else np.inf) \
+                if key == "tau" else (np.nan, np.nan)
+            per.append(row(c, e, ov, ovp, float(np.sqrt(np.nanmean(e * e))),
+                           float(np.nanmax(e))))
+        ovs = np.array([r["overshoot"] for r in per], dtype=float)
+        ovp = np.array([r["overshoot_pct"] for r in per], dtype=float)
+        rows.append(row("all", rms_t,
+                        float(np.nanmax(ovs)) if np.isfinite(ovs).any() else np.nan,
+                        float(np.nanmax(ovp)) if np.isfinite(ovp).any() else np.nan,
+                        float(np.sqrt(np.nanmean(ab * ab))), float(np.nanmax(ab))))
+        rows.extend(per)
+    return pd.DataFrame(rows, columns=ERROR_COLUMNS)
+
+
+ERROR_COLUMNS = ["quantity", "coord", "unit", "rmse", "max_error", "initial_error",
+                 "final_error", "convergence_time_s", "convergence", "settle_time_s",
+                 "disturbances", "unsettled", "overshoot", "overshoot_pct"]
+
+
+# --------------------------------------------------------------------------- model
+def _load_model(res: Results, robot):
+    from softobs.config import load_robot_config, parse_robot_config
+    from softobs.model import Model
+
+    if robot is not None:
+        cfg = load_robot_config(robot)
+        where = os.fspath(robot)
+    else:
+        text = (res.manifest.get("configs") or {}).get("robot_yaml")
+        where = os.path.join(res.path, "manifest.json")
+        if not text:
+            raise DataError(f"{where}: records no robot config (configs.robot_yaml); pass "
+                            "--robot FILE for the 3-D poses")
+        try:
+            cfg = parse_robot_config(text, f"{where} (configs.robot_yaml)")
+        except ConfigError as exc:
+            raise DataError(f"{exc}; pass --robot FILE for the 3-D poses") from None
+    model = Model.from_config(cfg)
+    if tuple(model.coord_names) != tuple(res.coords):
+        raise DataError(f"{where}: the robot has coordinates {len(model.coord_names)} "
+                        f"({model.coord_names[0]}..{model.coord_names[-1]}) but "
+                        f"estimates.csv has {len(res.coords)}; pass the robot config the "
+                        "estimate used (--robot FILE)")
+    return model
+
+
+# --------------------------------------------------------------------------- selection
+def _pick_coords(coords, wanted, all_coords) -> list:
+    if all_coords:
+        return list(coords)
+    out = [c for c in wanted if c in coords]
+    for c in coords:
+        if len(out) >= min(4, len(coords)):
+            break
+        if c not in out:
+            out.append(c)
+    return out
+
+
+def _torque_coords(res: Results, truth: Truth, all_coords) -> list:
+    """The 4 coordinates with the largest true |tau| peak (else estimated), in order."""
+    if all_coords:
+        return list(res.coords)
+    src = truth.blocks.get("tau")
+    if src is None or not np.nanmax(np.abs(src)) > 0:
+        src = res.block("tau")
+    peak = np.nanmax(np.abs(src), axis=0)
+    top = sorted(np.argsort(-peak, kind="stable")[:min(4, len(res.coords))])
+    return [res.coords[i] for i in top]
+
+
+def _pick_markers(names, all_coords) -> list:
+    if all_coords or len(names) <= N_MARKERS_SHOWN:
+        return list(names)
+    idx = sorted({0, len(names) // 2, len(names) - 1})
+    return [names[i] for i in idx]
+
+
+def _pose_times(res: Results) -> tuple[list, list, list]:
+    """Sample indices, labels and kinds of the poses drawn in pose3d."""
+    t = res.time
+    idx, labels, kinds = [], [], []
+    for v in np.linspace(t[0], t[-1], N_POSES):
+        i = int(np.argmin(np.abs(t - v)))
+        idx.append(i)
+        labels.append(f"t = {t[i]:.2f} s")
+        kinds.append("time")
+    for k, (a, b) in enumerate(res.intervals):
+        i = int(np.argmin(np.abs(t - (a + b) / 2)))
+        idx.append(i)
+        labels.append(f"contact {k + 1} midpoint, t = {t[i]:.2f} s")
+        kinds.append("contact")
+    return idx, labels, kinds
+
+
+def report_files(*, truth: bool, gif: bool) -> list[str]:
+    """The names a report folder holds (what :func:`build_report` writes)."""
+    names = [f"{f}.{ext}" for f in _FIGURES for ext in ("png", "pdf")]
+    if truth:
+        names += ["errors.png", "errors.pdf", "errors.csv"]
+    if gif:
+        names.append("animation.gif")
+    return [*names, "index.html"]
+
+
+# --------------------------------------------------------------------------- HTML
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;
+max-width:1100px;padding:0 1em;color:#222;line-height:1.4}
+h1{font-size:1.5em;margin-bottom:.2em}h2{font-size:1.2em;border-bottom:1px solid #ccc;
+margin-top:1.8em}table{border-collapse:collapse;margin:.5em 0;font-size:.9em}
+th,td{border:1px solid #ccc;padding:2px 8px;text-align:left;vertical-align:top}
+th{background:#f2f2f2}td.n{text-align:right;font-variant-numeric:tabular-nums}
+figure{margin:1em 0}figure img{max-width:100%;border:1px solid #ddd}
+figcaption{font-size:.9em;color:#444}code,pre{font-size:.85em}
+pre{background:#f6f6f6;padding:.6em;overflow-x:auto}.note{color:#8a5300}
+"""
+
+
+def _e(x) -> str:
+    return html.escape(str(x), quote=True)
+
+
+def _num(x, digits=4) -> str:
+    if x is None:
+        return "&mdash;"
+    if isinstance(x, (bool, np.bool_)):
+        return "yes" if x else "no"
+    if isinstance(x, (int, np.integer)):
+        return str(int(x))
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return _e(x)
+    if not np.isfinite(v):
+        return "&mdash;"
+    return f"{v:.{digits}g}"
+
+
+def _kv_table(pairs) -> str:
+    rows = "".join(f"<tr><th>{_e(k)}</th><td>{v}</td></tr>" for k, v in pairs)
+    return f"<table>{rows}</table>"
+
+
+def _value(v) -> str:
+    if isinstance(v, (dict, list)):
+        return f"<code>{_e(json.dumps(v, sort_keys=True))}</code>"
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return _num(v, 6)
+    return _e(v)
+
+
+def _settings_html(summary) -> str:
+    s = dict(summary.get("settings") or {})
+    pairs = []
+    gains = s.pop("gains", None)
+    ops = s.pop("operating_points_pa", None)
+    if ops:
+        pairs.append(("operating points", _e(", ".join(f"{p / PSI:g}" for p in ops)) +
+                      " psi"))
+    for k in sorted(s):
+        pairs.append((k, _value(s[k])))
+    if gains:
+        if all(g == gains[0] for g in gains):
+            pairs.append(("gains (every subsystem)", _value(gains[0])))
+        else:
+            for j, g in enumerate(gains):
+                pairs.append((f"gains, subsystem {j + 1}", _value(g)))
+    pairs.append(("scheme", _e(summary.get("scheme", ""))))
+    pairs.append(("tables", _e(summary.get("tables", ""))))
+    return _kv_table(pairs)
+
+
+def _manifest_html(manifest, truth: Truth) -> str:
+    pairs = [("softobs version", _e(manifest.get("softobs_version", ""))),
+             ("command", f"<code>{_e(manifest.get('command', ''))}</code>"),
+             ("created", _e(manifest.get("created", "")))]
+    for p, h in (manifest.get("inputs") or {}).items():
+        pairs.append((f"input {p}", f"<code>sha256 {_e(h)}</code>"))
+    pairs.append(("files", _e(", ".join(manifest.get("files") or []))))
+    out = _kv_table(pairs)
+    for key, val in sorted((manifest.get("configs") or {}).items()):
+        if isinstance(val, str) and val.strip():
+            out += f"<details><summary>{_e(key)}</summary><pre>{_e(val)}</pre></details>"
+        elif val:
+            out += f"<p>{_e(key)}: {_value(val)}</p>"
+    return out
+
+
+def _summary_html(res: Results) -> str:
+    s = res.summary
+    pairs = [("samples", _num(s.get("samples"))),
+             ("duration", _num(s.get("duration_s")) + " s"),
+             ("measured / unmeasured samples",
+              f"{_num(s.get('measured_samples'))} / {_num(s.get('unmeasured_samples'))}"),
+             ("marker residual RMS", _num(_mm(s.get("marker_residual_rms_m"))) + " mm"),
+             ("marker residual RMS after 1 s",
+              _num(_mm(s.get("marker_residual_rms_after_1s_m"))) + " mm"),
+             ("missing-marker samples", _value(s.get("missing_marker_samples", {}))),
+             ("samples per subsystem", _value(s.get("subsystem_samples", {}))),
+             ("contacts detected", _num(s.get("contacts"))),
+             ("contact detection", _value(_short_detection(s.get("contact_detection")))),
+             ("timings [s]", _value(s.get("timings", {})))]
+    errs = s.get("errors_vs_truth")
+    if errs:
+        for k, v in errs.items():
+            unit = QUANTITIES.get(k, ("", ""))[1]
+            pairs.append((f"error vs truth, {k} [{unit}]",
+                          ", ".join(f"{_e(n)} {_num(x)}" for n, x in sorted(v.items()))))
+    out = _kv_table(pairs)
+    warns = s.get("warnings") or []
+    if warns:
+        out += "<p class='note'>Warnings:</p><ul>" + "".join(
+            f"<li class='note'>{_e(w)}</li>" for w in warns) + "</ul>"
+    return out
+
+
+def _mm(v):
+    return None if v is None else float(v) * 1e3
+
+
+def _short_detection(det):
+    if not isinstance(det, dict):
+        return det
+    return {k: (f"{len(v)} values, max {max(v):.3g}" if isinstance(v, list) and v and
+                all(isinstance(x, (int, float)) for x in v) else v) for k, v in det.items()}
+
+
+def _contacts_html(ct: pd.DataFrame) -> str:
+    if ct.empty:
+        return "<p>No contact detected.</p>"
+    cols = list(ct.columns)
+    head = "<tr><th>#</th>" + "".join(f"<th>{_e(c)}</th>" for c in cols)
+    if "start" in cols and "end" in cols:
+        head += "<th>duration</th>"
+    head += "</tr>"
+    body = ""
+    for k, row in enumerate(ct.itertuples(index=False)):
+        cells = "".join(f"<td class='n'>{_num(v)}</td>" if isinstance(v, (int, float))
+                        else f"<td>{_e(v)}</td>" for v in row)
+        if "start" in cols and "end" in cols:
+            d = dict(zip(cols, row, strict=True))
+            cells += f"<td class='n'>{_num(float(d['end']) - float(d['start']))}</td>"
+        body += f"<tr><td>{k + 1}</td>{cells}</tr>"
+    units = "<p>start, end, duration in s; peak_tau in N m (largest |tau| in the interval, " \
+            "at coord).</p>"
+    return f"<table>{head}{body}</table>{units}"
+
+
+def _errors_html(tab: pd.DataFrame) -> str:
+    cols = [("coord", "coordinate"), ("unit", "unit"), ("rmse", "RMSE"),
+            ("max_error", "max |error|"), ("initial_error", "initial |error|"),
+            ("final_error", "final |error|"), ("convergence_time_s", "convergence [s]"),
+            ("convergence", "status"), ("settle_time_s", "settle [s]"),
+            ("disturbances", "disturbances"), ("unsettled", "unsettled"),
+            ("overshoot", "overshoot"), ("overshoot_pct", "overshoot [%]")]
+
+    def table(df):
+        head = "<tr><th>quantity</th>" + "".join(f"<th>{_e(t)}</th>" for _, t in cols) + \
+            "</tr>"
+        body = ""
+        for _, r in df.iterrows():
+            cells = "".join(f"<td>{_e(r[c])}</td>" if c in ("coord", "unit", "convergence")
+                            else f"<td class='n'>{_num(r[c])}</td>" for c, _ in cols)
+            body += f"<tr><td>{_e(r['quantity'])}</td>{cells}</tr>"
+        return f"<table>{head}{body}</table>"
+
+    out = table(tab[tab["coord"] == "all"])
+    out += ("<details><summary>every coordinate</summary>" +
+            table(tab[tab["coord"] != "all"]) + "</details>")
+    out += ("<p>RMSE and max |error| over the whole run (rows 'all': every coordinate; "
+            "the time-based columns use the RMS over the coordinates). Final |error|: the "
+            "largest |error| over the last 10 % of the run. Convergence: the time after "
+            f"which |error| stays within {CONVERGENCE_FRACTION:.0%} of its initial value "
+            "(or the final level, if larger); 'no transient' when the initial error is "
+            f"not above {DISTURBANCE_FACTOR:g} &times; the final level. Settle: the worst "
+            "time, over the disturbances of the truth (start, subsystem switches, contact "
+            f"onsets and removals), to return within {CONVERGENCE_FRACTION:.0%} of the "
+            "disturbance's peak error; 'unsettled' counts those that never do. Overshoot "
+            "(tau): how far the estimate leaves the range of the true torque, absolute and "
+            "in % of that range. Full table: <a href='errors.csv'>errors.csv</a>; "
+            "definitions in docs/report.md.</p>")
+    return out
+
+
+def _figure_html(name, caption, *, pdf=True) -> str:
+    links = f" [<a href='{name}.pdf'>PDF</a>]" if pdf else ""
+    return (f"<figure><img src='{name}.png' alt='{_e(caption)}'>"
+            f"<figcaption>{_e(caption)}{links}</figcaption></figure>")
+
+
+def _page(res: Results, truth: Truth, tab, figs, gif_note, model_name) -> str:
+    title = f"softobs report: {os.path.basename(os.path.abspath(res.path))}"
+    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+             f"<title>{_e(title)}</title><style>{_CSS}</style></head><body>",
+             f"<h1>{_e(title)}</h1>",
+             f"<p>Results folder <code>{_e(os.path.abspath(res.path))}</code>, robot "
+             f"<code>{_e(model_name)}</code>; report made by softobs {_e(__version__)} on "
+             f"{_dt.date.today().isoformat()}.</p>",
+             f"<p class='{'' if truth else 'note'}'>{_e(truth.note)}</p>"]
+    parts += ["<h2>Settings</h2>", _settings_html(res.summary),
+              "<h2>Run</h2>", _manifest_html(res.manifest, truth),
+              "<h2>Summary</h2>", _summary_html(res)]
+    if tab is not None:
+        parts += ["<h2>Errors against the truth</h2>", _errors_html(tab)]
+    parts += ["<h2>Contacts</h2>", _contacts_html(res.contacts), "<h2>Figures</h2>"]
+    for name, caption in figs:
+        parts.append(_figure_html(name, caption))
+    parts.append("<h2>Animation</h2>")
+    if gif_note is None:
+        parts.append("<figure><img src='animation.gif' alt='estimated pose over time'>"
+                     "<figcaption>The estimated pose over time (dots: markers of the "
+                     "estimate, crosses: measured).</figcaption></figure>")
+    else:
+        parts.append(f"<p class='note'>{_e(gif_note)}</p>")
+    parts.append("</body></html>\n")
+    return "\n".join(parts)
+
+
+_REF = re.compile(r"""(?:src|href)\s*=\s*['"]([^'"#]+)['"]""")
+
+
+def _check_refs(text: str, folder: str) -> None:
+    for ref in _REF.findall(text):
+        if "://" in ref:
+            continue
+        p = os.path.join(folder, ref)
+        if not os.path.isfile(p) or os.path.getsize(p) == 0:
+            raise RuntimeError(f"report: index.html references {ref}, which was not written")
+
+
+# --------------------------------------------------------------------------- main
+def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
+                 force: bool = False) -> str:
+    """Write the report of the results folder `results_dir` into `out_dir`.
+
+    Parameters
+    ----------
+    results_dir : str or os.PathLike
+        A folder written by ``softobs estimate``.
+    out_dir : str or os.PathLike
+        The report folder (``DIR/report`` by default in the CLI); replaced atomically.
+    robot : str or os.PathLike, optional
+        Robot config for the 3-D poses; default the one recorded in the manifest.
+    all_coords : bool
+        Plot all coordinates (and every marker) instead of a representative selection.
+    force : bool
+        Replace an existing, non-empty `out_dir`.
+
+    Returns
+    -------
+    str
+        Path of ``index.html``.
+
+    Raises
+    ------
+    DataError
+        The results folder or one of its files is missing or unreadable; `out_dir`
+        exists and `force` is False; `out_dir` would replace the results themselves.
+    """
+    from softobs import plots
+
+    res = load_results(results_dir)
+    out_abs = os.path.abspath(os.fspath(out_dir))
+    res_abs = os.path.abspath(res.path)
+    if out_abs == res_abs or res_abs.startswith(out_abs.rstrip(os.sep) + os.sep):
+        raise DataError(f"{os.fspath(out_dir)}: the report folder would replace the results "
+                        "folder itself; choose another -o (default DIR/report)")
+    model = _load_model(res, robot)
+    truth = load_truth(res)
+    t = res.time
+    sub = res.estimates["subsystem"].to_numpy(dtype=float).round().astype(int)
+    n_sub, ops = res.n_sub, res.op_psi
+    contacts = res.intervals
+    shade = {"subsystem": sub, "n_sub": n_sub, "op_psi": ops}
+    est_blocks = {k: res.block(k) for k in QUANTITIES}
+    gif = plots.pillow_available()
+
+    with ResultsFolder(out_dir, force=force) as rf:
+        def paths(name):
+            return [rf.file_path(f"{name}.png"), rf.file_path(f"{name}.pdf")]
+
+        def true_of(key, cs):
+            b = truth.blocks.get(key)
+            return None if b is None else b[:, [res.coords.index(c) for c in cs]]
+
+        figs = []
+        tt = "" if truth else " (no truth available)"
+        cq = _pick_coords(res.coords, REPRESENTATIVE, all_coords)
+        plots.plot_angles(t, res.block("q", cq), true_of("q", cq), cq, paths("fig3_angles"),
+                          title=f"Fig. 3: estimated vs true angles q{tt}", **shade)
+        figs.append(("fig3_angles", "Estimated (solid) vs true (dashed) angles q [rad]; "
+                     "background: active subsystem, light to dark with pressure."))
+        plots.plot_momenta(t, res.block("p", cq), true_of("p", cq), cq,
+                           paths("fig4_momenta"),
+                           title=f"Fig. 4: estimated vs true generalized momenta p{tt}",
+                           **shade)
+        figs.append(("fig4_momenta", "Estimated vs true generalized momenta p [kg m^2/s]."))
+        ct = _torque_coords(res, truth, all_coords)
+        plots.plot_torques(t, res.block("tau", ct), true_of("tau", ct), ct,
+                           paths("fig5_torques"), contacts=contacts,
+                           title=f"Fig. 5: estimated vs true contact torques tau{tt}", **shade)
+        figs.append(("fig5_torques", "Estimated vs true generalized contact torques tau "
+                     "[N m] (the coordinates with the largest torques); hatched: detected "
+                     "contact intervals."))
+        mk = res.markers
+        names = _pick_markers(res.marker_names, all_coords)
+        meas = np.stack([mk[[f"{m}_{a}" for a in "xyz"]].to_numpy(dtype=float)
+                         for m in names], axis=1)
+        rec = np.stack([mk[[f"{m}_{a}_est" for a in "xyz"]].to_numpy(dtype=float)
+                        for m in names], axis=1)
+        plots.plot_markers(t, meas, rec, names, paths("fig6_markers"),
+                           title="Fig. 6: measured vs reconstructed marker coordinates",
+                           **shade)
+        figs.append(("fig6_markers", "Measured (dashed) vs reconstructed (solid, forward "
+                     "kinematics of the estimate) marker coordinates [m]."))
+        plots.plot_timeline(t, res.estimates["pressure"].to_numpy(dtype=float), sub,
+                            paths("timeline"), n_sub=n_sub, op_psi=ops, contacts=contacts,
+                            true_subsystem=truth.subsystem,
+                            unmeasured=res.estimates["measured"].to_numpy() == 0,
+                            title="Pressure and active subsystem")
+        figs.append(("timeline", "Measured pressure [psi] and the active subsystem; "
+                     "hatched: detected contacts."))
+        all_names = list(res.marker_names)
+        err_mm = mk[[f"{m}_err" for m in all_names]].to_numpy(dtype=float) * 1e3
+        missing = np.stack([mk[[f"{m}_{a}" for a in "xyz"]].isna().any(axis=1).to_numpy()
+                            for m in all_names], axis=1)
+        plots.plot_residuals(t, err_mm, missing, all_names, paths("residuals"),
+                             title="Marker residuals")
+        figs.append(("residuals", "Distance between measured and reconstructed markers "
+                     "[mm]; shaded: the marker is missing."))
+        tab = None
+        if truth:
+            tab = error_table(t, est_blocks, truth, res.coords, subsystem=sub)
+            errs = {k: np.abs(est_blocks[k] - v) for k, v in truth.blocks.items()}
+            plots.plot_errors(t, errs, {k: QUANTITIES[k][1].replace("^2", "$^2$")
+                                        for k in errs}, paths("errors"), contacts=contacts,
+                              title="Estimation errors against the truth", **shade)
+            figs.append(("errors", "|estimate - truth| (log scale): RMS over the "
+                         "coordinates and the largest coordinate error."))
+            rf.write_bytes("errors.csv", csv_bytes(tab, float_format="%.6g"))
+        idx, labels, kinds = _pose_times(res)
+        q_all = res.block("q")
+        mk_all = np.stack([mk[[f"{m}_{a}" for a in "xyz"]].to_numpy(dtype=float)
+                           for m in res.marker_names], axis=1)
+        plots.plot_pose3d(model, q_all[idx], labels, paths("pose3d"), kinds=kinds,
+                          measured=mk_all[idx], title="Estimated poses")
+        figs.append(("pose3d", "Estimated robot pose at evenly spaced times and at each "
+                     "contact's midpoint: disc circles, thread (disc origins), markers."))
+        gif_note = None
+        if gif:
+            plots.animate_poses(model, t, q_all, rf.file_path("animation.gif"),
+                                frames=GIF_FRAMES, measured=mk_all)
+        else:
+            gif_note = "Animation skipped: Pillow is not installed."
+        text = _page(res, truth, tab, figs, gif_note, model.name)
+        _check_refs(text, rf.staging)
+        rf.write_text("index.html", text)
+        final = os.path.join(rf.path, "index.html")
+    return final
