@@ -69,3 +69,29 @@ def estimate_warnings(log, est) -> list[str]:
                    f"at {int(poor.sum())} sample(s), worst {est.cond[poor].max():.3g}: markers "
                    f"missing there leave q barely determined")
     return out
+
+
+def check_marker_scale(log, tables, marker_unit: str) -> None:
+    """DataError when the markers are far larger or smaller than this robot's.
+
+    Compares the median distance of the logged markers from the root with the robot's
+    own at its operating points; a ratio beyond 20 in either direction is a unit error
+    (the reader's generic range check cannot know the robot's size).
+    """
+    from softobs.errors import DataError
+
+    y = np.linalg.norm(log.markers, axis=2)
+    y = y[np.isfinite(y)]
+    if y.size == 0:
+        return
+    ref = float(np.median(np.linalg.norm(tables.y.reshape(tables.n_points, -1, 3), axis=2)))
+    ratio = float(np.median(y)) / ref
+    if 1 / 20 < ratio < 20:
+        return
+    to_m = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
+    raw = ratio / to_m[marker_unit]            # the ratio if the numbers were metres
+    best = min(to_m, key=lambda u: abs(np.log(raw * to_m[u])))
+    raise DataError(f"{log.path}: the markers are {ratio:.3g} times this robot's size (median "
+                    f"distance from the root {np.median(y):.3g} m, the robot's {ref:.3g} m) "
+                    f"with --marker-unit {marker_unit}; the columns look like {best}: use "
+                    f"--marker-unit {best}")

@@ -324,6 +324,7 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
         log = read_log(path, rcfg.marker_names, pressure_path=pressure_path,
                        pressure_unit=pressure_unit, marker_unit=marker_unit,
                        hold_pressure=hold_pressure)
+        checks.check_marker_scale(log, tables, marker_unit)
         est = run_observer(model, tables, ocfg, log.time, log.pressure, log.markers)
         warnings = [*log.warnings, *checks.pressure_warnings(log, tables),
                     *checks.gap_warnings(log), *checks.estimate_warnings(log, est)]

@@ -1,0 +1,315 @@
+"""Bad input meets one clear ``Error:`` line, exit status 1 (2 for usage), no output.
+
+Table-driven (issue 7): every case builds its broken input in a fresh folder, runs
+the real command line, and checks the exit status, the message and that the output
+path did not appear (or, when it existed, did not change).
+"""
+
+import gzip
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from softobs.cli import main
+from tests.conftest import CONFIGS
+
+SCENARIO = """
+scenario:
+  name: tiny
+  truth: lpv
+  duration: 0.5
+  rate: 100.0
+  pressure: {type: constant, value: 3.0}
+  noise: {markers: 1.0e-5}
+"""
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory):
+    d = tmp_path_factory.mktemp("good")
+    (d / "tiny.yaml").write_text(SCENARIO)
+    r = CliRunner().invoke(main, ["precompute", "-o", str(d / "t.npz"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["simulate", str(d / "tiny.yaml"), "--tables", str(d / "t.npz"),
+                                  "-o", str(d / "log.csv"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    return d
+
+
+def robot_text(old=None, new=None):
+    text = (CONFIGS / "robot.yaml").read_text()
+    if old is not None:
+        assert old in text, old
+        text = text.replace(old, new, 1)
+    return text
+
+
+def observer_text(old=None, new=None):
+    text = (CONFIGS / "observer.yaml").read_text()
+    if old is not None:
+        assert old in text, old
+        text = text.replace(old, new, 1)
+    return text
+
+
+def log_frame(good):
+    return pd.read_csv(good / "log.csv")
+
+
+def write_log(d, df, name="bad.csv"):
+    df.to_csv(d / name, index=False)
+    return [str(d / name)]
+
+
+# Each case: (id, setup(d, good) -> extra args, expected exit status, message fragments)
+def _robot(old, new):
+    def setup(d, good):
+        (d / "robot.yaml").write_text(robot_text(old, new))
+        return ["info", "--robot", str(d / "robot.yaml")]
+    return setup
+
+
+def _observer(old, new):
+    def setup(d, good):
+        (d / "obs.yaml").write_text(observer_text(old, new))
+        return ["precompute", "--observer", str(d / "obs.yaml"), "-o", str(d / "out.npz")]
+    return setup
+
+
+def _estimate(mutate, extra=()):
+    def setup(d, good):
+        df = log_frame(good)
+        args = mutate(d, df)
+        return ["estimate", *args, "--tables", str(good / "t.npz"), "-o", str(d / "out"),
+                *extra]
+    return setup
+
+
+def _drop(col):
+    return _estimate(lambda d, df: write_log(d, df.drop(columns=[col])))
+
+
+def _cell(row, col, value):
+    def mutate(d, df):
+        df = df.astype({col: object})
+        df.loc[row, col] = value
+        return write_log(d, df)
+    return _estimate(mutate)
+
+
+def _text(content, name="bad.csv", binary=False):
+    def mutate(d, df):
+        p = d / name
+        p.write_bytes(content) if binary else p.write_text(content)
+        return [str(p)]
+    return _estimate(mutate)
+
+
+def _scale_markers(factor, extra=()):
+    def mutate(d, df):
+        cols = [c for c in df.columns if c[:1] == "m" and c[-2:] in ("_x", "_y", "_z")]
+        df[cols] = df[cols] * factor
+        return write_log(d, df)
+    return _estimate(mutate, extra)
+
+
+def _time(fn):
+    def mutate(d, df):
+        df["time"] = fn(df["time"].to_numpy())
+        return write_log(d, df)
+    return _estimate(mutate)
+
+
+def _scenario(text):
+    def setup(d, good):
+        (d / "scen.yaml").write_text(text)
+        return ["simulate", str(d / "scen.yaml"), "--tables", str(good / "t.npz"), "-o",
+                str(d / "out.csv")]
+    return setup
+
+
+def _pressure_file(fn, extra=()):
+    def setup(d, good):
+        df = log_frame(good)
+        df.drop(columns=["pressure"]).to_csv(d / "markers.csv", index=False)
+        fn(df[["time", "pressure"]].copy()).to_csv(d / "p.csv", index=False)
+        return ["estimate", str(d / "markers.csv"), "--pressure", str(d / "p.csv"), "--tables",
+                str(good / "t.npz"), "-o", str(d / "out"), *extra]
+    return setup
+
+
+def _tables(make):
+    def setup(d, good):
+        path = make(d, good)
+        return ["estimate", str(good / "log.csv"), "--tables", str(path), "-o", str(d / "out")]
+    return setup
+
+
+def _tables_npz_without_keys(d, good):
+    z = dict(np.load(good / "t.npz", allow_pickle=False))
+    z.pop("K")
+    np.savez(d / "t2.npz", **z)
+    return d / "t2.npz"
+
+
+CASES = [
+    # --- robot config
+    ("robot missing", lambda d, g: ["info", "--robot", str(d / "nope.yaml")], 1,
+     ["nope.yaml"]),
+    ("robot yaml syntax", _robot("  name: reference-4disc", "  name: [unclosed"), 1,
+     ["robot.yaml", "line", "column", "YAML syntax error"]),
+    ("robot misspelt key", _robot("  disc_shape:", "  disc_shap:"), 1,
+     ["robot.disc_shap", "did you mean 'disc_shape'"]),
+    ("robot negative radius", _robot("radius: 0.016, mass: 0.022", "radius: -0.016, mass: 0.022"),
+     1, ["robot.discs[1].radius", "positive"]),
+    ("robot negative mass", _robot("mass: 0.026", "mass: -0.026"), 1,
+     ["robot.discs[2].mass"]),
+    ("robot marker on missing disc", _robot("disc: 4, rim_deg: 180", "disc: 7, rim_deg: 180"), 1,
+     ["robot.markers[6].disc"]),
+    ("robot duplicate marker", _robot("name: m7", "name: m1"), 1, ["m1", "duplicate"]),
+    ("robot wrong type", _robot("mass_damping: 30.0", "mass_damping: lots"), 1,
+     ["robot.mass_damping", "number"]),
+    # --- observer config
+    ("observer not increasing", _observer("[1.5, 2.5, 3.0, 3.5]", "[1.5, 3.0, 2.5, 3.5]"), 1,
+     ["observer.operating_points", "increasing"]),
+    ("observer unknown key", _observer("  pressure_unit: psi", "  pressure_units: psi"), 1,
+     ["observer.pressure_units", "did you mean 'pressure_unit'"]),
+    ("observer bad gain", _observer("    k5: 1.1", "    k5: -1.1"), 1, ["observer.gains.k5"]),
+    ("observer bad choice", _observer("model: nonlinear ", "model: magic "), 1,
+     ["observer.model", "frozen"]),
+    ("observer ill-posed pair", lambda d, g: [
+        "estimate", str(g / "log.csv"), "--tables", str(g / "t.npz"), "-o", str(d / "out"),
+        "--observer", str(_write(d / "obs.yaml", observer_text(
+            "form: scaled", "form: literal")))], 1,
+     ["observer.form", "parameterization: torque"]),
+    # --- logs
+    ("log missing", lambda d, g: ["estimate", str(d / "nope.csv"), "--tables",
+                                  str(g / "t.npz"), "-o", str(d / "out")], 1, ["nope.csv"]),
+    ("log empty", _text(""), 1, ["bad.csv", "empty"]),
+    ("log binary", _text(b"\x00\x01\x02\xff" * 50, binary=True), 1, ["bad.csv"]),
+    ("log not gzip", _text("time,pressure\n", name="bad.csv.gz"), 1, ["bad.csv.gz"]),
+    ("log no time column", _drop("time"), 1, ["bad.csv", "time"]),
+    ("log no pressure column", _drop("pressure"), 1, ["bad.csv", "pressure"]),
+    ("log marker column missing", _drop("m3_y"), 1, ["bad.csv", "m3_y"]),
+    ("log non-numeric cell", _cell(5, "m2_x", "abc"), 1, ["bad.csv", "line 7", "m2_x", "abc"]),
+    ("log NaN pressure", _cell(3, "pressure", ""), 1, ["bad.csv", "line 5", "pressure"]),
+    ("log negative pressure", _cell(3, "pressure", -2.0), 1, ["bad.csv", "line 5", "negative"]),
+    ("log time not increasing", _time(lambda t: np.concatenate([t[:10], t[9:-1]])), 1,
+     ["bad.csv", "time"]),
+    ("log time decreasing", _time(lambda t: t[::-1].copy()), 1, ["bad.csv", "time"]),
+    ("log one sample", _estimate(lambda d, df: write_log(d, df.iloc[:1])), 1, ["bad.csv"]),
+    ("log in mm without the flag", _scale_markers(1000.0), 1,
+     ["bad.csv", "--marker-unit mm"]),
+    ("log unit flag wrong way", _scale_markers(1.0, ("--marker-unit", "mm")), 1,
+     ["bad.csv", "--marker-unit"]),
+    # --- separate pressure file
+    ("pressure file short", _pressure_file(lambda p: p.iloc[5:-5]), 1,
+     ["p.csv", "--hold-pressure"]),
+    ("pressure file missing column", _pressure_file(lambda p: p.rename(
+        columns={"pressure": "psi"})), 1, ["p.csv", "pressure"]),
+    ("pressure file missing", lambda d, g: [
+        "estimate", str(g / "log.csv"), "--pressure", str(d / "nope.csv"), "--tables",
+        str(g / "t.npz"), "-o", str(d / "out")], 1, ["nope.csv"]),
+    # --- tables
+    ("tables missing", _tables(lambda d, g: d / "nope.npz"), 1,
+     ["nope.npz", "softobs precompute"]),
+    ("tables not npz", _tables(lambda d, g: _write(d / "t.npz", "not a zip")), 1,
+     ["t.npz", "not a softobs tables file"]),
+    ("tables lacking keys", _tables(_tables_npz_without_keys), 1, ["t2.npz", "K"]),
+    ("tables of other operating points", lambda d, g: [
+        "estimate", str(g / "log.csv"), "--tables", str(g / "t.npz"), "-o", str(d / "out"),
+        "--observer", str(_write(d / "obs.yaml", observer_text(
+            "[1.5, 2.5, 3.0, 3.5]", "[1.5, 2.5, 3.5]")))], 1,
+     ["t.npz", "operating points"]),
+    # --- scenarios
+    ("scenario unknown key", _scenario(SCENARIO.replace("rate:", "rat:")), 1,
+     ["scenario.rat", "did you mean 'rate'"]),
+    ("scenario bad truth", _scenario(SCENARIO.replace("truth: lpv", "truth: real")), 1,
+     ["scenario.truth"]),
+    ("scenario force under lpv", _scenario(SCENARIO + "  contacts:\n    - {disc: 3, rim_deg: 0,"
+                                           " force: [0, 1, 0], start: 0.1, end: 0.2}\n"), 1,
+     ["scenario.contacts", "nonlinear"]),
+    # --- usage (click): exit status 2
+    ("unknown option", lambda d, g: ["estimate", str(g / "log.csv"), "--frobnicate"], 2,
+     ["--frobnicate"]),
+    ("bad pressure unit", lambda d, g: ["estimate", str(g / "log.csv"), "--pressure-unit",
+                                        "bar", "-o", str(d / "out")], 2, ["bar"]),
+    ("no log given", lambda d, g: ["estimate", "-o", str(d / "out")], 2, ["LOGS"]),
+]
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("name, setup, status, fragments", CASES, ids=[c[0] for c in CASES])
+def test_bad_input(tmp_path, good, name, setup, status, fragments):
+    args = setup(tmp_path, good)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == status, r.output
+    assert "Traceback" not in r.output
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    if status == 1:
+        errors = [ln for ln in lines if ln.startswith("Error: ")]
+        assert len(errors) == 1 and lines[-1] == errors[0], r.output
+        message = errors[0]
+    else:
+        message = r.output
+    for frag in fragments:
+        assert frag in message, (frag, message)
+    # nothing was written: no new file or folder (in particular no out/ or out.npz)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_existing_results_are_left_intact_on_error(tmp_path, good):
+    out = tmp_path / "out"
+    r = CliRunner().invoke(main, ["estimate", str(good / "log.csv"), "--tables",
+                                  str(good / "t.npz"), "-o", str(out), "--quiet"])
+    assert r.exit_code == 0, r.output
+    snapshot = {p.name: p.read_bytes() for p in out.iterdir()}
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,pressure\n0,1\n")
+    r = CliRunner().invoke(main, ["estimate", str(bad), "--tables", str(good / "t.npz"), "-o",
+                                  str(out), "--force"])
+    assert r.exit_code == 1
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == snapshot
+
+
+def test_interrupt_leaves_previous_results(tmp_path, good, monkeypatch):
+    """Ctrl-C while writing: the previous results stay, no staging folder is left."""
+    out = tmp_path / "out"
+    args = ["estimate", str(good / "log.csv"), "--tables", str(good / "t.npz"), "-o", str(out),
+            "--quiet"]
+    assert CliRunner().invoke(main, args).exit_code == 0
+    snapshot = {p.name: p.read_bytes() for p in out.iterdir()}
+    import softobs.results as results
+
+    real = results.contacts_frame
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(results, "contacts_frame", interrupted)
+    r = CliRunner().invoke(main, [*args, "--force"])
+    assert r.exit_code != 0
+    monkeypatch.setattr(results, "contacts_frame", real)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == snapshot
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_gzip_log_reads_like_plain(tmp_path, good):
+    with open(good / "log.csv", "rb") as src, gzip.open(tmp_path / "log.csv.gz", "wb") as dst:
+        shutil.copyfileobj(src, dst)
+    for name in ("log.csv", "log.csv.gz"):
+        src = good / name if name == "log.csv" else tmp_path / name
+        r = CliRunner().invoke(main, ["estimate", str(src), "--tables", str(good / "t.npz"),
+                                      "-o", str(tmp_path / name.replace(".", "_")), "--quiet"])
+        assert r.exit_code == 0, r.output
+    a = (tmp_path / "log_csv" / "estimates.csv").read_bytes()
+    b = (tmp_path / "log_csv_gz" / "estimates.csv").read_bytes()
+    assert a == b
