@@ -67,21 +67,15 @@ def _open_temp(directory: str, name: str) -> tuple[int, str]:
             continue
 
 
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write `data` to `path` atomically.
+def atomic_write_stream(path: str | os.PathLike[str], write) -> None:
+    """Write a file atomically through ``write(fh)``, a callable given a binary handle.
 
     The bytes go to a temporary file in the same directory (its name starts with ``.``
     and ends with ``.tmp``), which is fsynced and then renamed over `path` with
     :func:`os.replace`. A reader sees the old file or the new one, never a partial one.
     On any exception (KeyboardInterrupt included) the temporary file is removed and the
-    exception propagates; an existing `path` is left untouched.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        Target file. Missing parent folders are created.
-    data : bytes
-        The complete new contents.
+    exception propagates; an existing `path` is left untouched. Missing parent folders
+    are created.
     """
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
@@ -89,7 +83,7 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     fd, tmp = _open_temp(directory, os.path.basename(path))
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -98,6 +92,19 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
             os.remove(tmp)
         raise
     _fsync_dir(directory)
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write `data` to `path` atomically (see :func:`atomic_write_stream`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Target file. Missing parent folders are created.
+    data : bytes
+        The complete new contents.
+    """
+    atomic_write_stream(path, lambda fh: fh.write(data))
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8") -> None:
@@ -119,11 +126,15 @@ def atomic_write_text(path: str | os.PathLike[str], text: str, *, encoding: str 
 
 
 def _gzip_bytes(data: bytes) -> bytes:
-    """Gzip `data` deterministically: level 9, mtime 0, no file name in the header."""
+    """Gzip `data` deterministically: level 6, mtime 0, no file name in the header."""
     buf = io.BytesIO()
     with gzip.GzipFile(fileobj=buf, mode="wb", mtime=0, filename="", compresslevel=6) as gz:
         gz.write(data)
     return buf.getvalue()
+
+
+#: rows per chunk when streaming a CSV to disk
+CSV_CHUNK_ROWS = 50_000
 
 
 def csv_bytes(df: pd.DataFrame, *, float_format: str = "%.9g", gz: bool = False) -> bytes:
@@ -162,7 +173,7 @@ def write_csv(
 
     Same data, same bytes: no index, ``'\\n'`` line ends, NaN as an empty cell, floats
     formatted with `float_format`. A path ending in ``.gz`` is gzip-compressed at level
-    9 with mtime 0 and no file name in the header, so the compressed bytes are
+    6 with mtime 0 and no file name in the header, so the compressed bytes are
     reproducible too.
 
     Parameters
@@ -176,7 +187,27 @@ def write_csv(
         relative; pass ``'%.17g'`` for an exact float64 round trip).
     """
     path = os.fspath(path)
-    atomic_write_bytes(path, csv_bytes(df, float_format=float_format, gz=path.endswith(".gz")))
+    bool_cols = [c for c in df.columns if pd.api.types.is_bool_dtype(df[c])]
+    if bool_cols:
+        df = df.astype({c: "int8" for c in bool_cols})
+    fmt = (lambda x: float_format % x) if isinstance(float_format, str) else float_format
+
+    def write(fh):
+        # streamed in chunks of rows: a one-hour log's CSV text never sits in memory whole;
+        # the bytes are those of csv_bytes (one header, the same formatting)
+        out = (gzip.GzipFile(fileobj=fh, mode="wb", mtime=0, filename="", compresslevel=6)
+               if path.endswith(".gz") else fh)
+        try:
+            for i in range(0, max(len(df), 1), CSV_CHUNK_ROWS):
+                text = df.iloc[i:i + CSV_CHUNK_ROWS].to_csv(
+                    None, index=False, header=(i == 0), lineterminator="\n", float_format=fmt,
+                    na_rep="")
+                out.write(text.encode("utf-8"))
+        finally:
+            if out is not fh:
+                out.close()
+
+    atomic_write_stream(path, write)
 
 
 def sha256_file(path: str | os.PathLike[str]) -> str:

@@ -336,3 +336,18 @@ def test_csv_bytes_matches_pandas_format_string():
     df["k"] = np.arange(200)
     expect = df.to_csv(None, index=False, lineterminator="\n", float_format="%.9g", na_rep="")
     assert csv_bytes(df) == expect.encode()
+
+
+@pytest.mark.parametrize("name", ["chunked.csv", "chunked.csv.gz"])
+def test_streamed_csv_equals_one_shot_bytes(tmp_path, monkeypatch, name):
+    """write_csv streams in chunks of rows; the bytes are those of csv_bytes."""
+    import softobs.atomic as atomic
+
+    monkeypatch.setattr(atomic, "CSV_CHUNK_ROWS", 7)
+    rng = np.random.default_rng(1)
+    df = pd.DataFrame({"time": np.arange(50) / 240.0, "x": rng.standard_normal(50),
+                       "flag": rng.random(50) > 0.5})
+    df.loc[3, "x"] = np.nan
+    atomic.write_csv(tmp_path / name, df)
+    expected = atomic.csv_bytes(df, gz=name.endswith(".gz"))
+    assert (tmp_path / name).read_bytes() == expected
