@@ -287,19 +287,24 @@ def simulate(scenario, robot, observer, tables_path, output, quiet):
               help="Override observer.measurement.")
 @click.option("--pressure-unit", type=click.Choice(["psi", "kPa", "Pa"]), default="psi",
               show_default=True, help="Unit of the log's pressure column.")
-@click.option("--marker-unit", type=click.Choice(["m", "cm", "mm"]), default="m",
-              show_default=True, help="Unit of the marker columns.")
+@click.option("--marker-unit", type=click.Choice(["m", "cm", "mm"]), default=None,
+              help="Unit of the marker columns [default: m, or the unit an export declares].")
+@click.option("--format", "fmt", type=click.Choice(["auto", "softobs", "motive", "vicon", "c3d"]),
+              default="auto", show_default=True,
+              help="Log layout: softobs CSV, OptiTrack Motive CSV, Vicon Nexus CSV or C3D.")
+@click.option("--marker-map", default=None, type=click.Path(dir_okay=False),
+              help="YAML {markers: {m1: 'Subject:Label', ...}} naming the export's labels.")
 @click.option("-o", "--output", default=None,
               help="Results folder (several logs: one sub-folder each); "
                    "default build/estimate/<log name>.")
 @click.option("--force", is_flag=True, help="Replace an existing results folder.")
 @click.option("--quiet", is_flag=True, help="No progress bar or messages.")
 def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, model_name,
-             measurement, pressure_unit, marker_unit, output, force, quiet):
+             measurement, pressure_unit, marker_unit, fmt, marker_map, output, force, quiet):
     """Run the observer over marker logs and write one results folder per log."""
     from softobs import checks
-    from softobs.logs import read_log
     from softobs.observer import check_settings, run_observer
+    from softobs.readers import read_any
     from softobs.results import write_results
 
     ctx = click.get_current_context()
@@ -321,17 +326,16 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
         raise click.UsageError("two logs would write to the same results folder")
     for path, out in zip(logs, outs, strict=True):
         tic = time.perf_counter()
-        log = read_log(path, rcfg.marker_names, pressure_path=pressure_path,
-                       pressure_unit=pressure_unit, marker_unit=marker_unit,
-                       hold_pressure=hold_pressure)
-        checks.check_marker_scale(log, tables, marker_unit)
+        log = read_any(path, rcfg.marker_names, fmt=fmt, marker_map=marker_map,
+                       pressure_path=pressure_path, pressure_unit=pressure_unit,
+                       marker_unit=marker_unit, hold_pressure=hold_pressure)
+        checks.check_marker_scale(log, tables, marker_unit or "m")
         est = run_observer(model, tables, ocfg, log.time, log.pressure, log.markers)
         warnings = [*log.warnings, *checks.pressure_warnings(log, tables),
                     *checks.gap_warnings(log), *checks.estimate_warnings(log, est)]
         for w in warnings:
             _say(f"Warning: {w}", quiet)
-        inputs = [path] + ([pressure_path] if pressure_path else []) + \
-            ([tables_path] if tables_path else [])
+        inputs = [path] + [p for p in (pressure_path, tables_path, marker_map) if p]
         summary = write_results(
             out, est=est, log=log, model=model, tables=tables, cfg=ocfg, warnings=warnings,
             inputs=inputs, command=shlex.join(["softobs", *sys.argv[1:]]),
