@@ -61,7 +61,7 @@ DPI = 150
 #: Width of the time-series figures, inches (a two-column page).
 PAGE_WIDTH = 7.0
 #: Resolution and size of the animation frames.
-GIF_DPI = 60
+GIF_DPI = 72
 GIF_SIZE = (4.0, 4.0)
 #: Pascal per psi.
 PSI = 6894.757
@@ -265,7 +265,7 @@ def plot_states(time, est, true, coords, paths, *, symbol: str, unit: str, subsy
                 ax.plot(time, np.asarray(true)[:, i], color=_TRUE, ls="--", lw=1.0, zorder=3)
             ax.plot(time, est[:, i], color=_EST, zorder=2)
             ax.set_title(f"{coords[i]}", loc="left", pad=2)
-            ax.set_ylabel(f"${symbol}_{{\\mathrm{{{coords[i]}}}}}$ [{unit}]")
+            ax.set_ylabel(f"{symbol} [{unit}]")
             ax.set_xlim(time[0], time[-1])
             if i >= k - cols:
                 ax.set_xlabel("time [s]")
@@ -285,12 +285,12 @@ def plot_angles(time, q, q_true, coords, paths, **kw) -> None:
 
 def plot_momenta(time, p, p_true, coords, paths, **kw) -> None:
     """Fig. 4: estimated vs true generalized momenta p [kg m^2/s]."""
-    plot_states(time, p, p_true, coords, paths, symbol="p", unit="kg m$^2$/s", **kw)
+    plot_states(time, p, p_true, coords, paths, symbol="p", unit="kg m²/s", **kw)
 
 
 def plot_torques(time, tau, tau_true, coords, paths, **kw) -> None:
     """Fig. 5: estimated vs true generalized contact torques tau [N m]."""
-    plot_states(time, tau, tau_true, coords, paths, symbol="\\tau", unit="N m", **kw)
+    plot_states(time, tau, tau_true, coords, paths, symbol="τ", unit="N m", **kw)
 
 
 # --------------------------------------------------------------------------- Fig. 6
@@ -452,7 +452,7 @@ def plot_errors(time, errors: dict, units: dict, paths, *, contacts=None, subsys
     time = np.asarray(time, dtype=float)
     keys = list(errors)
     rows, cols = grid_shape(len(keys))
-    sym = {"q": "q", "qd": "\\dot q", "p": "p", "tau": "\\tau"}
+    sym = {"q": "q", "qd": "q\u0307", "p": "p", "tau": "τ"}
     with _rc():
         fig = _figure(figure_size("errors", len(keys)))
         axes = fig.subplots(rows, cols, sharex=True, squeeze=False)
@@ -475,8 +475,7 @@ def plot_errors(time, errors: dict, units: dict, paths, *, contacts=None, subsys
             _shade_contacts(ax, contacts)
             ax.semilogy(time, np.maximum(mx, floor), color="tab:orange", lw=0.8)
             ax.semilogy(time, np.maximum(rms, floor), color=_EST)
-            ax.set_ylabel(f"$|{sym.get(key, key)} - {sym.get(key, key)}_{{true}}|$ "
-                          f"[{units.get(key, '')}]")
+            ax.set_ylabel(f"|{sym.get(key, key)} error| [{units.get(key, '')}]")
             ax.set_xlim(time[0], time[-1])
             ax.grid(True, which="major", alpha=0.3)
             if i >= len(keys) - cols:
@@ -528,7 +527,7 @@ def _axes3d(fig, model, rect=None):
     vert = _vertical_axis(model)
     ax.view_init(elev=18, azim=-60, vertical_axis=vert)
     for a in "xyz":
-        getattr(ax, f"set_{a}label")(f"{a} [m]", labelpad=9 if a == vert else 1)
+        getattr(ax, f"set_{a}label")(f"{a} [m]", labelpad=16 if a == vert else 1)
     ax.tick_params(labelsize=6.5, pad=0)
     return ax
 
@@ -576,12 +575,12 @@ def plot_pose3d(model, qs, labels, paths, *, kinds=None, measured=None,
     n_contact = len(qs) - n_time
     with _rc():
         fig = _figure(figure_size("pose3d"), layout=None)
-        ax = _axes3d(fig, model, rect=(0.0, 0.0, 0.62, 0.95))
+        ax = _axes3d(fig, model, rect=(0.0, 0.0, 0.6, 0.95))
         pts = []
         it = ic = 0
         for j, q in enumerate(qs):
             if kinds[j] == "contact":
-                color = reds(0.15 * ic / max(n_contact - 1, 1))
+                color = reds(0.6 * ic / max(n_contact - 1, 1))
                 ls = "--"
                 ic += 1
             else:
@@ -597,7 +596,7 @@ def plot_pose3d(model, qs, labels, paths, *, kinds=None, measured=None,
         if measured is not None:
             handles.append(Line2D([], [], color="0.3", marker="x", ls="none", ms=4,
                                   label="markers (measured)"))
-        fig.legend(handles=handles, loc="center left", bbox_to_anchor=(0.62, 0.5),
+        fig.legend(handles=handles, loc="center left", bbox_to_anchor=(0.70, 0.5),
                    frameon=False)
         if title:
             fig.suptitle(title, x=0.02, y=0.98, ha="left", fontsize=9)
@@ -686,14 +685,14 @@ def plot_poses(model, tables, path) -> None:
     cmap = mpl.colormaps["Blues"]
     with _rc():
         fig = _figure(figure_size("poses"), layout=None)
-        ax = _axes3d(fig, model, rect=(0.0, 0.0, 0.64, 0.95))
+        ax = _axes3d(fig, model, rect=(0.0, 0.0, 0.62, 0.95))
         pts = []
         for j, q in enumerate(qs):
             color = "0.55" if j == 0 else cmap(0.4 + 0.6 * j / max(len(qs) - 1, 1))
             pts.append(_draw_pose(ax, model, q, color, labels[j], ls=":" if j == 0 else "-"))
         _equal_limits(ax, np.concatenate(pts))
         fig.legend(*ax.get_legend_handles_labels(), loc="center left",
-                   bbox_to_anchor=(0.64, 0.5), frameon=False)
+                   bbox_to_anchor=(0.72, 0.5), frameon=False)
         fig.suptitle(f"{getattr(model, 'name', 'robot')}: rest pose and the equilibrium at "
                      "each operating point", x=0.02, y=0.98, ha="left", fontsize=9)
         buf = io.BytesIO()

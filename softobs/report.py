@@ -67,7 +67,7 @@ N_MARKERS_SHOWN = 3
 #: Poses evenly spaced in time drawn in pose3d (plus one per contact).
 N_POSES = 5
 #: Frames of the GIF (<= 60).
-GIF_FRAMES = 40
+GIF_FRAMES = 36
 
 _FIGURES = ("fig3_angles", "fig4_momenta", "fig5_torques", "fig6_markers", "timeline",
             "residuals", "pose3d")
@@ -208,9 +208,25 @@ def load_results(results_dir: str | os.PathLike[str]) -> Results:
                    manifest=manifest, coords=coords, marker_names=names)
 
 
-def _log_candidates(res: Results) -> list[str]:
+def _log_path(res: Results) -> tuple[str | None, str | None]:
+    """The input log's path as recorded and its SHA-256 (None if not recorded).
+
+    ``summary['log']`` first: the manifest's ``inputs`` are written with sorted keys, so
+    their first key need not be the log.
+    """
     inputs = res.manifest.get("inputs") or {}
-    log = next(iter(inputs), None) or res.summary.get("log")
+    log = res.summary.get("log") or next(iter(inputs), None)
+    if not log:
+        return None, None
+    want = inputs.get(log)
+    if want is None:
+        ab = os.path.abspath(log)
+        want = next((h for p, h in inputs.items() if os.path.abspath(p) == ab), None)
+    return str(log), want
+
+
+def _log_candidates(res: Results) -> list[str]:
+    log, _ = _log_path(res)
     if not log:
         return []
     if os.path.isabs(log):
@@ -231,16 +247,14 @@ def _log_candidates(res: Results) -> list[str]:
 def load_truth(res: Results) -> Truth:
     """The input log's ``true_*`` columns, if the log exists and is unchanged.
 
-    The log is the first input of the manifest (also ``summary['log']``); a relative path
+    The log is ``summary['log']`` (also an input of the manifest); a relative path
     is tried against the current directory and every ancestor of the results folder. A
     log whose SHA-256 differs from the manifest's is not used (its truth would belong to
     another run). Without a usable log an empty :class:`Truth` with a `note` is returned.
     """
-    inputs = res.manifest.get("inputs") or {}
-    log = next(iter(inputs), None) or res.summary.get("log")
+    log, want = _log_path(res)
     if not log:
-        return Truth(note="the manifest names no input log")
-    want = inputs.get(log)
+        return Truth(note="the results name no input log (summary.json 'log')")
     found = [p for p in dict.fromkeys(_log_candidates(res)) if os.path.isfile(p)]
     if not found:
         return Truth(source=log, note=f"input log {log} not found; report made without truth")
@@ -630,8 +644,11 @@ def _manifest_html(manifest, truth: Truth) -> str:
     pairs = [("softobs version", _e(manifest.get("softobs_version", ""))),
              ("command", f"<code>{_e(manifest.get('command', ''))}</code>"),
              ("created", _e(manifest.get("created", "")))]
+    log = truth.source
     for p, h in (manifest.get("inputs") or {}).items():
-        pairs.append((f"input {p}", f"<code>sha256 {_e(h)}</code>"))
+        used = " (truth read from here)" if truth and log and \
+            os.path.abspath(log) == os.path.abspath(p) else ""
+        pairs.append((f"input {p}", f"<code>sha256 {_e(h)}</code>{_e(used)}"))
     pairs.append(("files", _e(", ".join(manifest.get("files") or []))))
     out = _kv_table(pairs)
     for key, val in sorted((manifest.get("configs") or {}).items()):
@@ -696,7 +713,7 @@ def _contacts_html(ct: pd.DataFrame) -> str:
         if "start" in cols and "end" in cols:
             d = dict(zip(cols, row, strict=True))
             cells += f"<td class='n'>{_num(float(d['end']) - float(d['start']))}</td>"
-        body += f"<tr><td>{k + 1}</td>{cells}</tr>"
+        body += f"<tr class='contact'><td>{k + 1}</td>{cells}</tr>"
     units = "<p>start, end, duration in s; peak_tau in N m (largest |tau| in the interval, " \
             "at coord).</p>"
     return f"<table>{head}{body}</table>{units}"
@@ -821,6 +838,9 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
     if out_abs == res_abs or res_abs.startswith(out_abs.rstrip(os.sep) + os.sep):
         raise DataError(f"{os.fspath(out_dir)}: the report folder would replace the results "
                         "folder itself; choose another -o (default DIR/report)")
+    if not force and os.path.isdir(out_abs) and os.listdir(out_abs):
+        raise DataError(f"{os.fspath(out_dir)}: report folder exists; pass --force to "
+                        "replace it or choose another -o")
     model = _load_model(res, robot)
     truth = load_truth(res)
     t = res.time
@@ -840,21 +860,21 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
             return None if b is None else b[:, [res.coords.index(c) for c in cs]]
 
         figs = []
-        tt = "" if truth else " (no truth available)"
+        vs = "estimated vs true" if truth else "estimated (no truth available)"
         cq = _pick_coords(res.coords, REPRESENTATIVE, all_coords)
         plots.plot_angles(t, res.block("q", cq), true_of("q", cq), cq, paths("fig3_angles"),
-                          title=f"Fig. 3: estimated vs true angles q{tt}", **shade)
+                          title=f"Fig. 3: {vs} angles q", **shade)
         figs.append(("fig3_angles", "Estimated (solid) vs true (dashed) angles q [rad]; "
                      "background: active subsystem, light to dark with pressure."))
         plots.plot_momenta(t, res.block("p", cq), true_of("p", cq), cq,
                            paths("fig4_momenta"),
-                           title=f"Fig. 4: estimated vs true generalized momenta p{tt}",
+                           title=f"Fig. 4: {vs} generalized momenta p",
                            **shade)
         figs.append(("fig4_momenta", "Estimated vs true generalized momenta p [kg m^2/s]."))
         ct = _torque_coords(res, truth, all_coords)
         plots.plot_torques(t, res.block("tau", ct), true_of("tau", ct), ct,
                            paths("fig5_torques"), contacts=contacts,
-                           title=f"Fig. 5: estimated vs true contact torques tau{tt}", **shade)
+                           title=f"Fig. 5: {vs} contact torques τ", **shade)
         figs.append(("fig5_torques", "Estimated vs true generalized contact torques tau "
                      "[N m] (the coordinates with the largest torques); hatched: detected "
                      "contact intervals."))
@@ -888,7 +908,7 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
         if truth:
             tab = error_table(t, est_blocks, truth, res.coords, subsystem=sub)
             errs = {k: np.abs(est_blocks[k] - v) for k, v in truth.blocks.items()}
-            plots.plot_errors(t, errs, {k: QUANTITIES[k][1].replace("^2", "$^2$")
+            plots.plot_errors(t, errs, {k: QUANTITIES[k][1].replace("^2", "²")
                                         for k in errs}, paths("errors"), contacts=contacts,
                               title="Estimation errors against the truth", **shade)
             figs.append(("errors", "|estimate - truth| (log scale): RMS over the "
