@@ -136,7 +136,7 @@ def main(output, simulate, quick):
     from softobs.report import build_report
 
     tic = time.perf_counter()
-    out = Path(output)
+    out = Path(output).resolve()
     rcfg = load_robot_config(ROOT / "configs" / "robot.yaml")
     model = Model.from_config(rcfg)
     cfgs = {n: load_observer_config(ROOT / "configs" / n) for n in ("observer.yaml",
