@@ -166,6 +166,35 @@ def csv_bytes(df: pd.DataFrame, *, float_format: str = "%.9g", gz: bool = False)
     return _gzip_bytes(data) if gz else data
 
 
+def write_csv_frames(path: str | os.PathLike[str], frames, *, float_format: str = "%.9g"
+                     ) -> None:
+    """Write consecutive row blocks (an iterable of DataFrames with the same columns) as one
+    deterministic CSV file, atomically; the bytes equal :func:`write_csv` of their concat.
+
+    The blocks are made one at a time, so a long log's table never sits in memory whole.
+    """
+    path = os.fspath(path)
+    fmt = (lambda x: float_format % x) if isinstance(float_format, str) else float_format
+
+    def write(fh):
+        out = (gzip.GzipFile(fileobj=fh, mode="wb", mtime=0, filename="", compresslevel=6)
+               if path.endswith(".gz") else fh)
+        try:
+            for k, df in enumerate(frames):
+                bool_cols = [c for c in df.columns if pd.api.types.is_bool_dtype(df[c])]
+                if bool_cols:
+                    df = df.astype({c: "int8" for c in bool_cols})
+                if k > 0 and len(df) == 0:
+                    continue
+                out.write(df.to_csv(None, index=False, header=(k == 0), lineterminator="\n",
+                                    float_format=fmt, na_rep="").encode("utf-8"))
+        finally:
+            if out is not fh:
+                out.close()
+
+    atomic_write_stream(path, write)
+
+
 def write_csv(
     path: str | os.PathLike[str], df: pd.DataFrame, *, float_format: str = "%.9g"
 ) -> None:
@@ -186,28 +215,10 @@ def write_csv(
         printf-style format of floating-point cells, ``'%.9g'`` by default (about 1e-9
         relative; pass ``'%.17g'`` for an exact float64 round trip).
     """
-    path = os.fspath(path)
-    bool_cols = [c for c in df.columns if pd.api.types.is_bool_dtype(df[c])]
-    if bool_cols:
-        df = df.astype({c: "int8" for c in bool_cols})
-    fmt = (lambda x: float_format % x) if isinstance(float_format, str) else float_format
-
-    def write(fh):
-        # streamed in chunks of rows: a one-hour log's CSV text never sits in memory whole;
-        # the bytes are those of csv_bytes (one header, the same formatting)
-        out = (gzip.GzipFile(fileobj=fh, mode="wb", mtime=0, filename="", compresslevel=6)
-               if path.endswith(".gz") else fh)
-        try:
-            for i in range(0, max(len(df), 1), CSV_CHUNK_ROWS):
-                text = df.iloc[i:i + CSV_CHUNK_ROWS].to_csv(
-                    None, index=False, header=(i == 0), lineterminator="\n", float_format=fmt,
-                    na_rep="")
-                out.write(text.encode("utf-8"))
-        finally:
-            if out is not fh:
-                out.close()
-
-    atomic_write_stream(path, write)
+    # streamed in chunks of rows: a one-hour log's CSV text never sits in memory whole;
+    # the bytes are those of csv_bytes (one header, the same formatting)
+    blocks = (df.iloc[i:i + CSV_CHUNK_ROWS] for i in range(0, max(len(df), 1), CSV_CHUNK_ROWS))
+    write_csv_frames(path, blocks, float_format=float_format)
 
 
 def sha256_file(path: str | os.PathLike[str]) -> str:
@@ -412,6 +423,12 @@ class ResultsFolder:
         """Write UTF-8 `text` to `name` in the folder; return the staged path."""
         full = self._staged(name)
         atomic_write_text(full, text)
+        return full
+
+    def write_csv_frames(self, name: str, frames, *, float_format: str = "%.9g") -> str:
+        """Write row blocks as one CSV; see :func:`write_csv_frames`."""
+        full = self._staged(name)
+        write_csv_frames(full, frames, float_format=float_format)
         return full
 
     def write_csv(self, name: str, df: pd.DataFrame, *, float_format: str = "%.9g") -> str:

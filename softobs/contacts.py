@@ -34,13 +34,15 @@ def noise_floor(time, tau, window: float = 0.5) -> np.ndarray:
     The 25th percentile, over consecutive windows of ``window`` s, of the RMS of tau_i.
     """
     time = np.asarray(time, dtype=float)
-    edges = np.arange(time[0], time[-1] + window, window)
-    idx = np.searchsorted(edges, time, side="right") - 1
-    rms = [np.sqrt(np.mean(tau[idx == w] ** 2, axis=0)) for w in np.unique(idx)
-           if np.count_nonzero(idx == w) >= 2]
-    if not rms:
-        rms = [np.sqrt(np.mean(tau ** 2, axis=0))]
-    return np.maximum(np.percentile(np.array(rms), 25, axis=0), 1e-12)
+    idx = np.floor((time - time[0]) / window).astype(np.int64)   # window of each sample
+    count = np.bincount(idx)
+    sq = np.stack([np.bincount(idx, weights=tau[:, i] ** 2, minlength=count.size)
+                   for i in range(tau.shape[1])], axis=1)           # O(T), not O(T x windows)
+    full = count >= 2
+    if not full.any():
+        return np.maximum(np.sqrt(np.mean(tau ** 2, axis=0)), 1e-12)
+    rms = np.sqrt(sq[full] / count[full, None])
+    return np.maximum(np.percentile(rms, 25, axis=0), 1e-12)
 
 
 def detect(time, tau, *, threshold=None, factor=15.0, release=0.5, min_duration=0.05,

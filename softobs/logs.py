@@ -294,7 +294,8 @@ class _Csv:
         self._check_duplicates()
 
         body_idx = kept[1:]
-        self.row_lines: list[int] | None = [i + 1 for i in body_idx]
+        # a compact int array: a one-hour log has about 860,000 lines
+        self.row_lines: np.ndarray | None = np.asarray(body_idx, dtype=np.int64) + 1
         self.body = "\n".join(lines[i] for i in body_idx)
         self.n_rows = len(body_idx)
         if self.n_rows == 0:
@@ -343,7 +344,7 @@ class _Csv:
     def where(self, row: int) -> str:
         """'line N' of data row `row` (0-based), or 'data row k' if lines are unknown."""
         if self.row_lines is not None:
-            return f"line {self.row_lines[row]}"
+            return f"line {int(self.row_lines[row])}"
         return f"data row {row + 1}"
 
     def missing_error(self, missing: Sequence[str], expected: str, hint: str = "") -> DataError:
@@ -383,7 +384,9 @@ class _Csv:
         idx = [self.names.index(c) for c in columns]
         try:
             df = pd.read_csv(
-                io.StringIO(self.body),
+                # bytes, not StringIO: a StringIO of a large text may hold 4 bytes a char
+                io.BytesIO(self.body.encode("utf-8")),
+                encoding="utf-8",
                 header=None,
                 names=list(range(len(self.names))),
                 usecols=idx,

@@ -171,7 +171,7 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
     q0, qd0 = initial_state(cfg, model, tables, int(sub[0]),
                             meas.q[first[0]] if first.size else None)
     gains = gains_array(cfg, tables.n_points)
-    qm = np.where(meas.measured[:, None], meas.q, 0.0)
+    qm = meas.q          # NaN where not measured: the loops never read those rows
     n = tables.n
     if cfg.parameterization == "acceleration":
         z0 = np.stack([q0, qd0, np.zeros(n)])
@@ -214,5 +214,5 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
     timings["torques_s"] = _time.perf_counter() - tic
     return Estimate(time=t, pressure=P, subsystem=sub, measured=meas.measured, q=q_hat,
                     qd=qd_hat, p=p_hat, tau=tau, tau_raw=tau_raw,
-                    q_meas=np.where(meas.measured[:, None], meas.q, np.nan), cond=meas.cond,
+                    q_meas=meas.q, cond=meas.cond,
                     markers=est_markers, scheme=scheme_name(cfg), timings=timings)

@@ -21,27 +21,35 @@ from softobs.atomic import ResultsFolder, sha256_file
 from softobs.contacts import detect
 from softobs.statics import PSI
 
+#: rows per block when a results table is built and written
+BLOCK_ROWS = 50_000
 
-def estimates_frame(est, coords, pressure_unit="psi") -> pd.DataFrame:
+
+def _blocks(T):
+    return (slice(i, min(i + BLOCK_ROWS, T)) for i in range(0, max(T, 1), BLOCK_ROWS))
+
+
+def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None)) -> pd.DataFrame:
     """``time, pressure, subsystem (1-based), measured, q_*, qd_*, p_*, tau_*``."""
     scale = {"psi": PSI, "kPa": 1e3, "Pa": 1.0}[pressure_unit]
-    cols = {"time": est.time, "pressure": est.pressure / scale,
-            "subsystem": est.subsystem + 1, "measured": est.measured.astype(int)}
+    cols = {"time": est.time[rows], "pressure": est.pressure[rows] / scale,
+            "subsystem": est.subsystem[rows] + 1, "measured": est.measured[rows].astype(int)}
     for key, arr in (("q", est.q), ("qd", est.qd), ("p", est.p), ("tau", est.tau)):
         for i, c in enumerate(coords):
-            cols[f"{key}_{c}"] = arr[:, i]
+            cols[f"{key}_{c}"] = arr[rows, i]
     return pd.DataFrame(cols)
 
 
-def markers_frame(est, log) -> pd.DataFrame:
+def markers_frame(est, log, rows=slice(None)) -> pd.DataFrame:
     """Measured and reconstructed markers with their distance ``<m>_err`` (m)."""
-    cols = {"time": est.time}
-    err = np.linalg.norm(log.markers - est.markers, axis=2)       # NaN where missing
+    cols = {"time": est.time[rows]}
+    meas, rec = log.markers[rows], est.markers[rows]
+    err = np.linalg.norm(meas - rec, axis=2)                     # NaN where missing
     for i, m in enumerate(log.marker_names):
         for a, ax in enumerate("xyz"):
-            cols[f"{m}_{ax}"] = log.markers[:, i, a]
+            cols[f"{m}_{ax}"] = meas[:, i, a]
         for a, ax in enumerate("xyz"):
-            cols[f"{m}_{ax}_est"] = est.markers[:, i, a]
+            cols[f"{m}_{ax}_est"] = rec[:, i, a]
         cols[f"{m}_err"] = err[:, i]
     return pd.DataFrame(cols)
 
@@ -123,8 +131,10 @@ def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=
     if errors:
         summary["errors_vs_truth"] = errors
     with ResultsFolder(out_dir, force=force) as rf:
-        rf.write_csv("estimates.csv", estimates_frame(est, coords))
-        rf.write_csv("markers.csv", markers_frame(est, log))
+        T = est.time.shape[0]
+        rf.write_csv_frames("estimates.csv", (estimates_frame(est, coords, rows=b)
+                                              for b in _blocks(T)))
+        rf.write_csv_frames("markers.csv", (markers_frame(est, log, rows=b) for b in _blocks(T)))
         rf.write_csv("contacts.csv", contacts_frame(intervals, coords))
         rf.write_text("summary.json", json.dumps(summary, indent=2, sort_keys=True) + "\n")
         files = [*rf.files, "manifest.json"]
