@@ -36,6 +36,7 @@ from softobs import smo_kernels, switching
 from softobs.errors import ComputationError, ConfigError
 from softobs.measurement import measure_linear, measure_nonlinear
 from softobs.model import Model
+from softobs.switching import per_subsystem
 from softobs.tables import OperatingTables
 
 
@@ -116,12 +117,8 @@ def low_pass(t, x, tau_f: float):
     """First-order low-pass y' = (x - y) / tau_f, exact for a held input, (T, n)."""
     if tau_f <= 0.0:
         return x.copy()
-    y = np.empty_like(x)
-    y[0] = x[0]
-    alpha = 1.0 - np.exp(-np.diff(t) / tau_f)
-    for k in range(1, x.shape[0]):
-        y[k] = y[k - 1] + alpha[k - 1] * (x[k] - y[k - 1])
-    return y
+    alpha = 1.0 - np.exp(-np.diff(np.asarray(t, dtype=float)) / tau_f)
+    return smo_kernels.first_order_filter(np.ascontiguousarray(x, dtype=float), alpha)
 
 
 def _diverged(cfg, t, k):
@@ -190,23 +187,22 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
         if fail >= 0:
             raise _diverged(cfg, t[fail], fail)
         q_hat = X[:, 0]
-        qd_hat = np.einsum("tij,tj->ti", Minv[sub], X[:, 1])
+        qd_hat = per_subsystem(Minv, sub, X[:, 1])
         # a = M_j^-1 (Theta_j + tau^): the same quantity as the differentiator's z3
-        a_hat = np.einsum("tij,tj->ti", Minv[sub], tables.Theta[sub] + X[:, 2])
+        a_hat = per_subsystem(Minv, sub, tables.Theta[sub] + X[:, 2])
     timings["observer_loop_s"] = _time.perf_counter() - tic
 
     tic = _time.perf_counter()
-    Mj = tables.M[sub]
     if cfg.model == "nonlinear":
         tau_raw, p_hat = model.inverse_dynamics(q_hat, qd_hat, a_hat, P)
     else:
         Theta = tables.Theta[sub].copy()                         # dLdq_j + Q_j
         if cfg.model == "linearized":
-            Theta -= np.einsum("tij,tj->ti", tables.K[sub], q_hat - tables.q[sub])
+            Theta -= per_subsystem(tables.K, sub, q_hat - tables.q[sub])
             Theta += tables.b[sub] * (P - tables.pressures[sub])[:, None]
-            Theta -= np.einsum("tij,tj->ti", tables.D[sub], qd_hat)
-        tau_raw = np.einsum("tij,tj->ti", Mj, a_hat) - Theta      # tau^ = M_j a - Theta
-        p_hat = np.einsum("tij,tj->ti", Mj, qd_hat)
+            Theta -= per_subsystem(tables.D, sub, qd_hat)
+        tau_raw = per_subsystem(tables.M, sub, a_hat) - Theta     # tau^ = M_j a - Theta
+        p_hat = per_subsystem(tables.M, sub, qd_hat)
     if cfg.parameterization == "torque" and cfg.model == "frozen":
         tau_raw = X[:, 2].copy()                                 # the state itself
     tau = low_pass(t, tau_raw, cfg.torque_filter)

@@ -136,9 +136,9 @@ def simulate_lpv(tables: OperatingTables, time, pressure_fn, *, subsystem=None,
             if sub[k] != sub[k - 1] and on_switch == "reset":
                 qk, vk = tables.q[j].copy(), qd0.copy()
         q[k], qd[k], tau[k] = qk, vk, tau_at(time[k])
-    p = np.einsum("tij,tj->ti", tables.M[sub], qd)
+    p = switching.per_subsystem(tables.M, sub, qd)
     # the LPV system's own output equation, y = y_j + C1_j (q - q_j) (eq. 4, y = C x)
-    y = tables.y[sub] + np.einsum("tij,tj->ti", tables.C1[sub], q - tables.q[sub])
+    y = tables.y[sub] + switching.per_subsystem(tables.C1, sub, q - tables.q[sub])
     return Truth(time, P, q, qd, p, tau, sub, y.reshape(T, -1, 3))
 
 

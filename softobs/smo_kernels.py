@@ -193,3 +193,14 @@ def torque_form_loop(t, qm, measured, sub, gains, M, Minv, Theta, x0, scaled, su
                 if not (abs(x[r, i]) < DIVERGED):
                     return X, k
     return X, -1
+
+
+@njit(cache=True)
+def first_order_filter(x, alpha):
+    """y_k = y_{k-1} + alpha_{k-1} (x_k - y_{k-1}), y_0 = x_0; x (T, n), alpha (T-1,)."""
+    y = np.empty_like(x)
+    y[0] = x[0]
+    for k in range(1, x.shape[0]):
+        for i in range(x.shape[1]):
+            y[k, i] = y[k - 1, i] + alpha[k - 1] * (x[k, i] - y[k - 1, i])
+    return y

@@ -51,3 +51,16 @@ def sequence(pressures, P, hysteresis: float = 0.0) -> np.ndarray:
         j = step(mid, j, P[k], hysteresis)
         out[k] = j
     return out
+
+
+def per_subsystem(mats, sub, X) -> np.ndarray:
+    """Rows mats[sub[t]] @ X[t], (T, n), without building the (T, n, n) stack.
+
+    ``mats`` (K, n, n), ``sub`` (T,) 0-based, ``X`` (T, n): one matrix product per
+    subsystem (a one-hour log's mats[sub] would be 1.5 GB).
+    """
+    out = np.empty((X.shape[0], mats.shape[1]))
+    for j in np.unique(sub):
+        rows = sub == j
+        out[rows] = X[rows] @ mats[j].T
+    return out
