@@ -44,6 +44,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_precompute.py
 	$(BIN)/python benchmarks/bench_simulate.py
 	$(BIN)/python benchmarks/bench_observer.py
+	$(BIN)/python benchmarks/bench_identify.py
+	$(BIN)/python benchmarks/bench_methods.py
 
 clean:
 	rm -rf build .pytest_cache .ruff_cache

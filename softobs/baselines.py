@@ -23,6 +23,7 @@ explains how the benchmark chooses them.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time as _time
 
@@ -31,7 +32,7 @@ import scipy.linalg as sla
 from scipy.signal import savgol_filter
 
 from softobs import smo_kernels, switching
-from softobs.errors import ComputationError, ConfigError
+from softobs.errors import ComputationError, ConfigError, DataError
 from softobs.measurement import measure_linear, measure_nonlinear
 from softobs.model import Model
 from softobs.observer import (
@@ -47,26 +48,43 @@ METHODS = ("smo", "momentum", "ekf", "inversion", "rts")
 #: causal (online) methods; the others use the whole log
 CAUSAL = {"smo": True, "momentum": True, "ekf": True, "inversion": False, "rts": False}
 
-#: each method's options and their defaults (None: from the observer settings / the log)
+#: each method's options and their defaults (None: from the observer settings / the log);
+#: the tuned knobs are the benchmark's choice on its training log (benchmarks/RESULTS.md)
 DEFAULTS = {
     # L (rad/s^3) and the torque low-pass (s): None = the observer settings
     "smo": {"L": None, "torque_filter": None},
     # K_O (1/s): residual bandwidth; L: of the differentiator giving qdot
-    "momentum": {"K_O": 4.0, "L": None},
+    "momentum": {"K_O": 32.0, "L": None},
     # sigma_m (m) marker noise and sigma_p (Pa) pressure noise: None = measured noise
     # floor of the log (softobs.tune); q_tau ((N m)^2/s) random-walk intensity of tau;
     # q_v ((rad/s)^2/s) of qdot (model error); relinearize every so many samples or
-    # when q moved by dq_relin (rad) or P by dp_relin (Pa); P0 std of (q, qdot, tau)
-    "ekf": {"sigma_m": None, "sigma_p": None, "q_tau": 1e-3, "q_v": 1e-4, "relin_every": 4,
-            "dq_relin": 0.01, "dp_relin": 200.0, "p0": (0.02, 0.2, 0.02)},
+    # when q moved by dq_relin (rad) or P by dp_relin (Pa); p0: initial std of (q, qdot,
+    # tau); switch_reset: add the initial covariance at a switch of a switched model
+    "ekf": {"sigma_m": None, "sigma_p": None, "q_tau": 1e-3, "q_v": 1e-6, "relin_every": 12,
+            "dq_relin": 0.05, "dp_relin": 350.0, "p0": (0.02, 0.2, 0.02),
+            "switch_reset": True},
     # Savitzky-Golay window (s) and polynomial order, on q_m and on P
-    "inversion": {"window": 0.25, "polyorder": 3},
+    # split_at_switches: filter each stretch of one subsystem apart (switched models)
+    "inversion": {"window": 0.25, "polyorder": 4, "split_at_switches": True},
     "rts": None,                       # the EKF's options (filled in below)
 }
 DEFAULTS["rts"] = dict(DEFAULTS["ekf"])
 
 SIGMA_M_FLOOR = 1e-6        # m: marker noise never taken below 1 um (noise-free logs)
 SIGMA_P_FLOOR = 1.0         # Pa
+
+
+def single_thread_blas():
+    """A context in which BLAS runs on one thread (threadpoolctl, when installed).
+
+    The filters multiply 45 x 45 matrices thousands of times: a multi-threaded BLAS
+    spends far longer starting threads than computing (30x slower on two busy cores).
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:                       # optional: slower, same numbers
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def method_options(method: str, options=None) -> dict:
@@ -104,7 +122,7 @@ def _inputs(tables, cfg, time, pressure, markers):
     P = np.ascontiguousarray(pressure, dtype=float)
     Y = np.asarray(markers, dtype=float)
     if t.ndim != 1 or t.shape[0] < 2 or np.any(np.diff(t) <= 0):
-        raise ConfigError("the log's time must be strictly increasing, with 2 samples or more")
+        raise DataError("the log's time must be strictly increasing, with 2 samples or more")
     sub = switching.sequence(tables.pressures, P, cfg.hysteresis_pa)
     return t, P, Y, sub
 
@@ -130,10 +148,20 @@ def _estimate(model, t, P, sub, meas, q, qd, p, tau, tau_raw, scheme, timings):
                     markers=model.markers_batch(q), scheme=scheme, timings=timings)
 
 
+def _initial(cfg, model, tables, sub, meas):
+    """Initial (q, qd) as the observer takes them (its first q_m where it supports it)."""
+    first = np.flatnonzero(meas.measured)
+    try:
+        return initial_state(cfg, model, tables, int(sub[0]),
+                             q_first=meas.q[first[0]] if first.size else None)
+    except TypeError:                 # an initial_state without the q_first argument
+        return initial_state(cfg, model, tables, int(sub[0]))
+
+
 def _differentiate(model, tables, cfg, t, qm_meas, sub, L=None):
     """Levant's second-order differentiator of q_m (the SMO's loop): (q, qd, a)."""
     cfg = with_gains(cfg, L=L)
-    q0, qd0 = initial_state(cfg, model, tables, int(sub[0]))
+    q0, qd0 = _initial(cfg, model, tables, sub, qm_meas)
     gains = gains_array(cfg, tables.n_points)
     qm = np.where(qm_meas.measured[:, None], qm_meas.q, 0.0)
     z0 = np.stack([q0, qd0, np.zeros(tables.n)])
@@ -247,7 +275,7 @@ class _Dynamics:
             Dq = damping_matrix(self.model, q)
             bq = self.model.pressure_vector(q)
         else:
-            key = (j, round(h, 12))
+            key = (j, round(h, 9))
             if key in self._cache:
                 return self._cache[key]
             tb = self.tables
@@ -270,14 +298,15 @@ class _Dynamics:
         Bp[n:] = Minv @ bq
         out = (Phi, Gamma, B, Bp)
         if self.kind != "nonlinear":
-            self._cache[(j, round(h, 12))] = out
+            self._cache[(j, round(h, 9))] = out
         return out
 
 
-def _ekf(model, tables, cfg, t, P, Y, sub, opts, smooth: bool):
+def _ekf(model, tables, cfg, t, P, Y, sub, opts, smooth: bool, meas):
     """The EKF over a log; with ``smooth`` also the RTS backward pass.
 
-    Returns (X (T, 3n) filtered or smoothed, Xf filtered).
+    Returns (X, Xf, (sigma_m, sigma_p)): X (T, 3n) the filtered or smoothed states
+    (q, qdot, tau), Xf the filtered ones, and the noise levels used.
     """
     from softobs.tune import marker_noise_floor, pressure_noise_floor
 
@@ -298,10 +327,11 @@ def _ekf(model, tables, cfg, t, P, Y, sub, opts, smooth: bool):
     every = max(int(opts["relin_every"]), 1)
     dyn = _Dynamics(model, tables, cfg.model)
     linear_out = cfg.measurement == "linear"
-    q0, qd0 = initial_state(cfg, model, tables, int(sub[0]))
+    q0, qd0 = _initial(cfg, model, tables, sub, meas)
     x = np.concatenate([q0, qd0, np.zeros(n)])
     s0 = np.asarray(opts["p0"], dtype=float)
-    Pc = np.diag(np.repeat(s0 ** 2, n))
+    P0 = np.diag(np.repeat(s0 ** 2, n))
+    Pc = P0.copy()
     nm = Y.shape[1]
     Yf = Y.reshape(T, 3 * nm)
     X = np.empty((T, N))
@@ -318,10 +348,14 @@ def _ekf(model, tables, cfg, t, P, Y, sub, opts, smooth: bool):
             j = int(sub[k - 1])
             Pm = 0.5 * (P[k - 1] + P[k])
             q, qd, tau = x[:n], x[n:2 * n], x[2 * n:]
+            # at a switch of a switched model the matrices change (and the LPV plant
+            # may even be re-seated on the new operating point): forget the confidence
+            # in the state, as process noise of this step (so that the smoother sees it)
+            reset = cfg.model != "nonlinear" and sub[k] != sub[k - 1] and opts["switch_reset"]
             if cfg.model == "nonlinear":
                 stale = (lin is None or lin_age >= every
                          or np.max(np.abs(q - lin_q)) > opts["dq_relin"]
-                         or abs(Pm - lin_P) > opts["dp_relin"] or abs(h - lin[4]) > 1e-9 * h)
+                         or abs(Pm - lin_P) > opts["dp_relin"] or abs(h - lin[4]) > 1e-3 * h)
                 if stale:
                     lin = (*dyn.linearize(q, Pm, j, h), h)
                     lin_q, lin_P, lin_age = q.copy(), Pm, 0
@@ -344,6 +378,8 @@ def _ekf(model, tables, cfg, t, P, Y, sub, opts, smooth: bool):
             x_prev_P = Pc
             x = np.concatenate([x2, tau])
             Pc = F @ Pc @ F.T + Qd
+            if reset:
+                Pc = Pc + P0
             Pc = 0.5 * (Pc + Pc.T)
             if smooth:
                 # RTS gain C_{k-1} = P_{k-1|k-1} F^T P_{k|k-1}^-1
@@ -389,7 +425,7 @@ def _run_ekf(model, tables, cfg, time, pressure, markers, opts, smooth=False):
     meas = _measure(model, tables, cfg, Y, sub)      # q_m for the output (and 'measured')
     timings["measurement_s"] = _time.perf_counter() - tic
     tic = _time.perf_counter()
-    X, _, (sm, sp) = _ekf(model, tables, cfg, t, P, Y, sub, opts, smooth)
+    X, _, (sm, sp) = _ekf(model, tables, cfg, t, P, Y, sub, opts, smooth, meas)
     timings["filter_s" if not smooth else "filter_smoother_s"] = _time.perf_counter() - tic
     n = tables.n
     q, qd, tau = X[:, :n].copy(), X[:, n:2 * n].copy(), X[:, 2 * n:].copy()
@@ -420,6 +456,19 @@ def _fill_gaps(t, q, measured):
     return out
 
 
+def _nearest(t, tu):
+    """Index of the sample of t nearest to each time of tu."""
+    i = np.clip(np.searchsorted(t, tu), 1, t.shape[0] - 1)
+    return np.where(np.abs(tu - t[i - 1]) <= np.abs(t[i] - tu), i - 1, i)
+
+
+def _window(samples, order, T) -> int:
+    """An odd Savitzky-Golay window near ``samples``, > order, at most T."""
+    w = int(round(samples)) | 1
+    w = max(w, order + 2 if (order + 2) % 2 else order + 3)
+    return min(w, T if T % 2 else T - 1)
+
+
 def _run_inversion(model, tables, cfg, time, pressure, markers, opts):
     """Offline inverse dynamics from Savitzky-Golay derivatives of q_m (and smoothed P).
 
@@ -439,24 +488,36 @@ def _run_inversion(model, tables, cfg, time, pressure, markers, opts):
     qf = _fill_gaps(t, meas.q, meas.measured)
     T = t.shape[0]
     dt = (t[-1] - t[0]) / (T - 1)
-    uniform = np.allclose(np.diff(t), dt, rtol=1e-6, atol=0.0)
+    uniform = bool(np.max(np.abs(np.diff(t) - dt)) <= 1e-3 * dt)   # (rounded time stamps)
     tu = t if uniform else t[0] + dt * np.arange(T)
     if not uniform:
         qf = np.column_stack([np.interp(tu, t, qf[:, i]) for i in range(qf.shape[1])])
         Pu = np.interp(tu, t, P)
     else:
         Pu = P
-    w = int(round(float(opts["window"]) / dt)) | 1                # odd number of samples
-    w = max(w, order + 2 if (order + 2) % 2 else order + 3)
-    w = min(w, T if T % 2 else T - 1)
+    w = _window(float(opts["window"]) / dt, order, T)
     if w <= order:
         raise ComputationError(f"inversion: the log ({T} samples) is too short for a "
                                f"polynomial of order {order}")
-    kw = dict(window_length=w, polyorder=order, delta=dt, axis=0, mode="interp")
-    q = savgol_filter(qf, deriv=0, **kw)
-    qd = savgol_filter(qf, deriv=1, **kw)
-    qdd = savgol_filter(qf, deriv=2, **kw)
-    Ps = savgol_filter(Pu, deriv=0, **kw)
+    # a switched model changes at a switch (and the LPV plant may be re-seated there):
+    # filter each stretch of one subsystem on its own, as the EKF forgets its state there
+    if cfg.model != "nonlinear" and opts["split_at_switches"]:
+        sub_u = sub if uniform else sub[_nearest(t, tu)]
+        cuts = np.nonzero(np.diff(sub_u))[0] + 1
+    else:
+        cuts = np.array([], dtype=int)
+    q, qd, qdd = (np.empty_like(qf) for _ in range(3))
+    Ps = np.empty_like(Pu)
+    for a, b in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [T]]), strict=True):
+        ws = _window(w, order, b - a)
+        if ws <= order:                                  # a stretch too short to fit
+            q[a:b], qd[a:b], qdd[a:b], Ps[a:b] = qf[a:b], 0.0, 0.0, Pu[a:b]
+            continue
+        kw = dict(window_length=ws, polyorder=order, delta=dt, axis=0, mode="interp")
+        q[a:b] = savgol_filter(qf[a:b], deriv=0, **kw)
+        qd[a:b] = savgol_filter(qf[a:b], deriv=1, **kw)
+        qdd[a:b] = savgol_filter(qf[a:b], deriv=2, **kw)
+        Ps[a:b] = savgol_filter(Pu[a:b], deriv=0, **kw)
     if not uniform:
         def back(A):
             return np.column_stack([np.interp(t, tu, A[:, i]) for i in range(A.shape[1])])
@@ -489,6 +550,11 @@ def run_method(method: str, model: Model, tables: OperatingTables, cfg, time, pr
     Estimate (its ``scheme`` a one-line description of the method and its settings)
     """
     opts = method_options(method, options)
+    with single_thread_blas():
+        return _dispatch(method, model, tables, cfg, time, pressure, markers, opts)
+
+
+def _dispatch(method, model, tables, cfg, time, pressure, markers, opts):
     if method == "smo":
         return _run_smo(model, tables, cfg, time, pressure, markers, opts)
     if method == "momentum":

@@ -285,6 +285,10 @@ def simulate(scenario, robot, observer, tables_path, output, quiet):
               default=None, help="Override observer.model.")
 @click.option("--measurement", type=click.Choice(["linear", "nonlinear"]), default=None,
               help="Override observer.measurement.")
+@click.option("--method", type=click.Choice(["smo", "momentum", "ekf", "inversion", "rts"]),
+              default="smo", show_default=True,
+              help="Estimator: the sliding-mode observer, a generalized momentum observer, "
+                   "an EKF, offline inversion or the offline RTS smoother (docs/benchmark.md).")
 @click.option("--pressure-unit", type=click.Choice(["psi", "kPa", "Pa"]), default="psi",
               show_default=True, help="Unit of the log's pressure column.")
 @click.option("--marker-unit", type=click.Choice(["m", "cm", "mm"]), default=None,
@@ -300,10 +304,12 @@ def simulate(scenario, robot, observer, tables_path, output, quiet):
 @click.option("--force", is_flag=True, help="Replace an existing results folder.")
 @click.option("--quiet", is_flag=True, help="No progress bar or messages.")
 def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, model_name,
-             measurement, pressure_unit, marker_unit, fmt, marker_map, output, force, quiet):
+             measurement, method, pressure_unit, marker_unit, fmt, marker_map, output, force,
+             quiet):
     """Run the observer over marker logs and write one results folder per log."""
     from softobs import checks
-    from softobs.observer import check_settings, run_observer
+    from softobs.baselines import run_method
+    from softobs.observer import check_settings
     from softobs.readers import read_any
     from softobs.results import write_results
 
@@ -330,7 +336,7 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
                        pressure_path=pressure_path, pressure_unit=pressure_unit,
                        marker_unit=marker_unit, hold_pressure=hold_pressure)
         checks.check_marker_scale(log, tables, marker_unit or "m")
-        est = run_observer(model, tables, ocfg, log.time, log.pressure, log.markers)
+        est = run_method(method, model, tables, ocfg, log.time, log.pressure, log.markers)
         warnings = [*log.warnings, *checks.pressure_warnings(log, tables),
                     *checks.gap_warnings(log), *checks.estimate_warnings(log, est)]
         for w in warnings:
@@ -340,13 +346,76 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
             out, est=est, log=log, model=model, tables=tables, cfg=ocfg, warnings=warnings,
             inputs=inputs, command=shlex.join(["softobs", *sys.argv[1:]]),
             configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
-                     "overrides": over}, force=force, tables_note=note)
+                     "overrides": over}, force=force, tables_note=note, method=method)
         line = (f"{path} -> {out}: {summary['samples']} samples, marker residual RMS "
                 f"{summary['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm after the first "
                 f"second, {summary['contacts']} contact(s), {time.perf_counter() - tic:.2f} s")
         if "tau" in summary.get("errors_vs_truth", {}):
             line += f", tau RMSE {summary['errors_vs_truth']['tau']['rmse']:.2e} N m"
         _say(line, quiet)
+
+
+# --------------------------------------------------------------------------- benchmark
+@main.command()
+@click.option("--scenarios", default=None,
+              help="Comma-separated: contact, ramp_free, experiment, case1-3, noise, dropout "
+                   "(default: all).")
+@click.option("--methods", default=None, help="Comma-separated methods (default: all).")
+@click.option("-o", "--output", default="benchmarks", show_default=True,
+              help="Folder for RESULTS.md, methods.csv and the plots.")
+@click.option("--quick", is_flag=True, help="Short scenarios, no tuning grid (CI).")
+@click.option("--quiet", is_flag=True, help="No progress messages.")
+def benchmark(scenarios, methods, output, quick, quiet):
+    """Every estimator on the same model and data: accuracy, false torque, speed."""
+    from softobs.benchmark import run_benchmark
+
+    def split(text):
+        return [x.strip() for x in text.split(",") if x.strip()] if text else None
+
+    run_benchmark(split(scenarios), output, methods=split(methods), quick=quick,
+                  progress=None if quiet else (lambda msg: _say(msg)))
+    click.echo(os.path.join(output, "RESULTS.md"))
+
+
+@main.command()
+@click.argument("log", type=click.Path(dir_okay=False))
+@click.option("--tables", "tables_path", default=None, help="Operating-point tables (.npz).")
+@click.option("--robot", default=DEFAULT_ROBOT, show_default=True, help="Robot config.")
+@click.option("--observer", default=DEFAULT_OBSERVER, show_default=True,
+              help="Observer config to start from.")
+@click.option("--pressure-unit", type=click.Choice(["psi", "kPa", "Pa"]), default="psi",
+              show_default=True)
+@click.option("-o", "--output", default=None,
+              help="Write the observer config with the chosen L and torque filter here.")
+@click.option("--quiet", is_flag=True)
+def tune(log, tables_path, robot, observer, pressure_unit, output, quiet):
+    """Pick L and the torque filter for a log from its noise floor (docs/benchmark.md)."""
+    import json
+    import re
+
+    from softobs.atomic import atomic_write_text
+    from softobs.config import parse_observer_config
+    from softobs.readers import read_any
+    from softobs.tune import tune as tune_log
+
+    ctx = click.get_current_context()
+    rcfg, ocfg, model, tables, _ = resolve_tables(ctx, robot, observer, tables_path, quiet)
+    lg = read_any(log, rcfg.marker_names, pressure_unit=pressure_unit)
+    new, report_ = tune_log(model, tables, ocfg, lg)
+    L, tf = new.gains[0].L, new.torque_filter
+    click.echo(json.dumps(report_, indent=2, sort_keys=True, default=float))
+    click.echo(f"chosen: L = {L:.4g} rad/s^3, torque_filter = {tf:.4g} s")
+    if output:
+        text = re.sub(r"(?m)^(\s+L:\s*)[-+0-9.eE]+", lambda m: f"{m.group(1)}{L:.6g}", ocfg.text)
+        text = re.sub(r"(?m)^(\s+torque_filter:\s*)[-+0-9.eE]+",
+                      lambda m: f"{m.group(1)}{tf:.6g}", text)
+        check = parse_observer_config(text, output)
+        if check.gains[0].L != float(f"{L:.6g}") or check.torque_filter != float(f"{tf:.6g}"):
+            raise DataError(f"{ocfg.source}: could not place L and torque_filter in the "
+                            f"config text; set them by hand (L = {L:.4g}, torque_filter = "
+                            f"{tf:.4g})")
+        atomic_write_text(output, text)
+        _say(f"wrote {output}", quiet)
 
 
 # --------------------------------------------------------------------------- report

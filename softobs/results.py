@@ -96,7 +96,7 @@ def _settings(cfg) -> dict:
 
 
 def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=(),
-                  command="", configs=None, force=False, tables_note="") -> dict:
+                  command="", configs=None, force=False, tables_note="", method="smo") -> dict:
     """Write the five files of a results folder; returns the summary dict."""
     coords = model.coord_names
     intervals, level = detect(est.time, est.tau, threshold=cfg.contact_threshold,
@@ -108,6 +108,7 @@ def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=
     summary = {
         "softobs_version": __version__,
         "log": log.path,
+        "method": method,
         "settings": _settings(cfg),
         "scheme": est.scheme,
         "tables": tables_note,
