@@ -55,7 +55,7 @@ def detect(time, tau, *, threshold=None, factor=15.0, release=0.5, min_duration=
     threshold : N m, or None for ``factor`` x the noise floor
     release : in (0, 1]; min_duration : s
     skip : s; no detection in the first ``skip`` seconds (the observer's convergence
-        from its initial estimate is not a contact), nor in the noise floor
+        from its initial estimate is not a contact); the noise floor uses the whole log
 
     Returns
     -------
@@ -64,13 +64,15 @@ def detect(time, tau, *, threshold=None, factor=15.0, release=0.5, min_duration=
     """
     time = np.asarray(time, dtype=float)
     tau = np.asarray(tau, dtype=float)
+    # the noise floor comes from the whole log (its quietest quarter); only detection
+    # skips the observer's convergence from its initial estimate
+    sigma = noise_floor(time, tau)
     keep = time >= time[0] + skip
     if not keep.any():
         return [], {"score": "none", "threshold": float("nan"), "release": float("nan"),
-                    "noise_floor": [], "skip": skip}
+                    "noise_floor": sigma.tolist(), "skip": skip}
     offset = int(np.argmax(keep))
     time, tau = time[offset:], tau[offset:]
-    sigma = noise_floor(time, tau)
     if threshold is None:
         score, thr = np.max(np.abs(tau) / sigma, axis=1), float(factor)
     else:

@@ -2,26 +2,37 @@
 
 For every contact interval (:func:`softobs.contacts.detect`) the estimated torques
 tau^ are explained by one point force f (world frame, N) at a point fixed on one disc
-(MODEL.md 3): tau = J_p(q)^T f. Two steps, both weighted least squares on the whitened
-torques (docs/contacts.md):
+(MODEL.md 3): tau = J_p(q)^T f. Weighted least squares on whitened torques throughout
+(docs/contacts.md has the reasoning and the benchmark numbers):
 
-- **isolation**: every candidate point (by default the rim of every movable disc every
-  5 degrees, plus the disc centre) is a hypothesis with the same number of unknowns
-  (the 3 force components); its best force is linear least squares and its residual
-  chi^2 = |L (tau^ - J^T f)|^2, with L^T L the inverse noise covariance of the
-  averaged torque. The disc of the smallest chi^2 wins (maximum likelihood); the rim
-  angle is then refined on a fine grid. ``confidence`` = 1 - r_best / r_runner-up with
-  r = sqrt(chi^2) and the runner-up the best candidate on any other disc.
-- **identification**: the force at the chosen point, from the torque averaged over the
-  steady core of the interval (and per sample, with q^ of each sample), with the
-  covariance of the least-squares solution propagated from the torque noise.
+1. **window**: the detected interval, grown while the zero-lag smoothed raw torque
+   stays above the noise (:func:`grow_interval`; detection runs on the lagging
+   filtered torque), and inside it the steady core (:func:`steady_core`), which drops
+   the rise, the observer's overshoot after the onset and the tail after the release.
+   The raw torque (``est.tau_raw``) is averaged over the core: unlike the filtered one
+   its mean has no lag bias, and its noise is nearly white, so the noise of the mean
+   follows from a short free-motion record (:class:`NoiseModel`).
+2. **isolation**: every candidate point (by default the rim of every movable disc every
+   degree, plus the disc centre) is a hypothesis with the same unknowns (the 3 force
+   components); its force is linear least squares and its residual chi^2 =
+   |L (tau_mean - J^T f)|^2, with L^T L the inverse covariance of the mean torque. The
+   smallest chi^2 wins (maximum likelihood; no penalty is needed, every hypothesis has
+   3 unknowns) and the rim angle is refined on a 0.1-degree grid. ``confidence`` =
+   1 - r_best / r_runner-up with r = sqrt(chi^2 + 1), the runner-up being the best
+   candidate on any other disc.
+3. **identification**: the force at the chosen point, its covariance from the torque
+   noise (the least-squares covariance, averaged over the disc's candidate points with
+   weights exp(-chi^2 / 2), so that an ambiguous point widens it), and per-sample
+   forces from the smoothed torque with q^ of each sample.
 
-A force on disc k (1-based) gives torques only on the first 5 (k - 1) coordinates;
+A force on disc k (1-based) gives torques only on the first 5 (k - 1) coordinates, and
 every coordinate is a revolute joint, so tau_j = a_j . ((p - o_j) x f) depends only on
-the line of action of f (the wrench), not on where along that line the force acts. The
-contact point is identified only through the constraint that it lies on a candidate
-(rim) point of a disc: the line of action meets the disc plane once, so the point is
-well determined unless f is nearly parallel to the disc plane (docs/contacts.md).
+the line of action of f, not on where along it the force acts. The contact point is
+identified only through the constraint that it is a candidate (rim) point: the line
+meets the disc plane once, so the point is determined unless f is nearly parallel to
+the disc plane (then the line crosses the rim twice). A force along a thread at its
+attachment point (rim 0) passes through every axis of that thread, so it acts on the
+two discs the thread joins alike (docs/contacts.md, "What is identifiable").
 Discs are 0-based in arrays (as in :mod:`softobs.model`) and 1-based in the results.
 """
 
@@ -39,12 +50,18 @@ from softobs.model import Model, rim_point
 @dataclass(frozen=True, eq=False)
 class Candidates:
     """Candidate contact points: disc (C,) 0-based, local (C, 3) m in the disc frame,
-    rim_deg (C,) the rim angle or NaN (centre or a given point), label (C,) str."""
+    rim_deg (C,) the rim angle or NaN (centre or a given point), label (C,) str.
+
+    ``grid``: the rim points sample a continuous rim (:func:`rim_candidates`), so the
+    best angle is refined between grid points; False for a given point set, where
+    the answer is one of the points.
+    """
 
     disc: np.ndarray
     local: np.ndarray
     rim_deg: np.ndarray
     label: tuple
+    grid: bool = False
 
     def __post_init__(self):
         d = np.asarray(self.disc, dtype=np.int64).reshape(-1)
@@ -66,10 +83,10 @@ class Candidates:
     def subset(self, mask) -> Candidates:
         mask = np.asarray(mask)
         return Candidates(self.disc[mask], self.local[mask], self.rim_deg[mask],
-                          tuple(np.asarray(self.label, dtype=object)[mask]))
+                          tuple(np.asarray(self.label, dtype=object)[mask]), self.grid)
 
 
-def rim_candidates(model: Model, step_deg: float = 5.0, *, centre: bool = True,
+def rim_candidates(model: Model, step_deg: float = 1.0, *, centre: bool = True,
                    discs=None) -> Candidates:
     """Rim points every ``step_deg`` on each disc, plus its centre (0, r, 0).
 
@@ -96,7 +113,8 @@ def rim_candidates(model: Model, step_deg: float = 5.0, *, centre: bool = True,
             loc.append(model.centroid[k - 1])
             rim.append(np.nan)
             lab.append("centre")
-    return Candidates(np.array(d), np.reshape(loc, (-1, 3)), np.array(rim), tuple(lab))
+    return Candidates(np.array(d), np.reshape(loc, (-1, 3)), np.array(rim), tuple(lab),
+                      grid=True)
 
 
 def point_candidates(model: Model, points) -> Candidates:
@@ -183,8 +201,8 @@ def correlation_time(time, tau, mask, max_lag: float = 2.0) -> float:
     """Integrated autocorrelation time (two-sided, s) of tau over the masked samples.
 
     Pooled over the coordinates (each normalised by its variance) and over the
-    contiguous runs of ``mask``; the sum of the autocorrelation stops at its first
-    zero crossing. NaN when fewer than 50 masked samples.
+    contiguous runs of ``mask`` (of 10 samples or more); the sum of the autocorrelation
+    stops at its first zero crossing. NaN when fewer than 50 masked samples or no run.
     """
     time = np.asarray(time, dtype=float)
     tau = np.asarray(tau, dtype=float)
@@ -194,6 +212,8 @@ def correlation_time(time, tau, mask, max_lag: float = 2.0) -> float:
     dt = float(np.median(np.diff(time)))
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
     runs = [(a, b) for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a >= 10]
+    if not runs:
+        return float("nan")
     x = tau[mask]
     mu, var = x.mean(axis=0), np.maximum(x.var(axis=0), 1e-300)
     L = min(int(max_lag / dt) + 1, max(b - a for a, b in runs))
@@ -214,28 +234,69 @@ def correlation_time(time, tau, mask, max_lag: float = 2.0) -> float:
     return float(dt * (1.0 + 2.0 * rho[1:stop].sum()))
 
 
-def noise_model(model: Model, est, intervals=(), *, floor=None, shape: str = "model",
-                corr_time=None) -> NoiseModel:
-    """The torque noise of an observer run, for :func:`identify`.
+SIGNALS = ("raw", "filtered")
 
-    floor : (n,) per-coordinate sigma (N m); default the free-motion noise floor of
-        :func:`softobs.contacts.noise_floor` (the one contact detection uses)
+
+def torque_signal(est, signal: str = "raw") -> np.ndarray:
+    """The torque record that :func:`identify` averages, (T, n) N m.
+
+    'raw' (default): tau^ before the observer's torque low-pass (``est.tau_raw``). Its
+    mean over an interval is free of the filter's lag (the filtered mean of a 1.2-s
+    contact is ~6 % low with the default 0.25-s filter) and its noise is nearly white
+    at low frequency, so the noise of the mean follows from a short free-motion record.
+    'filtered': ``est.tau``, the torque contact detection uses.
+    """
+    if signal == "raw":
+        return np.asarray(est.tau_raw, dtype=float)
+    if signal == "filtered":
+        return np.asarray(est.tau, dtype=float)
+    raise ValueError(f"signal must be one of {SIGNALS}, got {signal!r}")
+
+
+def noise_model(model: Model, est, intervals=(), *, signal: str = "raw", floor=None,
+                shape: str = "model", shrinkage: float = 0.3, corr_time=None,
+                before: float = 0.1, after: float = 0.5) -> NoiseModel:
+    """The noise of the torque record ``signal`` of an observer run, for :func:`identify`.
+
+    floor : (n,) per-coordinate sigma (N m) of that record; default the robust spread
+        (1.4826 x the median absolute deviation) of its free-motion samples
+        (:func:`free_mask`), or with fewer than 50 of those the noise floor of
+        :func:`softobs.contacts.noise_floor` (the estimator of contact detection)
     shape : 'model' (correlation from :func:`model_correlation` at the mean q^ and
-        pressure of the free-motion samples) or 'diagonal' (uncorrelated coordinates)
+        pressure of the free-motion samples, shrunk towards the identity) or
+        'diagonal' (uncorrelated coordinates)
+    shrinkage : in [0, 1], the weight of the identity in the 'model' correlation,
+        (1 - s) R_model + s I. R_model alone is singular (two zero eigenvalues on the
+        reference robot) and would make chi^2 meaningless; 0.3 gives window means of
+        free-motion tau^ a chi^2 of mean 14.5 for 15 coordinates (docs/contacts.md)
     corr_time : s, or None to estimate it from the free-motion samples
-        (:func:`correlation_time`, falling back to 0.5 s)
+        (:func:`correlation_time`, falling back to 0.05 s for 'raw', 0.5 s otherwise)
+    before, after : s, margins of :func:`free_mask` around the intervals
     """
     time = np.asarray(est.time, dtype=float)
-    tau = np.asarray(est.tau, dtype=float)
-    sigma = noise_floor(time, tau) if floor is None else np.asarray(floor, dtype=float)
+    tau = torque_signal(est, signal)
+    free = free_mask(time, intervals, before=before, after=after)
+    free &= np.all(np.isfinite(tau), axis=1)
+    if floor is not None:
+        sigma = np.asarray(floor, dtype=float)
+    elif free.sum() >= 50:
+        # robust spread (MAD) of the free-motion samples: blind to the observer's
+        # ringing that leaks out of the intervals
+        x = tau[free]
+        sigma = 1.4826 * np.median(np.abs(x - np.median(x, axis=0)), axis=0)
+    else:
+        sigma = noise_floor(time, tau)
+    sigma = np.maximum(sigma, 1e-12)
     if sigma.shape != (model.n,):
         raise ValueError(f"noise_model: floor must have shape ({model.n},)")
-    free = free_mask(time, intervals)
     if not free.any():
         free = np.ones(time.shape[0], dtype=bool)
     if shape == "model":
         q = np.asarray(est.q)[free].mean(axis=0)
+        if not 0.0 <= shrinkage <= 1.0:
+            raise ValueError(f"noise_model: shrinkage must be in [0, 1], got {shrinkage}")
         R = model_correlation(model, q, float(np.mean(np.asarray(est.pressure)[free])))
+        R = (1.0 - shrinkage) * R + shrinkage * np.eye(model.n)
     elif shape == "diagonal":
         R = np.eye(model.n)
     else:
@@ -243,7 +304,7 @@ def noise_model(model: Model, est, intervals=(), *, floor=None, shape: str = "mo
     if corr_time is None:
         corr_time = correlation_time(time, tau, free)
         if not np.isfinite(corr_time):
-            corr_time = 0.5
+            corr_time = 0.05 if signal == "raw" else 0.5
     return NoiseModel(R * np.outer(sigma, sigma), float(corr_time))
 
 
@@ -271,18 +332,30 @@ def _whitener(cov) -> np.ndarray:
 class ContactEstimate:
     """One identified contact (SI units, world frame).
 
+    start, end : s, the detected interval (``info['window']``: the grown one)
     disc : 1-based; point_local (3,) m in the disc frame; point_world (3,) m at the
-    mean q^; rim_deg : the refined rim angle, or None for a non-rim candidate;
-    label : the candidate's name; force (3,) N and force_cov (3, 3) from the mean
-    torque of the core; force_std (3,); magnitude, magnitude_std (N);
-    direction_std_deg : one-sigma angular uncertainty of the direction;
-    chi2 : the best fit's chi^2 on the averaged torque; dof : n - 3; residual = sqrt(chi2);
-    runner_up_disc, runner_up_chi2 : the best hypothesis on any other disc;
-    ratio = residual / runner-up residual; confidence = 1 - ratio (0 = undecided);
-    disc_chi2 : {disc: best chi^2 on that disc}; rim_halfwidth_deg : angular half-width
-    of the rim angles with chi^2 <= chi2 + 1 (NaN off the rim);
-    time (m,), per_sample_force (m, 3) over the whole interval; core (first, last)
-    sample indices of the averaged samples.
+    mean q^ of the core; rim_deg : the refined rim angle, or None for a non-rim
+    candidate; label : the candidate's name ('rim 123.4', 'centre' or a given name)
+    force (3,) N from the mean torque of the core; force_cov (3, 3) N^2 its covariance,
+    averaged over the disc's candidate points (see the module docstring), and
+    force_cov_point the plain least-squares covariance at the chosen point (both
+    inflated by chi2 / dof when that exceeds 1); force_std (3,) from force_cov;
+    magnitude, magnitude_std (N); direction_std_deg (one sigma, degrees)
+    chi2 : the best fit's chi^2 on the mean torque; dof : n - 3; residual = sqrt(chi2)
+    runner_up_disc, runner_up_chi2 : the best hypothesis on any other disc
+    ratio = sqrt((chi2 + 1) / (runner_up_chi2 + 1)); confidence = 1 - ratio (0 = tie)
+    disc_chi2 : {disc: best chi^2 on it}; disc_probability : {disc: posterior with a
+    uniform prior over the candidate points}
+    rim_halfwidth_deg : half-width of the run of rim angles around rim_deg with
+    chi^2 <= chi2 + 1 (NaN off the rim or for a given point set); alt_label,
+    alt_rim_deg, alt_chi2 : the best other point on the chosen disc: on a rim grid the
+    profile's other local minimum >= 20 degrees away (typically the second crossing
+    of the line of action with the rim), for a given point set its second-best point
+    ('', NaN, inf if none); point_confidence = 1 - sqrt((chi2 + 1) / (alt_chi2 + 1)),
+    near 0 when the two tie
+    time (m,), per_sample_force (m, 3) over the grown window (zero-lag smoothed torque);
+    core : record indices of the averaged samples; info : window, core length (s),
+    samples, n_eff, correlation_time_s
     """
 
     start: float
@@ -306,16 +379,23 @@ class ContactEstimate:
     ratio: float
     confidence: float
     disc_chi2: dict
+    disc_probability: dict
+    force_cov_point: np.ndarray
     rim_halfwidth_deg: float
+    alt_label: str
+    alt_rim_deg: float
+    alt_chi2: float
+    point_confidence: float
     time: np.ndarray
     per_sample_force: np.ndarray
-    core: tuple
+    core: np.ndarray
     info: dict = field(default_factory=dict)
 
     def row(self) -> dict:
-        """The columns that contacts.csv gains (FORMATS.md): one dict."""
+        """The columns that contacts.csv gains: disc, point, fx, fy, fz, force (N),
+        force_std (N, one sigma of the magnitude), confidence."""
         return {"disc": self.disc,
-                "point": self.label if self.rim_deg is None else f"rim {self.rim_deg:.1f}",
+                "point": self.label,
                 "fx": float(self.force[0]), "fy": float(self.force[1]),
                 "fz": float(self.force[2]), "force": self.magnitude,
                 "force_std": self.magnitude_std, "confidence": self.confidence}
@@ -345,129 +425,290 @@ def _score(model, q, W, tau_w, disc, local):
     return chi2, f, G
 
 
-def _core(tau_w, fraction: float):
-    """Indices of the steady core: whitened |tau| >= fraction x its 90th percentile."""
-    s = np.linalg.norm(tau_w, axis=1)
-    keep = np.flatnonzero(s >= fraction * np.percentile(s, 90))
-    if keep.size < 3:
-        keep = np.arange(s.shape[0])
-    return keep[0], keep[-1]
+def centred_mean(time, x, width: float) -> np.ndarray:
+    """Centred moving average of x (T, ...) over ``width`` s (zero lag), same shape."""
+    time = np.asarray(time, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if width <= 0.0 or x.shape[0] < 2:
+        return x.copy()
+    c = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(x, axis=0)])
+    h = 0.5 * width + 1e-9 * max(abs(time[-1]), abs(time[0]), width)  # round-off: symmetric
+    lo = np.searchsorted(time, time - h, side="left")
+    hi = np.searchsorted(time, time + h, side="right")
+    cnt = (hi - lo).reshape((-1,) + (1,) * (x.ndim - 1))
+    return (c[hi] - c[lo]) / cnt
+
+
+def steady_core(score_vectors, noise_norm: float, tol: float = 0.05) -> np.ndarray:
+    """Mask (m,) of the steady samples of a contact, from whitened smoothed torques (m, n).
+
+    The contact is on where the norm exceeds half its 90th percentile; its level is the
+    component-wise median over those samples (the plateau, when it covers more than
+    half of them); the core is where the smoothed torque stays within ``tol`` x |level|
+    (or 2 x ``noise_norm``, the norm the noise alone gives, if larger) of that level.
+    This drops the rise, the observer's overshoot after the onset, the fall and the
+    detection's tail after the release. Without 3 such samples: every on sample.
+    """
+    s = np.linalg.norm(score_vectors, axis=1)
+    on = s >= 0.5 * np.percentile(s, 90)
+    level = np.median(score_vectors[on], axis=0)
+    dev = np.linalg.norm(score_vectors - level, axis=1)
+    core = on & (dev <= max(tol * np.linalg.norm(level), 2.0 * noise_norm))
+    return core if core.sum() >= 3 else on
+
+
+def _rim_profile(rims, chi2, best_deg: float, best_chi2: float, sep: float = 20.0):
+    """Local precision and the alternative of a rim fit, from the chi^2 profile.
+
+    rims (C,) degrees, chi2 (C,) on a rim grid. Returns the half-width (degrees) of the
+    contiguous run of grid angles around ``best_deg`` with chi^2 <= best + 1, and the
+    best other local minimum at least ``sep`` degrees away, (angle, chi2) or
+    (NaN, inf): for a force nearly in the disc plane the line of action crosses the
+    rim twice, and both crossings explain the torques almost equally well.
+    """
+    order = np.argsort(rims)
+    th, c = rims[order], chi2[order]
+    m = th.shape[0]
+    if m < 3:
+        return 0.0, (float("nan"), float("inf"))
+    dist = np.abs((th - best_deg + 180.0) % 360.0 - 180.0)
+    i0 = int(np.argmin(dist))
+    lim = best_chi2 + 1.0
+    lo = hi = 0
+    while lo < m // 2 and c[(i0 - lo - 1) % m] <= lim:
+        lo += 1
+    while hi < m // 2 and c[(i0 + hi + 1) % m] <= lim:
+        hi += 1
+    width = float(max(dist[(i0 - lo) % m], dist[(i0 + hi) % m]))
+    is_min = (c <= np.roll(c, 1)) & (c <= np.roll(c, -1)) & (dist >= sep)
+    if not is_min.any():
+        return width, (float("nan"), float("inf"))
+    j = np.flatnonzero(is_min)[np.argmin(c[is_min])]
+    return width, (float(th[j]), float(c[j]))
+
+
+def _smoothed_score(time, tau, noise: NoiseModel, smooth: float):
+    """Zero-lag smoothed torque (T, n), its whitening W1 (n, n) and the score (T,):
+    |W1 smoothed| in units of the norm that noise alone gives it."""
+    n = tau.shape[1]
+    W1 = _whitener(noise.cov)
+    SM = centred_mean(time, tau, smooth)
+    dt = float(np.median(np.diff(time))) if time.shape[0] > 1 else 1.0
+    sm_samples = max(int(round(smooth / dt)), 1)
+    noise_norm = float(np.sqrt(n / noise.n_eff(smooth, sm_samples)))
+    return SM, W1, np.linalg.norm(SM @ W1.T, axis=1) / noise_norm, noise_norm
+
+
+def grow_interval(time, tau, interval: Interval, noise, *, smooth: float = 0.25,
+                  level: float = 2.5) -> Interval:
+    """The interval extended, on both sides, while the zero-lag smoothed torque stays
+    above ``level`` times the noise.
+
+    Detection runs on the filtered torque, whose lag shifts an interval late: with a
+    high threshold a 1.2-s contact can be detected only in the last 0.15 s, after the
+    force is gone. The raw torque, smoothed without lag, shows where the contact
+    really is. ``level`` is in units of the norm the (whitened, smoothed) noise alone
+    has; free motion stays below 1.6 (the 99.9th percentile of chi_15 / sqrt(15)).
+    """
+    time = np.asarray(time, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    noise = _as_noise(noise, tau.shape[1])
+    _, _, score, _ = _smoothed_score(time, tau, noise, smooth)
+    below = np.flatnonzero(score < level)
+    before = below[below < interval.first]
+    after = below[below > interval.last]
+    a = int(before[-1]) + 1 if before.size else 0
+    b = int(after[0]) - 1 if after.size else time.shape[0] - 1
+    a, b = min(a, interval.first), max(b, interval.last)
+    return Interval(float(time[a]), float(time[b]), interval.peak_tau, interval.coord, a, b)
 
 
 def identify_interval(model: Model, time, q_hat, tau_hat, interval: Interval, noise,
-                      candidates: Candidates | None = None, *, refine_deg: float = 0.5,
-                      core_fraction: float = 0.8) -> ContactEstimate:
+                      candidates: Candidates | None = None, *, smooth: float = 0.25,
+                      grow: float | None = 2.5, core_tol: float = 0.05,
+                      refine_deg: float = 0.1) -> ContactEstimate:
     """Isolate and identify the contact of one interval.
 
     Parameters
     ----------
     model : the robot
-    time : (T,) s; q_hat, tau_hat : (T, n) the observer's q^ and tau^
+    time : (T,) s; q_hat, tau_hat : (T, n) the observer's q^ and a torque record
+        (:func:`torque_signal`; the raw one by default in :func:`identify`)
     interval : a :class:`softobs.contacts.Interval` (its ``first``/``last`` samples)
-    noise : :class:`NoiseModel`, per-coordinate sigma (n,) or a covariance (n, n) of
-        the per-sample torque noise (the last two: uncorrelated in time)
-    candidates : default :func:`rim_candidates` every 5 degrees plus the centres
+    noise : :class:`NoiseModel` of ``tau_hat``, or its per-sample sigma (n,) or
+        covariance (n, n) (these two: white in time)
+    candidates : default :func:`rim_candidates` every degree plus the centres
+    smooth : s, width of the centred (zero-lag) moving average that picks the steady
+        core and gives the per-sample forces
+    grow : extend the interval while the smoothed torque exceeds this many noise
+        levels (:func:`grow_interval`); None = use the interval as given
+    core_tol : relative tolerance of the steady core (:func:`steady_core`): the
+        samples whose smoothed torque is this close to the plateau are averaged
     refine_deg : step of the fine rim-angle grid around each disc's best rim
         candidate (0 = no refinement)
-    core_fraction : the averaged core is where the whitened |tau^| exceeds this
-        fraction of its 90th percentile over the interval
     """
     n = model.n
     time = np.asarray(time, dtype=float)
     noise = _as_noise(noise, n)
     cands = rim_candidates(model) if candidates is None else candidates
+    tau_hat = np.asarray(tau_hat, dtype=float)
+    if not 0 <= interval.first <= interval.last < time.shape[0]:
+        raise ValueError(f"identify_interval: samples {interval.first}..{interval.last} "
+                         f"are outside the record of {time.shape[0]} samples")
+    detected = interval
+    if grow:
+        interval = grow_interval(time, tau_hat, interval, noise, smooth=smooth, level=grow)
+    SM_all, W1, _, noise_norm = _smoothed_score(time, tau_hat, noise, smooth)
     sl = slice(interval.first, interval.last + 1)
     t_iv = time[sl]
     Q = np.asarray(q_hat, dtype=float)[sl]
-    TAU = np.asarray(tau_hat, dtype=float)[sl]
-    W1 = _whitener(noise.cov)                                 # per sample
-    c0, c1 = _core(TAU @ W1.T, core_fraction)
-    window = float(t_iv[c1] - t_iv[c0]) + float(np.median(np.diff(time)))
-    cov_mean = noise.mean_cov(window, c1 - c0 + 1)
-    W = _whitener(cov_mean)
-    q_bar = Q[c0:c1 + 1].mean(axis=0)
-    tau_w = W @ TAU[c0:c1 + 1].mean(axis=0)
+    TAU = tau_hat[sl]
+    SM = SM_all[sl]                                          # zero-lag smoothed
+    dt = float(np.median(np.diff(time))) if time.shape[0] > 1 else 1.0
+    core = np.flatnonzero(steady_core(SM @ W1.T, noise_norm, core_tol))
+    m = core.size
+    window = m * dt
+    W = _whitener(noise.mean_cov(window, m))
+    q_bar = Q[core].mean(axis=0)
+    tau_w = W @ TAU[core].mean(axis=0)
 
     chi2, F, G = _score(model, q_bar, W, tau_w, cands.disc, cands.local)
     disc_of = cands.disc
-    # refine the rim angle of each disc's best rim candidate on a fine grid
     best = {}                                     # disc0 -> (chi2, f, G, local, rim, label)
     for k in np.unique(disc_of):
         idx = np.flatnonzero(disc_of == k)
         i = idx[np.argmin(chi2[idx])]
         best[k] = (chi2[i], F[i], G[i], cands.local[i], cands.rim_deg[i], cands.label[i])
-    halfwidth = {}
-    for k, (c2, _f, _g, _loc, rim, _lab) in list(best.items()):
+    # refine the rim angle of each disc's best rim candidate on a fine grid
+    def refine(k, rim, step):
+        """The best (chi2, f, G, local, rim, label) on a fine grid rim +- step."""
+        fine = rim + np.arange(-step, step + 1e-9, refine_deg)
+        loc = np.array([rim_point(model.radius[k], th) for th in fine])
+        c2f, Ff, Gf = _score(model, q_bar, W, tau_w, np.full(fine.shape, k), loc)
+        j = int(np.argmin(c2f))
+        th = float(fine[j] % 360.0)
+        return c2f[j], Ff[j], Gf[j], loc[j], th, f"rim {th:.1f}"
+
+    halfwidth, alternative = {}, {}
+    for k in list(best):
+        rim = best[k][4]
         if not np.isfinite(rim):
             continue
-        rims = cands.rim_deg[(disc_of == k) & np.isfinite(cands.rim_deg)]
-        step = np.min(np.diff(np.unique(rims))) if rims.size > 1 else 0.0
-        if refine_deg > 0.0 and step > refine_deg:
-            fine = rim + np.arange(-step, step + 1e-9, refine_deg)
-            r = model.radius[k]
-            loc = np.array([rim_point(r, th) for th in fine])
-            c2f, Ff, Gf = _score(model, q_bar, W, tau_w, np.full(fine.shape, k), loc)
-            j = int(np.argmin(c2f))
-            if c2f[j] < c2:
-                best[k] = (c2f[j], Ff[j], Gf[j], loc[j], float(fine[j] % 360.0),
-                           f"rim {fine[j] % 360.0:.1f}")
-    # chi^2 profile on the rim of each disc for the angular half-width
-    for k, (c2, *_r) in best.items():
         sel = (disc_of == k) & np.isfinite(cands.rim_deg)
-        if not sel.any() or not np.isfinite(best[k][4]):
+        rims = np.unique(cands.rim_deg[sel])
+        step = float(np.min(np.diff(rims))) if rims.size > 1 else 0.0
+        fine = cands.grid and refine_deg > 0.0 and step > refine_deg
+        if fine:
+            r = refine(k, rim, step)
+            if r[0] < best[k][0]:
+                best[k] = r
+        if not cands.grid:
             continue
-        ok = cands.rim_deg[sel][chi2[sel] <= c2 + 1.0]
-        d = np.abs((ok - best[k][4] + 180.0) % 360.0 - 180.0)
-        halfwidth[k] = float(d.max()) if d.size else 0.0
+        halfwidth[k], alternative[k] = _rim_profile(cands.rim_deg[sel], chi2[sel],
+                                                    best[k][4], best[k][0])
+        if fine and np.isfinite(alternative[k][0]):
+            r = refine(k, alternative[k][0], step)
+            alternative[k] = (r[4], min(float(r[0]), alternative[k][1]))
 
-    discs = sorted(best, key=lambda k: best[k][0])
-    k = discs[0]
+    order = sorted(best, key=lambda j: best[j][0])
+    k = order[0]
     c2, f, Gk, loc, rim, label = best[k]
-    runner = discs[1] if len(discs) > 1 else None
-    c2r = best[runner][0] if runner is not None else np.inf
-    ratio = float(np.sqrt(c2) / np.sqrt(c2r)) if np.isfinite(c2r) and c2r > 0 else 0.0
+    runner = order[1] if len(order) > 1 else None
+    c2r = float(best[runner][0]) if runner is not None else float("inf")
+    # residual ratio; the +1 (one noise unit) keeps an exact tie of two noise-free fits
+    # at ratio 1 instead of a ratio of round-off
+    ratio = float(np.sqrt((c2 + 1.0) / (c2r + 1.0))) if np.isfinite(c2r) else 0.0
     ratio = min(ratio, 1.0)
+    # the best other point on the chosen disc: the rim profile's other local minimum,
+    # or for a given point set its second-best point
+    if cands.grid:
+        alt_rim, alt_c2 = alternative.get(k, (float("nan"), float("inf")))
+        alt_label = f"rim {alt_rim:.1f}" if np.isfinite(alt_rim) else ""
+    else:
+        on_k = np.flatnonzero(disc_of == k)
+        on_k = on_k[[cands.label[i] != label for i in on_k]]
+        if on_k.size:
+            i = on_k[np.argmin(chi2[on_k])]
+            alt_rim, alt_c2, alt_label = float(cands.rim_deg[i]), float(chi2[i]), \
+                str(cands.label[i])
+        else:
+            alt_rim, alt_c2, alt_label = float("nan"), float("inf"), ""
+    point_conf = 1.0 - min(1.0, float(np.sqrt((c2 + 1.0) / (alt_c2 + 1.0))))
     dof = n - 3
-    # covariance of the LS force, inflated when the fit is worse than the noise predicts
-    cov_f = Gk * max(1.0, c2 / dof)
+    infl = max(1.0, c2 / dof)        # inflate when the fit is worse than the noise says
+    cov_point = Gk * infl            # the LS covariance at the chosen point
+    # the covariance around f, averaged over the disc's candidate points with weights
+    # exp(-chi^2 / 2) (a uniform prior on the candidates): it grows where the point is
+    # ambiguous (in-plane forces, forces along a thread at its attachment point)
+    sel = disc_of == k
+    w = np.exp(-0.5 * (chi2[sel] - chi2[sel].min()))
+    w /= w.sum()
+    dF = F[sel] - f
+    cov_f = np.einsum("c,cij->ij", w, G[sel]) * infl + np.einsum("c,ci,cj->ij", w, dF, dF)
+    # posterior probability of each disc: evidence summed over its candidates
+    cmin = chi2.min()
+    ev = {int(j): float(np.mean(np.exp(-0.5 * (chi2[disc_of == j] - cmin))))
+          for j in best}
+    tot = sum(ev.values())
     mag = float(np.linalg.norm(f))
     u = f / mag if mag > 0 else np.zeros(3)
-    mag_std = float(np.sqrt(max(u @ cov_f @ u, 0.0)))
-    perp = cov_f - np.outer(u, u) * (u @ cov_f @ u)
-    dir_std = float(np.degrees(np.sqrt(max(np.trace(perp), 0.0)) / mag)) if mag > 0 \
-        else float("nan")
+    var_u = float(u @ cov_f @ u)
+    mag_std = float(np.sqrt(max(var_u, 0.0)))
+    dir_std = (float(np.degrees(np.sqrt(max(np.trace(cov_f) - var_u, 0.0)) / mag))
+               if mag > 0 else float("nan"))
     x_world, _ = model.points(q_bar, [k], loc[None, :])
-    # per-sample forces at the chosen point, with q^ of each sample
+    # per-sample forces at the chosen point: smoothed torque, q^ of each sample
     Jk = np.stack([model.points(qk, [k], loc[None, :])[1][0] for qk in Q])   # (m, 3, n)
     A = np.einsum("ij,mkj->mik", W1, Jk)
-    f_s, _, _ = fit_forces(A, TAU @ W1.T)
+    f_s, _, _ = fit_forces(A, SM @ W1.T)
     return ContactEstimate(
-        start=float(interval.start), end=float(interval.end), disc=int(k) + 1,
+        start=float(detected.start), end=float(detected.end), disc=int(k) + 1,
         point_local=np.array(loc), point_world=x_world[0],
         rim_deg=float(rim) if np.isfinite(rim) else None, label=str(label),
         force=np.array(f), force_cov=cov_f, force_std=np.sqrt(np.diag(cov_f)),
         magnitude=mag, magnitude_std=mag_std, direction_std_deg=dir_std,
         chi2=float(c2), dof=dof, residual=float(np.sqrt(c2)),
         runner_up_disc=None if runner is None else int(runner) + 1,
-        runner_up_chi2=float(c2r), ratio=ratio, confidence=1.0 - ratio,
-        disc_chi2={int(j) + 1: float(best[j][0]) for j in best},
+        runner_up_chi2=c2r, ratio=ratio, confidence=1.0 - ratio,
+        disc_probability={j + 1: ev[j] / tot for j in sorted(ev)} if tot > 0 else {},
+        force_cov_point=cov_point,
+        disc_chi2={int(j) + 1: float(best[j][0]) for j in sorted(best)},
         rim_halfwidth_deg=halfwidth.get(k, float("nan")),
+        alt_label=alt_label, alt_rim_deg=alt_rim, alt_chi2=alt_c2,
+        point_confidence=point_conf,
         time=t_iv, per_sample_force=f_s,
-        core=(interval.first + int(c0), interval.first + int(c1)),
-        info={"window_s": window, "correlation_time_s": noise.correlation_time})
+        core=interval.first + core,
+        info={"window": (float(interval.start), float(interval.end)),
+              "core_s": window, "samples": m,
+              "n_eff": noise.n_eff(window, m),
+              "correlation_time_s": noise.correlation_time})
 
 
-def identify(model: Model, est, intervals, noise=None, candidates=None,
-             **kwargs) -> list[ContactEstimate]:
+def identify(model: Model, est, intervals, noise=None, candidates=None, *,
+             signal: str = "raw", smooth: float = 0.25, grow: float | None = 2.5,
+             noise_options=None, **kwargs) -> list[ContactEstimate]:
     """:func:`identify_interval` for every interval of an observer run ``est``.
 
-    ``noise`` : a :class:`NoiseModel`, sigma (n,), covariance (n, n), or None for
-    :func:`noise_model` (model-shaped correlation, free-motion floor and correlation
-    time of ``est``). Other keywords go to :func:`identify_interval`.
+    signal : the torque record to explain (:func:`torque_signal`), 'raw' by default
+    noise : a :class:`NoiseModel` of that record, sigma (n,), covariance (n, n), or None
+        for :func:`noise_model` (model-shaped correlation, free-motion floor and
+        correlation time of the record), in two passes: a first with wide margins
+        before the intervals, to grow them (:func:`grow_interval`), and a second
+        outside the grown intervals; ``noise_options`` (dict) go to :func:`noise_model`
+    candidates : default :func:`rim_candidates` (every degree plus the centres)
+    smooth, grow and other keywords go to :func:`identify_interval`.
     """
     intervals = list(intervals)
+    if not intervals:
+        return []
+    tau = torque_signal(est, signal)
     if noise is None:
-        noise = noise_model(model, est, intervals)
+        opts = dict(noise_options or {})
+        noise = noise_model(model, est, intervals, signal=signal, **{"before": 1.0, **opts})
+        if grow:
+            grown = [grow_interval(est.time, tau, iv, noise, smooth=smooth, level=grow)
+                     for iv in intervals]
+            noise = noise_model(model, est, grown, signal=signal, **opts)
     cands = rim_candidates(model) if candidates is None else candidates
-    return [identify_interval(model, est.time, est.q, est.tau, iv, noise, cands, **kwargs)
-            for iv in intervals]
+    return [identify_interval(model, est.time, est.q, tau, iv, noise, cands, smooth=smooth,
+                              grow=grow, **kwargs) for iv in intervals]

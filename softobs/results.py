@@ -19,6 +19,7 @@ import pandas as pd
 from softobs import __version__
 from softobs.atomic import ResultsFolder, sha256_file
 from softobs.contacts import detect
+from softobs.identify import identify
 from softobs.statics import PSI
 
 #: rows per block when a results table is built and written
@@ -54,12 +55,21 @@ def markers_frame(est, log, rows=slice(None)) -> pd.DataFrame:
     return pd.DataFrame(cols)
 
 
-def contacts_frame(intervals, coords) -> pd.DataFrame:
-    return pd.DataFrame({"start": [iv.start for iv in intervals],
-                         "end": [iv.end for iv in intervals],
-                         "peak_tau": [iv.peak_tau for iv in intervals],
-                         "coord": [coords[iv.coord] for iv in intervals]},
-                        columns=["start", "end", "peak_tau", "coord"])
+CONTACT_COLUMNS = ["start", "end", "peak_tau", "coord", "disc", "point", "fx", "fy", "fz",
+                   "force", "force_std", "confidence"]
+
+
+def contacts_frame(intervals, coords, identified=None) -> pd.DataFrame:
+    """One row per contact interval; with ``identified`` (softobs.identify), the disc,
+    the point, the force (world frame, N), its magnitude, sigma and the confidence."""
+    rows = []
+    for k, iv in enumerate(intervals):
+        row = {"start": iv.start, "end": iv.end, "peak_tau": iv.peak_tau,
+               "coord": coords[iv.coord]}
+        if identified is not None:
+            row.update(identified[k].row())
+        rows.append(row)
+    return pd.DataFrame(rows, columns=CONTACT_COLUMNS)
 
 
 def _rms(x):
@@ -102,6 +112,8 @@ def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=
     intervals, level = detect(est.time, est.tau, threshold=cfg.contact_threshold,
                               factor=cfg.contact_factor, release=cfg.contact_release,
                               min_duration=cfg.contact_min_duration, skip=cfg.contact_skip)
+    # isolation and identification: which disc, where, how hard (softobs.identify)
+    identified = identify(model, est, intervals) if intervals else []
     missing = np.isnan(log.markers).any(axis=2)
     err = np.linalg.norm(log.markers - est.markers, axis=2)
     late = est.time >= est.time[0] + 1.0
@@ -136,7 +148,7 @@ def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=
         rf.write_csv_frames("estimates.csv", (estimates_frame(est, coords, rows=b)
                                               for b in _blocks(T)))
         rf.write_csv_frames("markers.csv", (markers_frame(est, log, rows=b) for b in _blocks(T)))
-        rf.write_csv("contacts.csv", contacts_frame(intervals, coords))
+        rf.write_csv("contacts.csv", contacts_frame(intervals, coords, identified))
         rf.write_text("summary.json", json.dumps(summary, indent=2, sort_keys=True) + "\n")
         files = [*rf.files, "manifest.json"]
         manifest = {
