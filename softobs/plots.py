@@ -105,7 +105,8 @@ def figure_size(name: str, n_panels: int = 4) -> tuple[float, float]:
 
     ``name`` is one of ``'states'`` (Figs. 3-5, one panel per coordinate), ``'markers'``
     (Fig. 6, one row per marker), ``'timeline'``, ``'residuals'`` (one row per marker),
-    ``'errors'`` (one panel per quantity), ``'pose3d'``, ``'poses'`` (Fig. 2). The PNG is
+    ``'errors'`` (one panel per quantity), ``'pose3d'``, ``'poses'`` (Fig. 2), ``'forces'``
+    (one row per contact). The PNG is
     ``round(width * DPI)`` by ``round(height * DPI)`` pixels.
     """
     n = max(int(n_panels), 1)
@@ -123,6 +124,8 @@ def figure_size(name: str, n_panels: int = 4) -> tuple[float, float]:
         return PAGE_WIDTH, round(rows * 1.8 + _HEAD_H, 2)
     if name in ("pose3d", "poses"):
         return PAGE_WIDTH, 5.0
+    if name == "forces":
+        return PAGE_WIDTH, round(n * 1.6 + _HEAD_H, 2)
     raise ValueError(f"figure_size: unknown figure {name!r}")
 
 
@@ -550,7 +553,7 @@ def _draw_pose(ax, model, q, color, label, *, ls="-", measured=None):
 
 
 def plot_pose3d(model, qs, labels, paths, *, kinds=None, measured=None,
-                title: str = "") -> None:
+                title: str = "", forces=None) -> None:
     """3-D view of the estimated robot pose at a few times, overlaid.
 
     Each disc is a circle of its radius about its centroid in the disc plane, the thread
@@ -563,6 +566,8 @@ def plot_pose3d(model, qs, labels, paths, *, kinds=None, measured=None,
     qs : (P, n) poses; labels : P legend labels
     kinds : P strings, ``'time'`` (sequential colours) or ``'contact'`` (red, dashed)
     measured : (P, m, 3) or None, measured markers at those times (NaN = missing)
+    forces : list of (point (3,) m, force (3,) N) arrows in the world frame, drawn at
+        the identified contact points (0.05 m per N), or None
     """
     import matplotlib as mpl
     from matplotlib.lines import Line2D
@@ -589,8 +594,16 @@ def plot_pose3d(model, qs, labels, paths, *, kinds=None, measured=None,
                 it += 1
             meas = None if measured is None else measured[j]
             pts.append(_draw_pose(ax, model, q, color, labels[j], ls=ls, measured=meas))
+        for point, force in forces or ():
+            point, force = np.asarray(point, float), np.asarray(force, float)
+            tip = point + FORCE_ARROW_M_PER_N * force
+            ax.quiver(*point, *(tip - point), color="crimson", lw=1.8, arrow_length_ratio=0.25)
+            pts.append(np.stack([point, tip]))
         _equal_limits(ax, np.concatenate(pts))
         handles, labs = ax.get_legend_handles_labels()
+        if forces:
+            handles.append(Line2D([], [], color="crimson", lw=1.8,
+                                  label=f"contact force ({FORCE_ARROW_M_PER_N * 1e3:g} mm/N)"))
         handles += [Line2D([], [], color="0.3", marker="o", ls="none", ms=3,
                            label="markers (estimate)")]
         if measured is not None:
@@ -665,6 +678,36 @@ def animate_poses(model, time, q, path, *, frames: int = 48, measured=None,
 
 
 # --------------------------------------------------------------------------- Fig. 2
+#: length of a force arrow in the pose figure, m per N
+FORCE_ARROW_M_PER_N = 0.05
+
+
+def plot_forces(forces, windows, labels, paths, *, title: str = "") -> None:
+    """Contact force against time, one panel per contact: fx, fy, fz and |f| [N].
+
+    forces : list of (m_k, 3) per-sample forces; windows : list of (m_k,) times;
+    labels : list of panel titles (disc, point).
+    """
+    n = len(forces)
+    with _rc():
+        fig = _figure(figure_size("forces", n))
+        axes = fig.subplots(n, 1, squeeze=False)[:, 0]
+        for ax, f, tw, lab in zip(axes, forces, windows, labels, strict=True):
+            for i, (name, color) in enumerate(zip(("fx", "fy", "fz"),
+                                                  ("tab:blue", "tab:orange", "tab:green"),
+                                                  strict=True)):
+                ax.plot(tw, f[:, i], color=color, lw=1.0, label=name)
+            ax.plot(tw, np.linalg.norm(f, axis=1), color="k", lw=1.2, ls=":", label="|f|")
+            ax.set_title(lab, loc="left", fontsize=8)
+            ax.set_ylabel("force [N]")
+            ax.grid(alpha=0.3)
+        axes[-1].set_xlabel("time [s]")
+        axes[0].legend(loc="upper right", fontsize=7, ncol=4)
+        if title:
+            fig.suptitle(title, x=0.02, ha="left", fontsize=9)
+        _save(fig, paths)
+
+
 def plot_poses(model, tables, path) -> None:
     """Fig. 2: the rest pose and the equilibrium at every operating point, one 3-D view.
 

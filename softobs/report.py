@@ -545,6 +545,49 @@ def _pick_markers(names, all_coords) -> list:
     return [names[i] for i in idx]
 
 
+def _contact_point_local(model, disc0: int, point: str):
+    """Disc-frame point of a contacts.csv ``point`` label ('rim 180.6', 'centre', ...)."""
+    from softobs.model import rim_point
+
+    text = str(point).strip()
+    if text.startswith("rim"):
+        return rim_point(model.radius[disc0], float(text.split()[1]))
+    if text.startswith("cent"):
+        return np.array([0.0, model.radius[disc0], 0.0])
+    return None
+
+
+def contact_forces(model, res: Results, t, q, tau) -> list[dict]:
+    """Per identified contact: the world point and force at its midpoint, and the force
+    per sample over the interval (least squares J(q^)^T f = tau^ at the identified
+    point). Contacts without a disc/point (older results) are skipped."""
+    ct = res.contacts
+    if ct is None or "disc" not in ct.columns or "point" not in ct.columns:
+        return []
+    out = []
+    for _, row in ct.iterrows():
+        if not np.isfinite(row.get("disc", np.nan)):
+            continue
+        k = int(row["disc"]) - 1
+        local = _contact_point_local(model, k, row["point"])
+        if local is None:
+            continue
+        sel = np.nonzero((t >= row["start"]) & (t <= row["end"]))[0]
+        if sel.size == 0:
+            continue
+        per = np.empty((sel.size, 3))
+        for m, i in enumerate(sel):
+            _, J = model.points(q[i], [k], local[None, :])
+            per[m] = np.linalg.lstsq(J[0].T, tau[i], rcond=None)[0]
+        mid = sel[sel.size // 2]
+        x, _ = model.points(q[mid], [k], local[None, :])
+        force = np.array([row["fx"], row["fy"], row["fz"]], dtype=float)
+        out.append({"point_world": x[0], "force": force, "per_sample": per, "time": t[sel],
+                    "label": f"disc {k + 1}, {row['point']}: |f| = {np.linalg.norm(force):.3g}"
+                             f" N, confidence {row.get('confidence', float('nan')):.2f}"})
+    return out
+
+
 def _pose_times(res: Results) -> tuple[list, list, list]:
     """Sample indices, labels and kinds of the poses drawn in pose3d."""
     t = res.time
@@ -918,8 +961,17 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
         q_all = res.block("q")
         mk_all = np.stack([mk[[f"{m}_{a}" for a in "xyz"]].to_numpy(dtype=float)
                            for m in res.marker_names], axis=1)
+        located = contact_forces(model, res, t, q_all, res.block("tau"))
+        arrows = [(c["point_world"], c["force"]) for c in located]
         plots.plot_pose3d(model, q_all[idx], labels, paths("pose3d"), kinds=kinds,
-                          measured=mk_all[idx], title="Estimated poses")
+                          measured=mk_all[idx], title="Estimated poses", forces=arrows)
+        if located:
+            plots.plot_forces([c["per_sample"] for c in located], [c["time"] for c in located],
+                              [c["label"] for c in located], paths("forces"),
+                              title="Identified contact forces (world frame)")
+            figs.append(("forces", "Contact force per contact, from the identified disc and "
+                         "point (contacts.csv): per sample, the least-squares f with "
+                         "J(q^)^T f = tau^."))
         figs.append(("pose3d", "Estimated robot pose at evenly spaced times and at each "
                      "contact's midpoint: disc circles, thread (disc origins), markers."))
         gif_note = None
