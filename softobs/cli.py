@@ -18,6 +18,7 @@ import numpy as np
 
 from softobs import __version__
 from softobs.errors import DataError, SoftobsError
+from softobs.units import PSI
 
 DEFAULT_ROBOT = "configs/robot.yaml"
 DEFAULT_OBSERVER = "configs/observer.yaml"
@@ -138,7 +139,7 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
         if len(ocfg.operating_points_pa) != tables.n_points or not np.allclose(
                 ocfg.operating_points_pa, tables.pressures, rtol=1e-12, atol=1e-9):
             raise DataError(f"{tables_path}: the tables' operating points "
-                            f"({', '.join(f'{p / 6894.757:g}' for p in tables.pressures)} psi)"
+                            f"({', '.join(f'{p / PSI:g}' for p in tables.pressures)} psi)"
                             f" differ from observer.operating_points in {ocfg.source}; "
                             f"rerun 'softobs precompute'")
         note = f"read from {tables_path}"

@@ -67,11 +67,7 @@ __all__ = [
 # Units
 # ---------------------------------------------------------------------------------------
 
-#: One psi in pascal.
-PSI = 6894.757
-
-#: Pascal per unit, for every pressure unit softobs accepts.
-PRESSURE_UNITS: dict[str, float] = {"psi": PSI, "kPa": 1000.0, "Pa": 1.0}
+from softobs.units import PRESSURE_UNITS, PSI  # noqa: E402,F401  (re-exported)
 
 
 def pressure_to_pa(value: Any, unit: str) -> Any:

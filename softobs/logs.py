@@ -48,14 +48,8 @@ __all__ = [
     "read_log",
 ]
 
-#: Pascal per psi (FORMATS.md, MODEL.md 3).
-PSI_TO_PA = 6894.757
-
-#: Pressure units accepted in logs and their factor to Pa (matched case-insensitively).
-PRESSURE_UNITS: dict[str, float] = {"psi": PSI_TO_PA, "kPa": 1.0e3, "Pa": 1.0}
-
-#: Length units accepted for marker positions and their factor to m.
-LENGTH_UNITS: dict[str, float] = {"m": 1.0, "cm": 1.0e-2, "mm": 1.0e-3}
+from softobs.units import LENGTH_UNITS, PRESSURE_UNITS  # noqa: E402  (re-exported)
+from softobs.units import PSI as PSI_TO_PA  # noqa: E402
 
 # Cells read as a missing sample (besides an empty or blank cell), compared lower-case.
 _NAN_TOKENS = ("nan", "-nan", "+nan")

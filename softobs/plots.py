@@ -64,7 +64,7 @@ PAGE_WIDTH = 7.0
 GIF_DPI = 72
 GIF_SIZE = (4.0, 4.0)
 #: Pascal per psi.
-PSI = 6894.757
+from softobs.units import PSI  # noqa: E402
 
 _RC = {
     "font.size": 8.0,

@@ -49,7 +49,8 @@ __all__ = [
     "truth_events",
 ]
 
-PSI = 6894.757
+from softobs.units import PSI  # noqa: E402
+
 #: Quantities of a results folder: key -> (name, unit).
 QUANTITIES = {"q": ("angles", "rad"), "qd": ("angular velocities", "rad/s"),
               "p": ("generalized momenta", "kg m^2/s"), "tau": ("contact torques", "N m")}

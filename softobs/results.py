@@ -20,7 +20,7 @@ from softobs import __version__
 from softobs.atomic import ResultsFolder, sha256_file
 from softobs.contacts import detect
 from softobs.identify import identify
-from softobs.statics import PSI
+from softobs.units import PRESSURE_UNITS
 
 #: rows per block when a results table is built and written
 BLOCK_ROWS = 50_000
@@ -32,7 +32,7 @@ def _blocks(T):
 
 def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None)) -> pd.DataFrame:
     """``time, pressure, subsystem (1-based), measured, q_*, qd_*, p_*, tau_*``."""
-    scale = {"psi": PSI, "kPa": 1e3, "Pa": 1.0}[pressure_unit]
+    scale = PRESSURE_UNITS[pressure_unit]
     cols = {"time": est.time[rows], "pressure": est.pressure[rows] / scale,
             "subsystem": est.subsystem[rows] + 1, "measured": est.measured[rows].astype(int)}
     for key, arr in (("q", est.q), ("qd", est.qd), ("p", est.p), ("tau", est.tau)):

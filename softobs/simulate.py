@@ -27,8 +27,9 @@ from scipy.integrate import solve_ivp
 from softobs import switching
 from softobs.errors import ComputationError
 from softobs.model import Model
-from softobs.statics import PSI, solve_equilibrium
+from softobs.statics import solve_equilibrium
 from softobs.tables import OperatingTables, damping_matrix
+from softobs.units import PRESSURE_UNITS
 
 
 @dataclass(frozen=True, eq=False)
@@ -261,7 +262,7 @@ def measure(model: Model, truth: Truth, effects: Effects, rng):
 
 def to_frame(model: Model, truth: Truth, markers, pressure, pressure_unit: str = "psi"):
     """The log table of FORMATS.md: inputs plus every ``true_*`` column."""
-    scale = {"psi": PSI, "kPa": 1e3, "Pa": 1.0}[pressure_unit]
+    scale = PRESSURE_UNITS[pressure_unit]
     cols = {"time": truth.time, "pressure": pressure / scale}
     for i, name in enumerate(model.marker_names):
         for a, axis in enumerate("xyz"):

@@ -18,8 +18,7 @@ import numpy as np
 
 from softobs.errors import ComputationError
 from softobs.model import Model
-
-PSI = 6894.757  # Pa per psi
+from softobs.units import PSI  # noqa: E402,F401  (Pa per psi)
 
 
 @dataclass(frozen=True)

@@ -11,22 +11,7 @@ from scipy.integrate import solve_ivp
 
 from softobs.model import Model, rim_point
 from softobs.statics import PSI, continuation
-
-H = 1e-6
-
-
-def fd(f, x, h=H):
-    """Central finite differences of f at x, columns = d f / d x_j."""
-    cols = []
-    for j in range(x.size):
-        e = np.zeros_like(x)
-        e[j] = h
-        cols.append((np.asarray(f(x + e)) - np.asarray(f(x - e))) / (2 * h))
-    return np.stack(cols, axis=-1)
-
-
-def rel_err(a, b):
-    return np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
+from tests.numerics import fd, rel_err
 
 
 def random_state(model, rng, spread=0.3):

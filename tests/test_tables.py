@@ -16,22 +16,11 @@ from softobs.errors import ComputationError, DataError
 from softobs.model import Model
 from softobs.statics import PSI
 from softobs.tables import OperatingTables, check_point, compute_tables
+from tests.numerics import fd, rel_err
 
 PAPER_PSI = (1.5, 2.5, 3.0, 3.5)
 
 
-def fd(f, x, h):
-    """Central finite differences of f at x, columns = d f / d x_j."""
-    cols = []
-    for j in range(x.size):
-        e = np.zeros_like(x)
-        e[j] = h
-        cols.append((np.asarray(f(x + e)) - np.asarray(f(x - e))) / (2 * h))
-    return np.stack(cols, axis=-1)
-
-
-def rel_err(a, b):
-    return np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
 
 
 def model_kwargs(model):
