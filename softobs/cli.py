@@ -303,10 +303,12 @@ def simulate(scenario, robot, observer, tables_path, output, quiet):
               help="Results folder (several logs: one sub-folder each); "
                    "default build/estimate/<log name>.")
 @click.option("--force", is_flag=True, help="Replace an existing results folder.")
+@click.option("--forces", "per_sample_forces", is_flag=True,
+              help="Add the identified contact force per sample to estimates.csv.")
 @click.option("--quiet", is_flag=True, help="No progress bar or messages.")
 def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, model_name,
              measurement, method, pressure_unit, marker_unit, fmt, marker_map, output, force,
-             quiet):
+             per_sample_forces, quiet):
     """Run the observer over marker logs and write one results folder per log."""
     from softobs import checks
     from softobs.baselines import run_method
@@ -347,7 +349,8 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
             out, est=est, log=log, model=model, tables=tables, cfg=ocfg, warnings=warnings,
             inputs=inputs, command=shlex.join(["softobs", *sys.argv[1:]]),
             configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
-                     "overrides": over}, force=force, tables_note=note, method=method)
+                     "overrides": over}, force=force, tables_note=note, method=method,
+            per_sample_forces=per_sample_forces)
         line = (f"{path} -> {out}: {summary['samples']} samples, marker residual RMS "
                 f"{summary['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm after the first "
                 f"second, {summary['contacts']} contact(s), {time.perf_counter() - tic:.2f} s")

@@ -30,14 +30,19 @@ def _blocks(T):
     return (slice(i, min(i + BLOCK_ROWS, T)) for i in range(0, max(T, 1), BLOCK_ROWS))
 
 
-def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None)) -> pd.DataFrame:
-    """``time, pressure, subsystem (1-based), measured, q_*, qd_*, p_*, tau_*``."""
+def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=None
+                    ) -> pd.DataFrame:
+    """``time, pressure, subsystem (1-based), measured, q_*, qd_*, p_*, tau_*`` and, with
+    ``forces`` (T, 3), ``contact_fx, contact_fy, contact_fz`` (N, NaN outside contacts)."""
     scale = PRESSURE_UNITS[pressure_unit]
     cols = {"time": est.time[rows], "pressure": est.pressure[rows] / scale,
             "subsystem": est.subsystem[rows] + 1, "measured": est.measured[rows].astype(int)}
     for key, arr in (("q", est.q), ("qd", est.qd), ("p", est.p), ("tau", est.tau)):
         for i, c in enumerate(coords):
             cols[f"{key}_{c}"] = arr[rows, i]
+    if forces is not None:
+        for i, ax in enumerate("xyz"):
+            cols[f"contact_f{ax}"] = forces[rows, i]
     return pd.DataFrame(cols)
 
 
@@ -70,6 +75,16 @@ def contacts_frame(intervals, coords, identified=None) -> pd.DataFrame:
             row.update(identified[k].row())
         rows.append(row)
     return pd.DataFrame(rows, columns=CONTACT_COLUMNS)
+
+
+def sample_forces(time, identified) -> np.ndarray:
+    """The identified contact force per sample, (T, 3) N, NaN outside the contacts."""
+    out = np.full((time.shape[0], 3), np.nan)
+    for c in identified:
+        idx = np.searchsorted(time, c.time)
+        ok = (idx < time.shape[0]) & (time[np.minimum(idx, time.shape[0] - 1)] == c.time)
+        out[idx[ok]] = c.per_sample_force[ok]
+    return out
 
 
 def _rms(x):
@@ -106,7 +121,8 @@ def _settings(cfg) -> dict:
 
 
 def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=(),
-                  command="", configs=None, force=False, tables_note="", method="smo") -> dict:
+                  command="", configs=None, force=False, tables_note="", method="smo",
+                  per_sample_forces=False) -> dict:
     """Write the five files of a results folder; returns the summary dict."""
     coords = model.coord_names
     intervals, level = detect(est.time, est.tau, threshold=cfg.contact_threshold,
@@ -145,7 +161,9 @@ def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=
         summary["errors_vs_truth"] = errors
     with ResultsFolder(out_dir, force=force) as rf:
         T = est.time.shape[0]
-        rf.write_csv_frames("estimates.csv", (estimates_frame(est, coords, rows=b)
+        forces = sample_forces(est.time, identified) if per_sample_forces else None
+        rf.write_csv_frames("estimates.csv", (estimates_frame(est, coords, rows=b,
+                                                              forces=forces)
                                               for b in _blocks(T)))
         rf.write_csv_frames("markers.csv", (markers_frame(est, log, rows=b) for b in _blocks(T)))
         rf.write_csv("contacts.csv", contacts_frame(intervals, coords, identified))

@@ -185,12 +185,12 @@ SHORT = """
 scenario:
   name: short
   truth: nonlinear
-  duration: 2.5
+  duration: 2.8
   rate: 240.0
   seed: 7
   pressure: {type: constant, value: 3.0}
   contacts:
-    - {disc: 3, rim_deg: 180, force: [0.0, 1.0, 0.0], start: 0.4, end: 1.0, ramp: 0.05}
+    - {disc: 3, rim_deg: 180, force: [0.0, 1.0, 0.0], start: 1.2, end: 1.8, ramp: 0.05}
   noise: {markers: 5.0e-5}
   dropouts: {rate: 0.5, mean_length: 0.05}
 """
@@ -283,3 +283,25 @@ def test_estimate_rejects_tables_of_another_robot(cli_files, tmp_path):
     assert r.exit_code == 1
     assert r.output.count("\n") == 1 and "robot.mass_damping" in r.output
     assert not (tmp_path / "o").exists()
+
+
+def test_contacts_are_identified_and_forces_written_when_asked(cli_files):
+    """contacts.csv names the disc and the force; --forces adds it per sample."""
+    import pandas as pd
+
+    d = cli_files
+    out = d / "res_forces"
+    r = run(["estimate", str(d / "short.csv"), "--tables", str(d / "t.npz"), "-o", str(out),
+             "--forces", "--quiet"])
+    assert r.exit_code == 0, r.output
+    ct = pd.read_csv(out / "contacts.csv")
+    assert len(ct) == 1
+    row = ct.iloc[0]
+    assert row["disc"] == 3 and row["point"].startswith("rim")
+    assert row["force"] == pytest.approx(1.0, rel=0.2)
+    assert row["fy"] == pytest.approx(1.0, rel=0.2) and row["confidence"] > 0.5
+    est = pd.read_csv(out / "estimates.csv")
+    f = est[["contact_fx", "contact_fy", "contact_fz"]]
+    inside = (est["time"] > 1.5) & (est["time"] < 1.8)
+    assert f[inside].notna().all().all() and f[est["time"] < 1.0].isna().all().all()
+    assert np.median(f["contact_fy"][inside]) == pytest.approx(1.0, rel=0.2)
