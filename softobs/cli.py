@@ -65,6 +65,16 @@ class _Progress:
         target = int(1000 * min(done / total, 1.0)) if total else 1000
         self.bar.update(target - self.bar.pos)
 
+    def say(self, msg: str, quiet: bool = False) -> None:
+        """A message on its own line above the bar (which is redrawn)."""
+        if quiet:
+            return
+        if self.bar is None:
+            click.echo(msg, err=True)
+            return
+        click.echo("\r\x1b[K" + msg, err=True)
+        self.bar.render_progress()
+
     def __exit__(self, *exc):
         if self.bar is not None:
             self.bar.__exit__(*exc)
@@ -333,17 +343,20 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
             outs.append(output if len(logs) == 1 else os.path.join(output, stem))
     if len(set(outs)) != len(outs):
         raise click.UsageError("two logs would write to the same results folder")
-    for path, out in zip(logs, outs, strict=True):
+    bar = _Progress("estimate", 3 * len(logs), quiet).__enter__()
+    for n_done, (path, out) in enumerate(zip(logs, outs, strict=True)):
         tic = time.perf_counter()
         log = read_any(path, rcfg.marker_names, fmt=fmt, marker_map=marker_map,
                        pressure_path=pressure_path, pressure_unit=pressure_unit,
                        marker_unit=marker_unit, hold_pressure=hold_pressure)
         checks.check_marker_scale(log, tables, marker_unit or "m")
+        bar.update(3 * n_done + 1)
         est = run_method(method, model, tables, ocfg, log.time, log.pressure, log.markers)
+        bar.update(3 * n_done + 2)
         warnings = [*log.warnings, *checks.pressure_warnings(log, tables),
                     *checks.gap_warnings(log), *checks.estimate_warnings(log, est)]
         for w in warnings:
-            _say(f"Warning: {w}", quiet)
+            bar.say(f"Warning: {w}", quiet)
         inputs = [path] + [p for p in (pressure_path, tables_path, marker_map) if p]
         summary = write_results(
             out, est=est, log=log, model=model, tables=tables, cfg=ocfg, warnings=warnings,
@@ -356,7 +369,9 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
                 f"second, {summary['contacts']} contact(s), {time.perf_counter() - tic:.2f} s")
         if "tau" in summary.get("errors_vs_truth", {}):
             line += f", tau RMSE {summary['errors_vs_truth']['tau']['rmse']:.2e} N m"
-        _say(line, quiet)
+        bar.update(3 * n_done + 3)
+        bar.say(line, quiet)
+    bar.__exit__(None, None, None)
 
 
 # --------------------------------------------------------------------------- benchmark
