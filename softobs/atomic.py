@@ -78,8 +78,13 @@ def atomic_write_stream(path: str | os.PathLike[str], write) -> None:
     are created.
     """
     path = os.fspath(path)
+    if os.path.isdir(path) or path.endswith(("/", os.sep)):
+        raise DataError(f"{path}: is a folder; give a file name")
     directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
+    try:
+        os.makedirs(directory, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise DataError(f"{path}: a parent of it is a file, not a folder") from None
     fd, tmp = _open_temp(directory, os.path.basename(path))
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -136,6 +141,20 @@ def _gzip_bytes(data: bytes) -> bytes:
 #: rows per chunk when streaming a CSV to disk
 CSV_CHUNK_ROWS = 50_000
 
+#: columns written exactly (shortest round-trip repr), not with the float format: a
+#: time of 1.7e9 s (a logger's epoch clock) needs more than 9 significant digits
+EXACT_COLUMNS = ("time", "start", "end")
+
+
+def _exact(df: pd.DataFrame) -> pd.DataFrame:
+    cols = [c for c in EXACT_COLUMNS if c in df.columns and pd.api.types.is_float_dtype(df[c])]
+    if not cols:
+        return df
+    df = df.copy()
+    for c in cols:
+        df[c] = [("" if x != x else repr(x)) for x in df[c].to_numpy(dtype=float).tolist()]
+    return df
+
 
 def csv_bytes(df: pd.DataFrame, *, float_format: str = "%.9g", gz: bool = False) -> bytes:
     """Render a data frame as deterministic CSV bytes (what :func:`write_csv` writes).
@@ -161,7 +180,8 @@ def csv_bytes(df: pd.DataFrame, *, float_format: str = "%.9g", gz: bool = False)
     # A callable is about twice as fast as pandas' own handling of a format string, and
     # gives the same text.
     fmt = (lambda x: float_format % x) if isinstance(float_format, str) else float_format
-    text = df.to_csv(None, index=False, lineterminator="\n", float_format=fmt, na_rep="")
+    text = _exact(df).to_csv(None, index=False, lineterminator="\n", float_format=fmt,
+                             na_rep="")
     data = text.encode("utf-8")
     return _gzip_bytes(data) if gz else data
 
@@ -186,8 +206,9 @@ def write_csv_frames(path: str | os.PathLike[str], frames, *, float_format: str 
                     df = df.astype({c: "int8" for c in bool_cols})
                 if k > 0 and len(df) == 0:
                     continue
-                out.write(df.to_csv(None, index=False, header=(k == 0), lineterminator="\n",
-                                    float_format=fmt, na_rep="").encode("utf-8"))
+                out.write(_exact(df).to_csv(None, index=False, header=(k == 0),
+                                            lineterminator="\n", float_format=fmt,
+                                            na_rep="").encode("utf-8"))
         finally:
             if out is not fh:
                 out.close()

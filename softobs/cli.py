@@ -326,52 +326,73 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
     from softobs.readers import read_any
     from softobs.results import write_results
 
+    if pressure_path and len(logs) > 1:
+        raise click.UsageError("--pressure goes with a single log")
+    outs = result_folders(logs, output)        # before any work: name clashes are usage
     ctx = click.get_current_context()
     rcfg, ocfg, model, tables, note = resolve_tables(ctx, robot, observer, tables_path, quiet)
     over = {k: v for k, v in (("model", model_name), ("measurement", measurement)) if v}
     if over:
         ocfg = dataclasses.replace(ocfg, **over)
     check_settings(ocfg)
-    if pressure_path and len(logs) > 1:
-        raise click.UsageError("--pressure goes with a single log")
-    outs = []
-    for path in logs:
-        stem = Path(path).name.split(".")[0]
-        if output is None:
-            outs.append(os.path.join("build", "estimate", stem))
-        else:
-            outs.append(output if len(logs) == 1 else os.path.join(output, stem))
-    if len(set(outs)) != len(outs):
-        raise click.UsageError("two logs would write to the same results folder")
-    bar = _Progress("estimate", 3 * len(logs), quiet).__enter__()
-    for n_done, (path, out) in enumerate(zip(logs, outs, strict=True)):
-        tic = time.perf_counter()
-        log = read_any(path, rcfg.marker_names, fmt=fmt, marker_map=marker_map,
-                       pressure_path=pressure_path, pressure_unit=pressure_unit,
-                       marker_unit=marker_unit, hold_pressure=hold_pressure)
-        checks.check_marker_scale(log, tables, marker_unit or "m")
-        bar.update(3 * n_done + 1)
-        est = run_method(method, model, tables, ocfg, log.time, log.pressure, log.markers)
-        bar.update(3 * n_done + 2)
-        warnings = [*log.warnings, *checks.pressure_warnings(log, tables),
-                    *checks.gap_warnings(log), *checks.estimate_warnings(log, est)]
-        for w in warnings:
-            bar.say(f"Warning: {w}", quiet)
-        inputs = [path] + [p for p in (pressure_path, tables_path, marker_map) if p]
-        summary = write_results(
-            out, est=est, log=log, model=model, tables=tables, cfg=ocfg, warnings=warnings,
-            inputs=inputs, command=shlex.join(["softobs", *sys.argv[1:]]),
-            configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
-                     "overrides": over}, force=force, tables_note=note, method=method,
-            per_sample_forces=per_sample_forces)
-        line = (f"{path} -> {out}: {summary['samples']} samples, marker residual RMS "
-                f"{summary['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm after the first "
-                f"second, {summary['contacts']} contact(s), {time.perf_counter() - tic:.2f} s")
-        if "tau" in summary.get("errors_vs_truth", {}):
-            line += f", tau RMSE {summary['errors_vs_truth']['tau']['rmse']:.2e} N m"
-        bar.update(3 * n_done + 3)
-        bar.say(line, quiet)
-    bar.__exit__(None, None, None)
+    with _Progress("estimate", 3 * len(logs), quiet) as bar:
+        for n_done, (path, out) in enumerate(zip(logs, outs, strict=True)):
+            tic = time.perf_counter()
+            log = read_any(path, rcfg.marker_names, fmt=fmt, marker_map=marker_map,
+                           pressure_path=pressure_path, pressure_unit=pressure_unit,
+                           marker_unit=marker_unit, hold_pressure=hold_pressure)
+            checks.check_marker_scale(log, tables, marker_unit or "m")
+            bar.update(3 * n_done + 1)
+            est = run_method(method, model, tables, ocfg, log.time, log.pressure, log.markers)
+            bar.update(3 * n_done + 2)
+            warnings = [*log.warnings, *checks.pressure_warnings(log, tables),
+                        *checks.gap_warnings(log), *checks.estimate_warnings(log, est)]
+            for w in warnings:
+                bar.say(f"Warning: {w}", quiet)
+            inputs = [path] + [p for p in (pressure_path, tables_path, marker_map, rcfg.source,
+                                           ocfg.source) if p and os.path.isfile(p)]
+            summary = write_results(
+                out, est=est, log=log, model=model, tables=tables, cfg=ocfg, warnings=warnings,
+                inputs=inputs, command=shlex.join(["softobs", *sys.argv[1:]]),
+                configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
+                         "overrides": over}, force=force, tables_note=note, method=method,
+                per_sample_forces=per_sample_forces)
+            line = (f"{path} -> {out}: {summary['samples']} samples, marker residual RMS "
+                    f"{summary['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm after the first "
+                    f"second, {summary['contacts']} contact(s), {time.perf_counter() - tic:.2f} s")
+            if "tau" in summary.get("errors_vs_truth", {}):
+                line += f", tau RMSE {summary['errors_vs_truth']['tau']['rmse']:.2e} N m"
+            bar.update(3 * n_done + 3)
+            bar.say(line, quiet)
+
+
+LOG_SUFFIXES = (".csv.gz", ".csv", ".c3d", ".gz")
+
+
+def log_stem(path: str) -> str:
+    """The log's name without a known suffix ('run.v1.csv.gz' -> 'run.v1')."""
+    name = Path(path).name
+    for suffix in LOG_SUFFIXES:
+        if name.lower().endswith(suffix):
+            name = name[: -len(suffix)]
+            break
+    return name.lstrip(".") or "log"
+
+
+def result_folders(logs, output) -> list[str]:
+    """One results folder per log; clashing names take their parent folder's name."""
+    if output is not None and len(logs) == 1:
+        return [output]
+    base = output if output is not None else os.path.join("build", "estimate")
+    plain = [log_stem(p) for p in logs]
+    clash = {s for s in plain if plain.count(s) > 1}
+    stems = [f"{Path(p).resolve().parent.name or 'root'}_{s}" if s in clash else s
+             for p, s in zip(logs, plain, strict=True)]
+    if len(set(stems)) != len(stems):
+        dup = sorted({s for s in stems if stems.count(s) > 1})
+        raise click.UsageError(f"several logs would write to the same results folder "
+                               f"({', '.join(dup)}); give them distinct names")
+    return [os.path.join(base, s) for s in stems]
 
 
 # --------------------------------------------------------------------------- benchmark

@@ -42,7 +42,8 @@ def noise_floor(time, tau, window: float = 0.5) -> np.ndarray:
     if not full.any():
         return np.maximum(np.sqrt(np.mean(tau ** 2, axis=0)), 1e-12)
     rms = np.sqrt(sq[full] / count[full, None])
-    return np.maximum(np.percentile(rms, 25, axis=0), 1e-12)
+    # 'lower': an actual window's RMS, not an interpolation towards a louder one
+    return np.maximum(np.percentile(rms, 25, axis=0, method="lower"), 1e-12)
 
 
 def detect(time, tau, *, threshold=None, factor=15.0, release=0.5, min_duration=0.05,

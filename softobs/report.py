@@ -606,11 +606,14 @@ def _pose_times(res: Results) -> tuple[list, list, list]:
     return idx, labels, kinds
 
 
-def report_files(*, truth: bool, gif: bool) -> list[str]:
-    """The names a report folder holds (what :func:`build_report` writes)."""
+def report_files(*, truth: bool, gif: bool, forces: bool = False) -> list[str]:
+    """The names a report folder holds (what :func:`build_report` writes); ``forces``
+    when the results identify at least one contact (contacts.csv with a disc)."""
     names = [f"{f}.{ext}" for f in _FIGURES for ext in ("png", "pdf")]
     if truth:
         names += ["errors.png", "errors.pdf", "errors.csv"]
+    if forces:
+        names += ["forces.png", "forces.pdf"]
     if gif:
         names.append("animation.gif")
     return [*names, "index.html"]

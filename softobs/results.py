@@ -87,6 +87,17 @@ def sample_forces(time, identified) -> np.ndarray:
     return out
 
 
+def _finite(obj):
+    """JSON-safe: non-finite floats become None (null), recursively."""
+    if isinstance(obj, float):
+        return obj if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
 def _rms(x):
     x = np.asarray(x, dtype=float)
     return float(np.sqrt(np.nanmean(x * x))) if x.size else float("nan")
@@ -167,7 +178,8 @@ def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=
                                               for b in _blocks(T)))
         rf.write_csv_frames("markers.csv", (markers_frame(est, log, rows=b) for b in _blocks(T)))
         rf.write_csv("contacts.csv", contacts_frame(intervals, coords, identified))
-        rf.write_text("summary.json", json.dumps(summary, indent=2, sort_keys=True) + "\n")
+        rf.write_text("summary.json", json.dumps(_finite(summary), indent=2, sort_keys=True,
+                                                 allow_nan=False) + "\n")
         files = [*rf.files, "manifest.json"]
         manifest = {
             "softobs_version": __version__,
@@ -177,5 +189,6 @@ def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=
             "configs": configs or {},
             "files": files,
         }
-        rf.write_text("manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+        rf.write_text("manifest.json", json.dumps(_finite(manifest), indent=2, sort_keys=True,
+                                                  allow_nan=False) + "\n")
     return summary

@@ -322,4 +322,6 @@ def run_scenario(scen: Scenario, model: Model, tables=None, progress=None) -> pd
                                    breakpoints=tuple(sorted(breaks)), progress=progress,
                                    **scen.solver)
     markers, pressure = measure(model, truth, scen.effects, rng)
-    return to_frame(model, truth, markers, pressure, scen.pressure_unit)
+    # the log's pressure is in psi, the FORMATS.md default that estimate reads, whatever
+    # unit the scenario file used for its own numbers
+    return to_frame(model, truth, markers, pressure, "psi")

@@ -113,7 +113,7 @@ def test_write_csv_format(tmp_path):
     p = tmp_path / "e.csv"
     write_csv(p, _frame())
     assert p.read_bytes() == (
-        b"time,pressure,subsystem,measured\n0,0.333333333,1,1\n0.01,,2,0\n0.02,2.5,2,1\n"
+        b"time,pressure,subsystem,measured\n0.0,0.333333333,1,1\n0.01,,2,0\n0.02,2.5,2,1\n"
     )
 
 
@@ -351,3 +351,14 @@ def test_streamed_csv_equals_one_shot_bytes(tmp_path, monkeypatch, name):
     atomic.write_csv(tmp_path / name, df)
     expected = atomic.csv_bytes(df, gz=name.endswith(".gz"))
     assert (tmp_path / name).read_bytes() == expected
+
+
+def test_time_columns_are_written_exactly(tmp_path):
+    """time (and contact start/end) keep every digit: an epoch clock of 1.7e9 s at 240 Hz
+    would collapse to a handful of values with 9 significant digits."""
+    t = 1.7e9 + np.arange(5) / 240.0
+    p = tmp_path / "t.csv"
+    write_csv(p, pd.DataFrame({"time": t, "x": np.ones(5) / 3}))
+    back = pd.read_csv(p)
+    np.testing.assert_array_equal(back["time"].to_numpy(), t)
+    assert p.read_text().splitlines()[1].endswith(",0.333333333")

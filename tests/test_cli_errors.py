@@ -232,6 +232,9 @@ CASES = [
     ("scenario force under lpv", _scenario(SCENARIO + "  contacts:\n    - {disc: 3, rim_deg: 0,"
                                            " force: [0, 1, 0], start: 0.1, end: 0.2}\n"), 1,
      ["scenario.contacts", "nonlinear"]),
+    # --- outputs
+    ("output is a folder", lambda d, g: (d / "o.npz").mkdir() or [
+        "precompute", "-o", str(d / "o.npz"), "--quiet"], 1, ["o.npz", "is a folder"]),
     # --- usage (click): exit status 2
     ("unknown option", lambda d, g: ["estimate", str(g / "log.csv"), "--frobnicate"], 2,
      ["--frobnicate"]),
@@ -313,3 +316,20 @@ def test_gzip_log_reads_like_plain(tmp_path, good):
     a = (tmp_path / "log_csv" / "estimates.csv").read_bytes()
     b = (tmp_path / "log_csv_gz" / "estimates.csv").read_bytes()
     assert a == b
+
+
+def test_results_folders_get_distinct_names(tmp_path, good):
+    """A dot-leading name keeps its stem; two logs named alike get their folder's name."""
+    from softobs.cli import log_stem
+
+    assert log_stem(".contact.csv.gz") == "contact"
+    assert log_stem("run.v1.csv") == "run.v1" and log_stem("run.v2.csv") == "run.v2"
+    for sub in ("a", "b"):
+        (tmp_path / sub).mkdir()
+        shutil.copyfile(good / "log.csv", tmp_path / sub / "run.csv")
+    out = tmp_path / "out"
+    r = CliRunner().invoke(main, ["estimate", str(tmp_path / "a" / "run.csv"),
+                                  str(tmp_path / "b" / "run.csv"), "--tables",
+                                  str(good / "t.npz"), "-o", str(out), "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in out.iterdir()) == ["a_run", "b_run"]

@@ -111,10 +111,13 @@ def runs(tmp_path_factory, tables_npz):
     return out
 
 
-def _check_report(folder: Path, *, truth: bool, gif: bool, n_states=4, n_markers=3,
+def _check_report(folder: Path, *, truth: bool, gif: bool, results: Path | None = None,
+                  n_states=4, n_markers=3,
                   n_residuals=7):
     names = sorted(os.listdir(folder))
-    assert names == sorted(report.report_files(truth=truth, gif=gif))
+    ct = pd.read_csv((results or folder.parent) / "contacts.csv")
+    forces = bool(len(ct)) and "disc" in ct.columns and ct["disc"].notna().any()
+    assert names == sorted(report.report_files(truth=truth, gif=gif, forces=forces))
     # no staging or temporary files left beside it
     assert not [n for n in os.listdir(folder.parent) if n.startswith(f".{folder.name}.")]
     html_text = (folder / "index.html").read_text(encoding="utf-8")
@@ -179,7 +182,8 @@ def test_report_without_truth_all_coords(runs, tables_npz, tmp_path, monkeypatch
     monkeypatch.setattr(plots, "pillow_available", lambda: False)
     out = tmp_path / "rep"
     _cli("report", res, "-o", out, "--all-coords")
-    html_text = _check_report(out, truth=False, gif=False, n_states=15, n_markers=7)
+    html_text = _check_report(out, truth=False, gif=False, results=res, n_states=15,
+                              n_markers=7)
     assert "not found" in html_text and "Animation skipped" in html_text
     assert "errors.csv" not in html_text
 
