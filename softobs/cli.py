@@ -321,8 +321,7 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
              per_sample_forces, quiet):
     """Run the observer over marker logs and write one results folder per log."""
     from softobs import checks
-    from softobs.baselines import run_method
-    from softobs.observer import check_settings
+    from softobs.observer import check_settings, run_observer
     from softobs.readers import read_any
     from softobs.results import write_results
 
@@ -343,7 +342,13 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
                            marker_unit=marker_unit, hold_pressure=hold_pressure)
             checks.check_marker_scale(log, tables, marker_unit or "m")
             bar.update(3 * n_done + 1)
-            est = run_method(method, model, tables, ocfg, log.time, log.pressure, log.markers)
+            if method == "smo":        # the default: no need to import the baselines
+                est = run_observer(model, tables, ocfg, log.time, log.pressure, log.markers)
+            else:
+                from softobs.baselines import run_method
+
+                est = run_method(method, model, tables, ocfg, log.time, log.pressure,
+                                 log.markers)
             bar.update(3 * n_done + 2)
             warnings = [*log.warnings, *checks.pressure_warnings(log, tables),
                         *checks.gap_warnings(log), *checks.estimate_warnings(log, est)]
