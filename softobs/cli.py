@@ -17,7 +17,7 @@ import click
 import numpy as np
 
 from softobs import __version__
-from softobs.errors import DataError, SoftobsError
+from softobs.errors import ConfigError, DataError, SoftobsError
 from softobs.units import PSI
 
 DEFAULT_ROBOT = "configs/robot.yaml"
@@ -120,6 +120,21 @@ def config_diff(text_a: str, text_b: str) -> list[str]:
     return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
 
 
+def _tables_for(model, rcfg, ocfg, bar):
+    """compute_tables with the configs' names in any failure message."""
+    from softobs.errors import ComputationError
+    from softobs.tables import compute_tables
+
+    try:
+        return compute_tables(model, ocfg.operating_points_pa, step=ocfg.pressure_step_pa,
+                              tol=ocfg.tolerance, max_iter=ocfg.max_iterations,
+                              robot_yaml=rcfg.text, observer_yaml=ocfg.text,
+                              progress=bar.update)
+    except ComputationError as exc:
+        raise ComputationError(f"{ocfg.source} (observer.operating_points) with "
+                               f"{rcfg.source}: {exc}") from None
+
+
 def resolve_tables(ctx, robot, observer, tables_path, quiet):
     """Configs, model and tables for a run: from a tables file or computed in memory."""
     from softobs.config import parse_robot_config
@@ -155,15 +170,11 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
         note = f"read from {tables_path}"
     else:
         from softobs.config import load_observer_config
-        from softobs.tables import compute_tables
 
         rcfg, model = _load_robot(robot)
         ocfg = load_observer_config(observer)
         with _Progress("precompute", len(ocfg.operating_points_pa), quiet) as bar:
-            tables = compute_tables(model, ocfg.operating_points_pa, step=ocfg.pressure_step_pa,
-                                    tol=ocfg.tolerance, max_iter=ocfg.max_iterations,
-                                    robot_yaml=rcfg.text, observer_yaml=ocfg.text,
-                                    progress=bar.update)
+            tables = _tables_for(model, rcfg, ocfg, bar)
         note = "computed in memory (no --tables given)"
         _say(f"tables: {note}", quiet)
     ocfg.check_against(rcfg)
@@ -216,17 +227,13 @@ def info(robot):
 def precompute(robot, observer, output, plot_path, quiet):
     """Equilibria and matrices at every operating pressure (the switched LPV system)."""
     from softobs.config import load_observer_config
-    from softobs.tables import compute_tables
 
     rcfg, model = _load_robot(robot)
     ocfg = load_observer_config(observer)
     ocfg.check_against(rcfg)
     tic = time.perf_counter()
     with _Progress("precompute", len(ocfg.operating_points_pa), quiet) as bar:
-        tables = compute_tables(model, ocfg.operating_points_pa, step=ocfg.pressure_step_pa,
-                                tol=ocfg.tolerance, max_iter=ocfg.max_iterations,
-                                robot_yaml=rcfg.text, observer_yaml=ocfg.text,
-                                progress=bar.update)
+        tables = _tables_for(model, rcfg, ocfg, bar)
     Path(output).parent.mkdir(parents=True, exist_ok=True)
     tables.save(output)
     head = (f"{'point':>5} {'psi':>6} {'residual':>9} {'tip x':>8} {'tip y':>8} {'tip z':>8} "
@@ -333,7 +340,13 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
     over = {k: v for k, v in (("model", model_name), ("measurement", measurement)) if v}
     if over:
         ocfg = dataclasses.replace(ocfg, **over)
-    check_settings(ocfg)
+    try:
+        check_settings(ocfg)
+    except ConfigError as exc:
+        if not over:
+            raise
+        given = " ".join(f"--{k} {v}" for k, v in over.items())
+        raise ConfigError(f"{exc} (with {given} from the command line)") from None
     with _Progress("estimate", 3 * len(logs), quiet) as bar:
         for n_done, (path, out) in enumerate(zip(logs, outs, strict=True)):
             tic = time.perf_counter()

@@ -10,6 +10,7 @@ deterministically (fixed zip time stamps, sorted keys).
 from __future__ import annotations
 
 import io
+import os
 import zipfile
 from dataclasses import dataclass, fields
 
@@ -95,6 +96,9 @@ class OperatingTables:
     @classmethod
     def load(cls, path) -> OperatingTables:
         """Read tables written by :meth:`save`; DataError for anything else."""
+        if os.path.isfile(path) and not zipfile.is_zipfile(path):
+            raise DataError(f"{path}: not a softobs tables file (not an .npz archive); make "
+                            f"one with 'softobs precompute -o {path}'")
         try:
             with np.load(path, allow_pickle=False) as z:
                 data = {k: z[k] for k in z.files}

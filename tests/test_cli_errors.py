@@ -232,6 +232,16 @@ CASES = [
     ("scenario force under lpv", _scenario(SCENARIO + "  contacts:\n    - {disc: 3, rim_deg: 0,"
                                            " force: [0, 1, 0], start: 0.1, end: 0.2}\n"), 1,
      ["scenario.contacts", "nonlinear"]),
+    ("precompute does not converge", lambda d, g: [
+        "precompute", "-o", str(d / "out.npz"), "--observer", str(_write(
+            d / "obs.yaml", observer_text("max_iterations: 50", "max_iterations: 2").replace(
+                "pressure_step: 0.05", "pressure_step: 4.0")))], 1,
+     ["obs.yaml", "did not converge", "pressure_step"]),
+    ("override makes an ill-posed pair", lambda d, g: [
+        "estimate", str(g / "log.csv"), "--tables", str(g / "t.npz"), "-o", str(d / "out"),
+        "--model", "linearized", "--observer", str(_write(d / "obs.yaml", observer_text(
+            "parameterization: acceleration", "parameterization: torque")))], 1,
+     ["obs.yaml", "observer.model", "--model linearized from the command line"]),
     # --- outputs
     ("output is a folder", lambda d, g: (d / "o.npz").mkdir() or [
         "precompute", "-o", str(d / "o.npz"), "--quiet"], 1, ["o.npz", "is a folder"]),
