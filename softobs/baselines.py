@@ -40,8 +40,11 @@ from softobs.observer import (
     _diverged,
     gains_array,
     initial_state,
+    lpv_theta,
+    model_torques,
     run_observer,
 )
+from softobs.switching import per_subsystem
 from softobs.tables import OperatingTables, damping_matrix
 
 METHODS = ("smo", "momentum", "ekf", "inversion", "rts")
@@ -127,20 +130,6 @@ def _inputs(tables, cfg, time, pressure, markers):
     return t, P, Y, sub
 
 
-def model_torques(model, tables, cfg, sub, q, qd, a, P):
-    """tau = M a - Theta and p for the observer's model of Theta (observer.py, step 4)."""
-    if cfg.model == "nonlinear":
-        return model.inverse_dynamics(q, qd, a, P)
-    Mj = tables.M[sub]
-    Theta = tables.Theta[sub].copy()
-    if cfg.model == "linearized":
-        Theta -= np.einsum("tij,tj->ti", tables.K[sub], q - tables.q[sub])
-        Theta += tables.b[sub] * (P - tables.pressures[sub])[:, None]
-        Theta -= np.einsum("tij,tj->ti", tables.D[sub], qd)
-    tau = np.einsum("tij,tj->ti", Mj, a) - Theta
-    return tau, np.einsum("tij,tj->ti", Mj, qd)
-
-
 def _estimate(model, t, P, sub, meas, q, qd, p, tau, tau_raw, scheme, timings):
     return Estimate(time=t, pressure=P, subsystem=sub, measured=meas.measured, q=q, qd=qd,
                     p=p, tau=tau, tau_raw=tau_raw,
@@ -221,14 +210,9 @@ def _run_momentum(model, tables, cfg, time, pressure, markers, opts):
             p[k] = tr.M @ qd[k]
         dp = np.diff(p, axis=0)
     else:
-        Mj = tables.M[sub]
-        beta = tables.Theta[sub].copy()
-        if cfg.model == "linearized":
-            beta -= np.einsum("tij,tj->ti", tables.K[sub], q - tables.q[sub])
-            beta += tables.b[sub] * (P - tables.pressures[sub])[:, None]
-            beta -= np.einsum("tij,tj->ti", tables.D[sub], qd)
-        p = np.einsum("tij,tj->ti", Mj, qd)
-        dp = np.einsum("tij,tj->ti", Mj[1:], np.diff(qd, axis=0))   # new M_j at a switch
+        beta = lpv_theta(tables, cfg.model, sub, q, qd, P)
+        p = per_subsystem(tables.M, sub, qd)
+        dp = per_subsystem(tables.M, sub[1:], np.diff(qd, axis=0))  # new M_j at a switch
     h = np.diff(t)
     alpha = 1.0 - np.exp(-K_O * h)
     drive = dp / h[:, None] - 0.5 * (beta[1:] + beta[:-1])
@@ -432,7 +416,7 @@ def _run_ekf(model, tables, cfg, time, pressure, markers, opts, smooth=False):
     if cfg.model == "nonlinear":
         p = np.array([model.mass_matrix(q[k]) @ qd[k] for k in range(q.shape[0])])
     else:
-        p = np.einsum("tij,tj->ti", tables.M[sub], qd)
+        p = per_subsystem(tables.M, sub, qd)
     timings["total_s"] = _time.perf_counter() - tic0
     name = "rts: EKF + Rauch-Tung-Striebel smoother (offline)" if smooth else \
         "ekf: extended Kalman filter, tau a random walk"
@@ -523,7 +507,7 @@ def _run_inversion(model, tables, cfg, time, pressure, markers, opts):
             return np.column_stack([np.interp(t, tu, A[:, i]) for i in range(A.shape[1])])
         q, qd, qdd = back(q), back(qd), back(qdd)
         Ps = np.interp(t, tu, Ps)
-    tau, p = model_torques(model, tables, cfg, sub, q, qd, qdd, Ps)
+    tau, p = model_torques(model, tables, cfg.model, sub, q, qd, qdd, Ps)
     timings["filter_s"] = _time.perf_counter() - tic
     timings["total_s"] = _time.perf_counter() - tic0
     scheme = (f"inversion: Savitzky-Golay (window {w} samples = {w * dt:.3g} s, order "

@@ -113,6 +113,27 @@ def initial_state(cfg, model: Model, tables: OperatingTables, j0: int, q_first=N
     return q0, qd0
 
 
+def lpv_theta(tables: OperatingTables, model_name: str, sub, q, qd, P) -> np.ndarray:
+    """Theta of the frozen or linearized model along a trajectory, (T, n) (step 4).
+
+    frozen: dLdq_j + Q_j; linearized: that - K_j (q - q_j) + b_j (P - P_j) - D_j qd.
+    """
+    Theta = tables.Theta[sub].copy()
+    if model_name == "linearized":
+        Theta -= per_subsystem(tables.K, sub, q - tables.q[sub])
+        Theta += tables.b[sub] * (P - tables.pressures[sub])[:, None]
+        Theta -= per_subsystem(tables.D, sub, qd)
+    return Theta
+
+
+def model_torques(model: Model, tables: OperatingTables, model_name: str, sub, q, qd, a, P):
+    """tau = M a - Theta and p = M qd, (T, n) each, for the model of Theta (step 4)."""
+    if model_name == "nonlinear":
+        return model.inverse_dynamics(q, qd, a, P)
+    tau = per_subsystem(tables.M, sub, a) - lpv_theta(tables, model_name, sub, q, qd, P)
+    return tau, per_subsystem(tables.M, sub, qd)
+
+
 def low_pass(t, x, tau_f: float):
     """First-order low-pass y' = (x - y) / tau_f, exact for a held input, (T, n)."""
     if tau_f <= 0.0:
@@ -193,18 +214,10 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
     timings["observer_loop_s"] = _time.perf_counter() - tic
 
     tic = _time.perf_counter()
-    if cfg.model == "nonlinear":
-        tau_raw, p_hat = model.inverse_dynamics(q_hat, qd_hat, a_hat, P)
+    if cfg.parameterization == "torque":     # frozen (check_settings): tau^, p^ are states
+        tau_raw, p_hat = X[:, 2].copy(), X[:, 1].copy()
     else:
-        Theta = tables.Theta[sub].copy()                         # dLdq_j + Q_j
-        if cfg.model == "linearized":
-            Theta -= per_subsystem(tables.K, sub, q_hat - tables.q[sub])
-            Theta += tables.b[sub] * (P - tables.pressures[sub])[:, None]
-            Theta -= per_subsystem(tables.D, sub, qd_hat)
-        tau_raw = per_subsystem(tables.M, sub, a_hat) - Theta     # tau^ = M_j a - Theta
-        p_hat = per_subsystem(tables.M, sub, qd_hat)
-    if cfg.parameterization == "torque" and cfg.model == "frozen":
-        tau_raw = X[:, 2].copy()                                 # the state itself
+        tau_raw, p_hat = model_torques(model, tables, cfg.model, sub, q_hat, qd_hat, a_hat, P)
     tau = low_pass(t, tau_raw, cfg.torque_filter)
     est_markers = model.markers_batch(q_hat)
     timings["torques_s"] = _time.perf_counter() - tic
