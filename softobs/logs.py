@@ -42,10 +42,15 @@ __all__ = [
     "PRESSURE_UNITS",
     "PSI_TO_PA",
     "Log",
+    "check_marker_names",
+    "check_marker_range",
     "length_factor",
     "log_from_arrays",
+    "lookup_unit",
     "pressure_factor",
+    "pressure_from_file",
     "read_log",
+    "read_log_text",
 ]
 
 from softobs.units import LENGTH_UNITS, PRESSURE_UNITS  # noqa: E402  (re-exported)
@@ -67,7 +72,7 @@ _MAX_SHOWN_VALUE = 40
 # ---------------------------------------------------------------------------------------
 # Units
 # ---------------------------------------------------------------------------------------
-def _lookup_unit(table: Mapping[str, float], unit: object, what: str, option: str) -> str:
+def lookup_unit(table: Mapping[str, float], unit: object, what: str, option: str) -> str:
     """Canonical spelling of `unit` in `table` (case-insensitive), else DataError."""
     if isinstance(unit, str):
         for name in table:
@@ -97,7 +102,7 @@ def pressure_factor(unit: str) -> float:
     DataError
         For any other unit.
     """
-    return PRESSURE_UNITS[_lookup_unit(PRESSURE_UNITS, unit, "pressure", "--pressure-unit")]
+    return PRESSURE_UNITS[lookup_unit(PRESSURE_UNITS, unit, "pressure", "--pressure-unit")]
 
 
 def length_factor(unit: str) -> float:
@@ -118,7 +123,7 @@ def length_factor(unit: str) -> float:
     DataError
         For any other unit.
     """
-    return LENGTH_UNITS[_lookup_unit(LENGTH_UNITS, unit, "marker", "--marker-unit")]
+    return LENGTH_UNITS[lookup_unit(LENGTH_UNITS, unit, "marker", "--marker-unit")]
 
 
 # ---------------------------------------------------------------------------------------
@@ -217,7 +222,7 @@ def _short(value: object) -> str:
     return repr(s)
 
 
-def _read_text(path: str) -> str:
+def read_log_text(path: str) -> str:
     """The file's text: gunzipped if gzip, decoded, newlines normalized to ``'\\n'``."""
     try:
         with open(path, "rb") as fh:
@@ -268,7 +273,7 @@ class _Csv:
     def __init__(self, path: str, role: str) -> None:
         self.path = path
         self.role = role  # "log", "marker file" or "pressure file", for messages
-        text = _read_text(path)
+        text = read_log_text(path)
         lines = text.split("\n")
         kept = [i for i, line in enumerate(lines) if line.strip()]
         if not kept:
@@ -532,7 +537,7 @@ def _check_pressure(table: _Csv, p: np.ndarray, unit: str, warnings: list | None
     return p
 
 
-def _check_marker_scale(path: str, markers_m: np.ndarray, unit: str) -> None:
+def check_marker_range(path: str, markers_m: np.ndarray, unit: str) -> None:
     """DataError if the median marker distance from the origin suggests a wrong unit."""
     with np.errstate(over="ignore", invalid="ignore"):
         dist = np.sqrt(np.sum(markers_m * markers_m, axis=2)).ravel()
@@ -621,10 +626,10 @@ def read_log(
     """
     path = os.fspath(path)
     p_factor = pressure_factor(pressure_unit)
-    p_unit = _lookup_unit(PRESSURE_UNITS, pressure_unit, "pressure", "--pressure-unit")
+    p_unit = lookup_unit(PRESSURE_UNITS, pressure_unit, "pressure", "--pressure-unit")
     l_factor = length_factor(marker_unit)
-    l_unit = _lookup_unit(LENGTH_UNITS, marker_unit, "marker", "--marker-unit")
-    names = _check_marker_names(marker_names, "marker_names")
+    l_unit = lookup_unit(LENGTH_UNITS, marker_unit, "marker", "--marker-unit")
+    names = check_marker_names(marker_names, "marker_names")
 
     separate = pressure_path is not None
     table = _Csv(path, "marker file" if separate else "log")
@@ -681,7 +686,7 @@ def read_log(
     _check_time(table, t)
 
     if separate:
-        pressure_pa = _pressure_from_file(
+        pressure_pa = pressure_from_file(
             os.fspath(pressure_path), t, path, p_unit, p_factor, hold_pressure
         )
     else:
@@ -693,7 +698,7 @@ def read_log(
             markers[:, k, a] = cols[f"{m}_{ax}"]
     markers *= l_factor
     markers[np.isnan(markers).any(axis=2)] = np.nan
-    _check_marker_scale(path, markers, l_unit)
+    check_marker_range(path, markers, l_unit)
     for k, m in enumerate(names):
         if np.isnan(markers[:, k, 0]).all():
             warnings.append(f"{path}: marker {m!r} has no valid sample (all its cells are empty)")
@@ -702,7 +707,7 @@ def read_log(
     return _make_log(path, t, pressure_pa, markers, names, truth, warnings)
 
 
-def _pressure_from_file(
+def pressure_from_file(
     ppath: str,
     t: np.ndarray,
     log_path: str,
@@ -737,7 +742,7 @@ def _pressure_from_file(
     return np.interp(t, tp, p) * factor
 
 
-def _check_marker_names(marker_names: object, argname: str) -> tuple[str, ...]:
+def check_marker_names(marker_names: object, argname: str) -> tuple[str, ...]:
     if isinstance(marker_names, str) or not isinstance(marker_names, Iterable):
         raise DataError(
             f"{argname}: expected a sequence of marker names (e.g. ['m1', 'm2']), "
@@ -796,7 +801,7 @@ def log_from_arrays(
     DataError
         Naming the argument and the expected shape or property when one is violated.
     """
-    names = _check_marker_names(marker_names, "marker_names")
+    names = check_marker_names(marker_names, "marker_names")
     nm = len(names)
     t = _as_float_array(time, "time", "(T,)")
     if t.ndim != 1:

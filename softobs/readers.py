@@ -56,15 +56,15 @@ from softobs.logs import (
     LENGTH_UNITS,
     PRESSURE_UNITS,
     Log,
-    _check_marker_names,
-    _check_marker_scale,
-    _lookup_unit,
-    _pressure_from_file,
-    _read_text,
+    check_marker_names,
+    check_marker_range,
     length_factor,
     log_from_arrays,
+    lookup_unit,
     pressure_factor,
+    pressure_from_file,
     read_log,
+    read_log_text,
 )
 
 __all__ = ["FORMATS", "detect_format", "load_marker_map", "read_any"]
@@ -438,7 +438,7 @@ _MOTIVE_LAYOUT = (
 
 
 def _read_motive(path: str) -> _Export:
-    lines = _read_text(path).split("\n")
+    lines = read_log_text(path).split("\n")
     first = _parse_rows(path, lines[:1], 1)[0] if lines else []
     if not first or not first[0].strip().startswith("Format Version"):
         raise DataError(
@@ -553,7 +553,7 @@ def _section_title(line: str) -> str | None:
 
 
 def _read_vicon(path: str) -> _Export:
-    lines = _read_text(path).split("\n")
+    lines = read_log_text(path).split("\n")
     titles = {i: s for i, ln in enumerate(lines) if (s := _section_title(ln))}
     traj = next((i for i, s in titles.items() if s == "Trajectories"), None)
     if traj is None:
@@ -879,12 +879,12 @@ def read_any(
         raise DataError(
             f"unknown log format {fmt!r}; expected one of {', '.join(FORMATS)} (--format)"
         )
-    names = _check_marker_names(marker_names, "marker_names")
-    p_unit = _lookup_unit(PRESSURE_UNITS, pressure_unit, "pressure", "--pressure-unit")
+    names = check_marker_names(marker_names, "marker_names")
+    p_unit = lookup_unit(PRESSURE_UNITS, pressure_unit, "pressure", "--pressure-unit")
     p_factor = pressure_factor(pressure_unit)
     override = None
     if marker_unit is not None:
-        override = _lookup_unit(LENGTH_UNITS, marker_unit, "marker", "--marker-unit")
+        override = lookup_unit(LENGTH_UNITS, marker_unit, "marker", "--marker-unit")
     mapping: dict[str, str] = {}
     map_src = None
     if marker_map is not None:
@@ -943,7 +943,7 @@ def read_any(
         shown_unit = shown_unit or unit
         markers[:, k, :] = exp.loader(label) * length_factor(unit)
     markers[np.isnan(markers).any(axis=2)] = np.nan
-    _check_marker_scale(path, markers, shown_unit or "m")
+    check_marker_range(path, markers, shown_unit or "m")
     for k, m in enumerate(names):
         if np.isnan(markers[:, k, 0]).all():
             warnings.append(
@@ -958,7 +958,7 @@ def read_any(
         warnings.append(f"{path}: labels not used (not mapped to a robot marker): "
                         f"{_list(unused, 10)}")
 
-    pressure_pa = _pressure_from_file(
+    pressure_pa = pressure_from_file(
         os.fspath(pressure_path), exp.time, path, p_unit, p_factor, hold_pressure
     )
     log = log_from_arrays(exp.time, pressure_pa, markers, names)
