@@ -140,11 +140,10 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
     from softobs.config import parse_robot_config
     from softobs.tables import OperatingTables
 
-    explicit = {name: ctx.get_parameter_source(name) == click.core.ParameterSource.COMMANDLINE
-                for name in ("robot",)}
+    robot_given = ctx.get_parameter_source("robot") == click.core.ParameterSource.COMMANDLINE
     if tables_path:
         tables = OperatingTables.load(tables_path)
-        if explicit["robot"]:
+        if robot_given:
             rcfg, model = _load_robot(robot)
             diff = config_diff(tables.robot_yaml, rcfg.text)
             if diff:

@@ -61,7 +61,8 @@ def detect(time, tau, *, threshold=None, factor=15.0, release=0.5, min_duration=
     Returns
     -------
     intervals : list of Interval
-    level : dict with the threshold used ('threshold_nm' or 'factor') and the noise floor
+    level : dict: 'score' (what was compared), 'threshold' and 'release' (in score units:
+        noise floors, or N m with an explicit threshold), 'noise_floor' (n,) N m, 'skip'.
     """
     time = np.asarray(time, dtype=float)
     tau = np.asarray(tau, dtype=float)

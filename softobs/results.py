@@ -46,11 +46,17 @@ def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=N
     return pd.DataFrame(cols)
 
 
-def markers_frame(est, log, rows=slice(None)) -> pd.DataFrame:
+def marker_errors(est, log) -> np.ndarray:
+    """Distance between measured and reconstructed markers, (T, n_markers) m, NaN where
+    the marker is missing."""
+    return np.linalg.norm(log.markers - est.markers, axis=2)
+
+
+def markers_frame(est, log, rows=slice(None), err=None) -> pd.DataFrame:
     """Measured and reconstructed markers with their distance ``<m>_err`` (m)."""
     cols = {"time": est.time[rows]}
     meas, rec = log.markers[rows], est.markers[rows]
-    err = np.linalg.norm(meas - rec, axis=2)                     # NaN where missing
+    err = marker_errors(est, log)[rows] if err is None else err[rows]
     for i, m in enumerate(log.marker_names):
         for a, ax in enumerate("xyz"):
             cols[f"{m}_{ax}"] = meas[:, i, a]
@@ -142,7 +148,7 @@ def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=
     # isolation and identification: which disc, where, how hard (softobs.identify)
     identified = identify(model, est, intervals) if intervals else []
     missing = np.isnan(log.markers).any(axis=2)
-    err = np.linalg.norm(log.markers - est.markers, axis=2)
+    err = marker_errors(est, log)
     late = est.time >= est.time[0] + 1.0
     summary = {
         "softobs_version": __version__,
@@ -176,7 +182,8 @@ def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=
         rf.write_csv_frames("estimates.csv", (estimates_frame(est, coords, rows=b,
                                                               forces=forces)
                                               for b in _blocks(T)))
-        rf.write_csv_frames("markers.csv", (markers_frame(est, log, rows=b) for b in _blocks(T)))
+        rf.write_csv_frames("markers.csv", (markers_frame(est, log, rows=b, err=err)
+                                            for b in _blocks(T)))
         rf.write_csv("contacts.csv", contacts_frame(intervals, coords, identified))
         rf.write_text("summary.json", json.dumps(_finite(summary), indent=2, sort_keys=True,
                                                  allow_nan=False) + "\n")

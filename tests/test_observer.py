@@ -270,7 +270,6 @@ def test_separate_pressure_file_is_interpolated_never_extrapolated(cli_files):
 
 def test_estimate_rejects_tables_of_another_robot(cli_files, tmp_path):
     d = cli_files
-    text = (d.parent.parent / "x").name  # noqa: F841 (keeps tmp names unique)
     from tests.conftest import CONFIGS
 
     robot = (CONFIGS / "robot.yaml").read_text().replace("mass_damping: 30.0",
