@@ -180,8 +180,7 @@ def simulate_nonlinear(model: Model, time, pressure_fn, forces=(), *, q0=None, q
 
     def rhs(t, x):
         q, p = x[:n], x[n:]
-        terms = model.terms(q, np.zeros(n))
-        qd = np.linalg.solve(terms.M, p)                    # qdot = M^-1 p
+        qd = np.linalg.solve(model.mass_matrix(q), p)       # qdot = M^-1 p
         terms = model.terms(q, qd)
         P = float(pressure_fn(t))
         tau = contact_torques(model, q, t, forces)
