@@ -1,4 +1,4 @@
-"""Acceptance of contact isolation and identification (softobs.identify).
+"""Acceptance of contact isolation and identification (softobs.contact.identify).
 
     python benchmarks/bench_identify.py                 # 30 cases, prints Markdown
     python benchmarks/bench_identify.py --cases 60 --jobs 2 --cache /tmp/bench-id
@@ -7,11 +7,11 @@ Each case is a seeded 3-s nonlinear simulation (240 Hz) of the reference robot a
 constant 3 psi with one point force from 1.0 s to 2.2 s (smooth 50-ms ramps): a random
 disc in {2, 3, 4}, a random rim angle, a direction uniform on the sphere and a
 magnitude uniform in 0.3-2 N; marker noise 0.05 mm. The default observer
-(configs/observer.yaml) runs on the noisy log, :func:`softobs.contacts.detect` finds the
+(configs/observer.yaml) runs on the noisy log, :func:`softobs.contact.detect.detect` finds the
 intervals (the config's settings unless ``--factor``, but no start-up skip unless
 ``--skip``: each case starts at its equilibrium, and the config's 1-s skip would
 leave detection's noise floor nothing but the contact), and
-:func:`softobs.identify.identify` explains the interval that overlaps the true
+:func:`softobs.contact.identify.identify` explains the interval that overlaps the true
 contact. A case without a detected interval counts as a failure of every target.
 
 Targets (the issue): the disc right in >= 90 % of the cases; the force magnitude within
@@ -32,21 +32,21 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from softobs.config import load_observer_config, load_robot_config  # noqa: E402
-from softobs.contacts import detect  # noqa: E402
-from softobs.identify import identify  # noqa: E402
-from softobs.model import Model, rim_point  # noqa: E402
-from softobs.observer import run_observer  # noqa: E402
-from softobs.profiles import Envelope, PointForce, Table  # noqa: E402
-from softobs.simulate import (  # noqa: E402
+from softobs.config.parse import load_observer_config, load_robot_config  # noqa: E402
+from softobs.contact.detect import detect  # noqa: E402
+from softobs.contact.identify import identify  # noqa: E402
+from softobs.model.dynamics import Model, rim_point  # noqa: E402
+from softobs.model.statics import PSI  # noqa: E402
+from softobs.model.tables import compute_tables  # noqa: E402
+from softobs.observe.observer import run_observer  # noqa: E402
+from softobs.sim.profiles import Envelope, PointForce, Table  # noqa: E402
+from softobs.sim.simulate import (  # noqa: E402
     Effects,
     Truth,
     measure,
     sample_times,
     simulate_nonlinear,
 )
-from softobs.statics import PSI  # noqa: E402
-from softobs.tables import compute_tables  # noqa: E402
 
 DURATION, RATE, PRESSURE_PSI = 3.0, 240.0, 3.0
 T_ON, T_OFF, RAMP = 1.0, 2.2, 0.05

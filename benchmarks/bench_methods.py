@@ -4,7 +4,7 @@
     python benchmarks/bench_methods.py --quick    # CI: no grid, ~3-s logs, < 1 min
 
 Writes benchmarks/RESULTS.md, benchmarks/methods.csv and benchmarks/methods_*.png
-(``--quick``: into build/bench-quick/; softobs.benchmark; docs/benchmark.md explains
+(``--quick``: into build/bench-quick/; softobs.app.benchmark; docs/benchmark.md explains
 every number).
 """
 
@@ -21,7 +21,10 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from softobs.benchmark import main  # noqa: E402
+from softobs.app.benchmark import main  # noqa: E402
 
 if __name__ == "__main__":
-    sys.exit(main())
+    argv = sys.argv[1:]
+    if "--quick" not in argv and not {"-o", "--out"} & set(argv):
+        argv = ["-o", str(ROOT / "benchmarks"), *argv]   # the committed results
+    sys.exit(main(argv))

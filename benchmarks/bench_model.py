@@ -18,9 +18,9 @@ import time
 
 import numpy as np
 
-from softobs.config import parse_robot_config
-from softobs.model import Model
-from softobs.statics import PSI
+from softobs.config.parse import parse_robot_config
+from softobs.model.dynamics import Model
+from softobs.model.statics import PSI
 
 DISCS = (4, 8, 16)
 REPEATS = 7          # timed blocks; the median is reported

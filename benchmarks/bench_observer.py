@@ -22,11 +22,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from softobs.config import load_observer_config, load_robot_config  # noqa: E402
-from softobs.logs import read_log  # noqa: E402
-from softobs.model import Model  # noqa: E402
-from softobs.observer import run_observer  # noqa: E402
-from softobs.tables import compute_tables  # noqa: E402
+from softobs.config.parse import load_observer_config, load_robot_config  # noqa: E402
+from softobs.io.logs import read_log  # noqa: E402
+from softobs.model.dynamics import Model  # noqa: E402
+from softobs.model.tables import compute_tables  # noqa: E402
+from softobs.observe.observer import run_observer  # noqa: E402
 
 DATA = ROOT / "data"
 

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from softobs.config import load_observer_config, load_robot_config
-from softobs.model import Model
-from softobs.statics import PSI
-from softobs.tables import compute_tables
+from softobs.config.parse import load_observer_config, load_robot_config
+from softobs.model.dynamics import Model
+from softobs.model.statics import PSI
+from softobs.model.tables import compute_tables
 
 ROOT = Path(__file__).resolve().parents[1]
 REPEATS = 3

@@ -14,9 +14,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from softobs.config import load_robot_config
-from softobs.model import Model
-from softobs.scenario import load_scenario, parse_scenario, run_scenario
+from softobs.config.parse import load_robot_config
+from softobs.model.dynamics import Model
+from softobs.sim.scenario import load_scenario, parse_scenario, run_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ("experiment", "contact")

@@ -18,6 +18,7 @@ import numpy as np
 
 from softobs import __version__
 from softobs.errors import ConfigError, DataError, SoftobsError
+from softobs.resources import resolve
 from softobs.units import PSI
 
 DEFAULT_ROBOT = "configs/robot.yaml"
@@ -92,10 +93,10 @@ def main():
 
 # --------------------------------------------------------------------------- loading
 def _load_robot(path):
-    from softobs.config import load_robot_config
-    from softobs.model import Model
+    from softobs.config.parse import load_robot_config
+    from softobs.model.dynamics import Model
 
-    cfg = load_robot_config(path)
+    cfg = load_robot_config(resolve(path))
     return cfg, Model.from_config(cfg)
 
 
@@ -123,7 +124,7 @@ def config_diff(text_a: str, text_b: str) -> list[str]:
 def _tables_for(model, rcfg, ocfg, bar):
     """compute_tables with the configs' names in any failure message."""
     from softobs.errors import ComputationError
-    from softobs.tables import compute_tables
+    from softobs.model.tables import compute_tables
 
     try:
         return compute_tables(model, ocfg.operating_points_pa, step=ocfg.pressure_step_pa,
@@ -137,8 +138,8 @@ def _tables_for(model, rcfg, ocfg, bar):
 
 def resolve_tables(ctx, robot, observer, tables_path, quiet):
     """Configs, model and tables for a run: from a tables file or computed in memory."""
-    from softobs.config import parse_robot_config
-    from softobs.tables import OperatingTables
+    from softobs.config.parse import parse_robot_config
+    from softobs.model.tables import OperatingTables
 
     robot_given = ctx.get_parameter_source("robot") == click.core.ParameterSource.COMMANDLINE
     if tables_path:
@@ -151,15 +152,15 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
                                 f"config than {robot} (keys differ: {', '.join(diff[:6])}); "
                                 f"rerun 'softobs precompute --robot {robot}'")
         else:
-            from softobs.model import Model
+            from softobs.model.dynamics import Model
 
             rcfg = parse_robot_config(tables.robot_yaml, f"{tables_path} (robot_yaml)")
             model = Model.from_config(rcfg)
         # observer settings always come from --observer: the tables hold only the robot
         # and the operating points, which must match
-        from softobs.config import load_observer_config
+        from softobs.config.parse import load_observer_config
 
-        ocfg = load_observer_config(observer)
+        ocfg = load_observer_config(resolve(observer))
         if len(ocfg.operating_points_pa) != tables.n_points or not np.allclose(
                 ocfg.operating_points_pa, tables.pressures, rtol=1e-12, atol=1e-9):
             raise DataError(f"{tables_path}: the tables' operating points "
@@ -168,10 +169,10 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
                             f"rerun 'softobs precompute'")
         note = f"read from {tables_path}"
     else:
-        from softobs.config import load_observer_config
+        from softobs.config.parse import load_observer_config
 
         rcfg, model = _load_robot(robot)
-        ocfg = load_observer_config(observer)
+        ocfg = load_observer_config(resolve(observer))
         with _Progress("precompute", len(ocfg.operating_points_pa), quiet) as bar:
             tables = _tables_for(model, rcfg, ocfg, bar)
         note = "computed in memory (no --tables given)"
@@ -225,10 +226,10 @@ def info(robot):
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def precompute(robot, observer, output, plot_path, quiet):
     """Equilibria and matrices at every operating pressure (the switched LPV system)."""
-    from softobs.config import load_observer_config
+    from softobs.config.parse import load_observer_config
 
     rcfg, model = _load_robot(robot)
-    ocfg = load_observer_config(observer)
+    ocfg = load_observer_config(resolve(observer))
     ocfg.check_against(rcfg)
     tic = time.perf_counter()
     with _Progress("precompute", len(ocfg.operating_points_pa), quiet) as bar:
@@ -247,7 +248,7 @@ def precompute(robot, observer, output, plot_path, quiet):
                    f"{r['cond_M']:>8.2e} {r['cond_C1']:>8.1f} {r['smin_C1']:>8.2e} "
                    f"{r['f_min']:>6.2f} {r['f_max']:>6.0f}")
     if plot_path:
-        from softobs.plots import plot_poses
+        from softobs.report.plots import plot_poses
 
         plot_poses(model, tables, plot_path)
         _say(f"poses drawn to {plot_path}", quiet)
@@ -269,9 +270,9 @@ def precompute(robot, observer, output, plot_path, quiet):
 def simulate(scenario, robot, observer, tables_path, output, quiet):
     """Simulate a scenario and write a log with ground-truth columns."""
     from softobs.atomic import write_csv
-    from softobs.scenario import load_scenario, run_scenario
+    from softobs.sim.scenario import load_scenario, run_scenario
 
-    scen = load_scenario(scenario)
+    scen = load_scenario(resolve(scenario))
     ctx = click.get_current_context()
     if scen.truth == "lpv":
         _, _, model, tables, _ = resolve_tables(ctx, robot, observer, tables_path, quiet)
@@ -326,10 +327,8 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
              measurement, method, pressure_unit, marker_unit, fmt, marker_map, output, force,
              per_sample_forces, quiet):
     """Run the observer over marker logs and write one results folder per log."""
-    from softobs import checks
-    from softobs.observer import check_settings, run_observer
-    from softobs.readers import read_any
-    from softobs.results import write_results
+    from softobs.app.pipeline import ReadOptions, run_log
+    from softobs.observe.observer import check_settings
 
     if pressure_path and len(logs) > 1:
         raise click.UsageError("--pressure goes with a single log")
@@ -346,40 +345,32 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
             raise
         given = " ".join(f"--{k} {v}" for k, v in over.items())
         raise ConfigError(f"{exc} (with {given} from the command line)") from None
+    read = ReadOptions(fmt=fmt, marker_map=marker_map, pressure_path=pressure_path,
+                       pressure_unit=pressure_unit, marker_unit=marker_unit,
+                       hold_pressure=hold_pressure)
+    stages = {"read": 1, "estimated": 2, "written": 3}
     with _Progress("estimate", 3 * len(logs), quiet) as bar:
         for n_done, (path, out) in enumerate(zip(logs, outs, strict=True)):
             tic = time.perf_counter()
-            log = read_any(path, rcfg.marker_names, fmt=fmt, marker_map=marker_map,
-                           pressure_path=pressure_path, pressure_unit=pressure_unit,
-                           marker_unit=marker_unit, hold_pressure=hold_pressure)
-            checks.check_marker_scale(log, tables, marker_unit or "m")
-            bar.update(3 * n_done + 1)
-            if method == "smo":        # the default: no need to import the baselines
-                est = run_observer(model, tables, ocfg, log.time, log.pressure, log.markers)
-            else:
-                from softobs.baselines import run_method
 
-                est = run_method(method, model, tables, ocfg, log.time, log.pressure,
-                                 log.markers)
-            bar.update(3 * n_done + 2)
-            warnings = [*log.warnings, *checks.pressure_warnings(log, tables),
-                        *checks.gap_warnings(log), *checks.estimate_warnings(log, est)]
-            for w in warnings:
-                bar.say(f"Warning: {w}", quiet)
-            inputs = [path] + [p for p in (pressure_path, tables_path, marker_map, rcfg.source,
-                                           ocfg.source) if p and os.path.isfile(p)]
-            summary = write_results(
-                out, est=est, log=log, model=model, tables=tables, cfg=ocfg, warnings=warnings,
-                inputs=inputs, command=shlex.join(["softobs", *sys.argv[1:]]),
+            def progress(msg, n_done=n_done):
+                if msg in stages:
+                    bar.update(3 * n_done + stages[msg])
+                else:
+                    bar.say(msg, quiet)
+
+            summary = run_log(
+                path, out, rcfg=rcfg, ocfg=ocfg, model=model, tables=tables, read=read,
+                method=method, tables_path=tables_path, force=force,
+                command=shlex.join(["softobs", *sys.argv[1:]]),
                 configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
-                         "overrides": over}, force=force, tables_note=note, method=method,
-                per_sample_forces=per_sample_forces)
+                         "overrides": over}, tables_note=note,
+                per_sample_forces=per_sample_forces, progress=progress).summary
             line = (f"{path} -> {out}: {summary['samples']} samples, marker residual RMS "
                     f"{summary['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm after the first "
                     f"second, {summary['contacts']} contact(s), {time.perf_counter() - tic:.2f} s")
             if "tau" in summary.get("errors_vs_truth", {}):
                 line += f", tau RMSE {summary['errors_vs_truth']['tau']['rmse']:.2e} N m"
-            bar.update(3 * n_done + 3)
             bar.say(line, quiet)
 
 
@@ -418,13 +409,13 @@ def result_folders(logs, output) -> list[str]:
               help="Comma-separated: contact, ramp_free, experiment, case1-3, noise, dropout "
                    "(default: all).")
 @click.option("--methods", default=None, help="Comma-separated methods (default: all).")
-@click.option("-o", "--output", default="benchmarks", show_default=True,
+@click.option("-o", "--output", default="build/benchmark", show_default=True,
               help="Folder for RESULTS.md, methods.csv and the plots.")
 @click.option("--quick", is_flag=True, help="Short scenarios, no tuning grid (CI).")
 @click.option("--quiet", is_flag=True, help="No progress messages.")
 def benchmark(scenarios, methods, output, quick, quiet):
     """Every estimator on the same model and data: accuracy, false torque, speed."""
-    from softobs.benchmark import run_benchmark
+    from softobs.app.benchmark import run_benchmark
 
     def split(text):
         return [x.strip() for x in text.split(",") if x.strip()] if text else None
@@ -451,9 +442,9 @@ def tune(log, tables_path, robot, observer, pressure_unit, output, quiet):
     import re
 
     from softobs.atomic import atomic_write_text
-    from softobs.config import parse_observer_config
-    from softobs.readers import read_any
-    from softobs.tune import tune as tune_log
+    from softobs.config.parse import parse_observer_config
+    from softobs.io.readers import read_any
+    from softobs.observe.tune import tune as tune_log
 
     ctx = click.get_current_context()
     rcfg, ocfg, model, tables, _ = resolve_tables(ctx, robot, observer, tables_path, quiet)
@@ -485,7 +476,7 @@ def tune(log, tables_path, robot, observer, pressure_unit, output, quiet):
 @click.option("--force", is_flag=True, help="Replace an existing report folder.")
 def report(results_dir, output, robot, all_coords, force):
     """Figures, tables and an HTML page for a results folder."""
-    from softobs.report import build_report
+    from softobs.report.page import build_report
 
     out = output or os.path.join(results_dir, "report")
     index = build_report(results_dir, out, robot=robot, all_coords=all_coords, force=force)

@@ -11,28 +11,28 @@ CONFIGS = ROOT / "configs"
 
 @pytest.fixture(scope="session")
 def robot_cfg():
-    from softobs.config import load_robot_config
+    from softobs.config.parse import load_robot_config
 
     return load_robot_config(str(CONFIGS / "robot.yaml"))
 
 
 @pytest.fixture(scope="session")
 def observer_cfg():
-    from softobs.config import load_observer_config
+    from softobs.config.parse import load_observer_config
 
     return load_observer_config(str(CONFIGS / "observer.yaml"))
 
 
 @pytest.fixture(scope="session")
 def model(robot_cfg):
-    from softobs.model import Model
+    from softobs.model.dynamics import Model
 
     return Model.from_config(robot_cfg)
 
 
 @pytest.fixture(scope="session")
 def tables(model, observer_cfg):
-    from softobs.tables import compute_tables
+    from softobs.model.tables import compute_tables
 
     return compute_tables(model, observer_cfg.operating_points_pa)
 

@@ -7,9 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from softobs import tune as tune_mod
-from softobs.baselines import METHODS, method_options, run_method, with_gains
-from softobs.benchmark import (
+from softobs.app.benchmark import (
     Case,
     contact_windows,
     grid_points,
@@ -18,11 +16,13 @@ from softobs.benchmark import (
     verdict,
 )
 from softobs.errors import ConfigError
-from softobs.logs import log_from_arrays
-from softobs.observer import Estimate, run_observer
-from softobs.profiles import Envelope, PointForce, Table
-from softobs.simulate import Effects, measure, sample_times, simulate_lpv, simulate_nonlinear
-from softobs.statics import PSI
+from softobs.io.logs import log_from_arrays
+from softobs.model.statics import PSI
+from softobs.observe import tune as tune_mod
+from softobs.observe.baselines import METHODS, method_options, run_method, with_gains
+from softobs.observe.observer import Estimate, run_observer
+from softobs.sim.profiles import Envelope, PointForce, Table
+from softobs.sim.simulate import Effects, measure, sample_times, simulate_lpv, simulate_nonlinear
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ from click.testing import CliRunner
 
 from softobs import __version__
 from softobs.cli import main
-from softobs.tables import OperatingTables
+from softobs.model.tables import OperatingTables
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT = str(ROOT / "configs" / "robot.yaml")

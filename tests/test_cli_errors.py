@@ -300,7 +300,7 @@ def test_interrupt_leaves_previous_results(tmp_path, good, monkeypatch):
             "--quiet"]
     assert CliRunner().invoke(main, args).exit_code == 0
     snapshot = {p.name: p.read_bytes() for p in out.iterdir()}
-    import softobs.results as results
+    import softobs.io.results as results
 
     real = results.contacts_frame
 

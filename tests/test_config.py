@@ -1,4 +1,4 @@
-"""Tests of softobs.schema and softobs.config: the shipped configs, the broadcasting
+"""Tests of softobs.config.schema and softobs.config.parse: the shipped configs, the broadcasting
 forms, every validation error (message and key path), and robustness to mangled input."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from softobs import schema
-from softobs.config import (
+from softobs.config import schema
+from softobs.config.parse import (
     PSI,
     DiscSpec,
     Gains,

@@ -1,4 +1,4 @@
-"""Contact isolation and identification (softobs.identify).
+"""Contact isolation and identification (softobs.contact.identify).
 
 Synthetic torque records tau = J_p(q)^T f at a 3-psi operating point first: noise-free
 ones must be explained exactly (disc, point and force to < 1 %), the nested structure of
@@ -10,8 +10,8 @@ nonlinear simulation through the default observer, detection and identification.
 import numpy as np
 import pytest
 
-from softobs.contacts import Interval, detect
-from softobs.identify import (
+from softobs.contact.detect import Interval, detect
+from softobs.contact.identify import (
     Candidates,
     NoiseModel,
     centred_mean,
@@ -25,7 +25,7 @@ from softobs.identify import (
     rim_candidates,
     steady_core,
 )
-from softobs.model import rim_point
+from softobs.model.dynamics import rim_point
 
 RATE = 240.0
 
@@ -266,7 +266,7 @@ def test_steady_core_skips_rise_overshoot_and_tail():
 def test_a_late_interval_grows_back_over_the_contact(model, q3):
     # detection on the filtered torque can catch only the tail of a contact: the
     # zero-lag smoothed raw torque shows where it is
-    from softobs.profiles import Envelope
+    from softobs.sim.profiles import Envelope
     env = Envelope(1.0, 2.2, 0.05)
     local = rim_point(model.radius[2], 40.0)
     time, Q, tau, _ = record(model, q3, 2, local, (0.3, 0.3, 0.3), T=720, envelope=env)
@@ -282,9 +282,9 @@ def test_a_late_interval_grows_back_over_the_contact(model, q3):
 
 # ----------------------------------------------------------------------- end to end
 def test_simulated_contact_through_the_observer(model, tables, observer_cfg, rng):
-    from softobs.observer import run_observer
-    from softobs.profiles import Envelope, PointForce, Table
-    from softobs.simulate import Effects, measure, sample_times, simulate_nonlinear
+    from softobs.observe.observer import run_observer
+    from softobs.sim.profiles import Envelope, PointForce, Table
+    from softobs.sim.simulate import Effects, measure, sample_times, simulate_nonlinear
 
     t = sample_times(2.6, RATE, 0.0, rng)
     P = Table((0.0,), (3 * 6894.757,))

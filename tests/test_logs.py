@@ -1,4 +1,4 @@
-"""Tests of softobs.logs: reading and validating input logs (FORMATS.md "Input logs")."""
+"""Tests of softobs.io.logs: reading and validating input logs (FORMATS.md "Input logs")."""
 
 from __future__ import annotations
 
@@ -14,7 +14,14 @@ from hypothesis import strategies as st
 
 from softobs.atomic import write_csv
 from softobs.errors import DataError
-from softobs.logs import PSI_TO_PA, Log, length_factor, log_from_arrays, pressure_factor, read_log
+from softobs.io.logs import (
+    PSI_TO_PA,
+    Log,
+    length_factor,
+    log_from_arrays,
+    pressure_factor,
+    read_log,
+)
 
 MARKERS = ["m1", "m2"]
 HEADER = "time,pressure,m1_x,m1_y,m1_z,m2_x,m2_y,m2_z"

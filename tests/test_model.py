@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from softobs.model import Model, rim_point
-from softobs.statics import PSI, continuation
+from softobs.model.dynamics import Model, rim_point
+from softobs.model.statics import PSI, continuation
 from tests.numerics import fd, rel_err
 
 

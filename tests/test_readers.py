@@ -1,4 +1,4 @@
-"""Tests of softobs.readers: Motive, Vicon Nexus and C3D exports (docs/formats.md).
+"""Tests of softobs.io.readers: Motive, Vicon Nexus and C3D exports (docs/formats.md).
 
 The samples in tests/data/ come from tests/data/make_samples.py: marker i (1, 2, 3) at
 frame k is at x = 10 i + k, y = 100 + 10 i, z = 5 + 0.5 k mm; the pressure file has
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from softobs.errors import DataError
-from softobs.logs import PSI_TO_PA, Log
-from softobs.readers import FORMATS, detect_format, load_marker_map, read_any
+from softobs.io.logs import PSI_TO_PA, Log
+from softobs.io.readers import FORMATS, detect_format, load_marker_map, read_any
 
 DATA = Path(__file__).resolve().parent / "data"
 MOTIVE = DATA / "motive_sample.csv"

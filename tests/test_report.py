@@ -1,4 +1,4 @@
-"""Tests of softobs.report and softobs.plots: the report folder of ``softobs report``.
+"""Tests of softobs.report.page and softobs.report.plots: the report folder of ``softobs report``.
 
 Small results folders are made through the CLI (``precompute`` once per session, then
 ``simulate`` and ``estimate`` of two 1.5 s scenarios written here): a nonlinear one at
@@ -20,9 +20,10 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from softobs import plots, report
 from softobs.cli import main
 from softobs.errors import DataError
+from softobs.report import page as report
+from softobs.report import plots
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT = str(ROOT / "configs" / "robot.yaml")

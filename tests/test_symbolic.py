@@ -11,7 +11,7 @@ import pytest
 
 sp = pytest.importorskip("sympy")
 
-from softobs.model import Model, rim_point  # noqa: E402
+from softobs.model.dynamics import Model, rim_point  # noqa: E402
 
 R_DISC, L_THREAD, MASS = 0.016, 0.07, 0.022
 INERTIA = (MASS * R_DISC**2 / 2, MASS * R_DISC**2 / 2, MASS * R_DISC**2)

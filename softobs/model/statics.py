@@ -5,7 +5,7 @@ The equilibrium at pressure P solves the static residual
     r(q) = -dV/dq(q) + P b(q) = 0
 
 by Newton's method with the exact stiffness K = -dr/dq (complex step,
-:meth:`softobs.model.Model.stiffness`) and a backtracking line search on |r|, and
+:meth:`softobs.model.dynamics.Model.stiffness`) and a backtracking line search on |r|, and
 reaches the operating pressures by continuation from the rest pose: small pressure
 steps, each solve warm-started from the last.
 """
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from softobs.errors import ComputationError
-from softobs.model import Model
+from softobs.model.dynamics import Model
 from softobs.units import PSI  # noqa: E402,F401  (Pa per psi)
 
 

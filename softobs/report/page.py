@@ -489,8 +489,8 @@ ERROR_COLUMNS = ["quantity", "coord", "unit", "rmse", "max_error", "initial_erro
 
 # --------------------------------------------------------------------------- model
 def _load_model(res: Results, robot):
-    from softobs.config import load_robot_config, parse_robot_config
-    from softobs.model import Model
+    from softobs.config.parse import load_robot_config, parse_robot_config
+    from softobs.model.dynamics import Model
 
     if robot is not None:
         cfg = load_robot_config(robot)
@@ -548,7 +548,7 @@ def _pick_markers(names, all_coords) -> list:
 
 def _contact_point_local(model, disc0: int, point: str):
     """Disc-frame point of a contacts.csv ``point`` label ('rim 180.6', 'centre', ...)."""
-    from softobs.model import rim_point
+    from softobs.model.dynamics import rim_point
 
     text = str(point).strip()
     if text.startswith("rim"):
@@ -877,7 +877,7 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
         The results folder or one of its files is missing or unreadable; `out_dir`
         exists and `force` is False; `out_dir` would replace the results themselves.
     """
-    from softobs import plots
+    from softobs.report import plots
 
     res = load_results(results_dir)
     out_abs = os.path.abspath(os.fspath(out_dir))

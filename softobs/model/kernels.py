@@ -1,7 +1,7 @@
 """Compiled kernels of the disc-thread model (MODEL.md 1-4).
 
 Plain loops compiled by numba (``cache=True``), over preallocated arrays, in the
-style of PyElastica: the :class:`softobs.model.Model` class is a thin wrapper that
+style of PyElastica: the :class:`softobs.model.dynamics.Model` class is a thin wrapper that
 holds the robot's arrays and calls these. Every kernel is written generic in the
 dtype of ``q`` so that it also runs on complex input; ``Model.stiffness`` uses that
 for complex-step derivatives (exact to round-off, no step-size trade-off).

@@ -18,8 +18,6 @@ import pandas as pd
 
 from softobs import __version__
 from softobs.atomic import ResultsFolder, sha256_file
-from softobs.contacts import detect
-from softobs.identify import identify
 from softobs.units import PRESSURE_UNITS
 
 #: rows per block when a results table is built and written
@@ -71,7 +69,7 @@ CONTACT_COLUMNS = ["start", "end", "peak_tau", "coord", "disc", "point", "fx", "
 
 
 def contacts_frame(intervals, coords, identified=None) -> pd.DataFrame:
-    """One row per contact interval; with ``identified`` (softobs.identify), the disc,
+    """One row per contact interval; with ``identified`` (softobs.contact.identify), the disc,
     the point, the force (world frame, N), its magnitude, sigma and the confidence."""
     rows = []
     for k, iv in enumerate(intervals):
@@ -137,16 +135,16 @@ def _settings(cfg) -> dict:
             "operating_points_pa": list(cfg.operating_points_pa)}
 
 
-def write_results(out_dir, *, est, log, model, tables, cfg, warnings=(), inputs=(),
+def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(), inputs=(),
                   command="", configs=None, force=False, tables_note="", method="smo",
                   per_sample_forces=False) -> dict:
-    """Write the five files of a results folder; returns the summary dict."""
+    """Write the five files of a results folder; returns the summary dict.
+
+    ``contacts`` is what :func:`softobs.contact.analysis.analyse` found in ``est``; the
+    writer analyses nothing itself.
+    """
     coords = model.coord_names
-    intervals, level = detect(est.time, est.tau, threshold=cfg.contact_threshold,
-                              factor=cfg.contact_factor, release=cfg.contact_release,
-                              min_duration=cfg.contact_min_duration, skip=cfg.contact_skip)
-    # isolation and identification: which disc, where, how hard (softobs.identify)
-    identified = identify(model, est, intervals) if intervals else []
+    intervals, level, identified = contacts.intervals, contacts.level, contacts.identified
     missing = np.isnan(log.markers).any(axis=2)
     err = marker_errors(est, log)
     late = est.time >= est.time[0] + 1.0

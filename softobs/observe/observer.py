@@ -4,10 +4,10 @@
 tau (on the robot, MODEL.md 4) from a marker log. Its stages, each a pure function:
 
 1. switching, v(P): the subsystem nearest to the measured pressure, with hysteresis
-   (:mod:`softobs.switching`);
+   (:mod:`softobs.model.switching`);
 2. the measurement q_m from the markers, linear or nonlinear
-   (:mod:`softobs.measurement`);
-3. the sliding-mode loop (:mod:`softobs.smo_kernels`): in the default mass-scaled
+   (:mod:`softobs.observe.measurement`);
+3. the sliding-mode loop (:mod:`softobs.observe.smo_kernels`): in the default mass-scaled
    acceleration parameterization, Levant's differentiator of q_m giving (q^, qdot^, a);
    or the paper's own state (q^, p^, tau^), literal or mass-scaled, frozen Theta;
 4. the torques, algebraically: tau^ = M a - Theta for the chosen model of Theta:
@@ -32,12 +32,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from softobs import smo_kernels, switching
 from softobs.errors import ComputationError, ConfigError
-from softobs.measurement import measure_linear, measure_nonlinear
-from softobs.model import Model
-from softobs.switching import per_subsystem
-from softobs.tables import OperatingTables
+from softobs.model import switching
+from softobs.model.dynamics import Model
+from softobs.model.switching import per_subsystem
+from softobs.model.tables import OperatingTables
+from softobs.observe import smo_kernels
+from softobs.observe.measurement import measure_linear, measure_nonlinear
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,7 +163,7 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
     ----------
     model : the robot (for the nonlinear model, the measurement and the markers)
     tables : the operating points of the switched LPV system
-    cfg : :class:`softobs.config.ObserverConfig` (its observer settings)
+    cfg : :class:`softobs.config.parse.ObserverConfig` (its observer settings)
     time : (T,) s, strictly increasing (need not be uniform)
     pressure : (T,) measured pressure, Pa
     markers : (T, n_markers, 3) marker positions, m, NaN where missing

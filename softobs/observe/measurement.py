@@ -6,7 +6,7 @@
 
 Missing markers (NaN) drop their three rows. A sample is *measured* when the rows
 left determine q: the condition number of C1_j restricted to them stays below
-:data:`softobs.tables.MAX_COND_C1`; otherwise the observer runs without correction
+:data:`softobs.model.tables.MAX_COND_C1`; otherwise the observer runs without correction
 there and the output marks it (``measured = 0``).
 """
 
@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from softobs import kernels
-from softobs.model import Model
-from softobs.tables import MAX_COND_C1, OperatingTables
+from softobs.model import kernels
+from softobs.model.dynamics import Model
+from softobs.model.tables import MAX_COND_C1, OperatingTables
 
 
 @dataclass(frozen=True, eq=False)

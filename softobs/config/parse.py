@@ -5,7 +5,7 @@ The files are described in ``FORMATS.md`` ("Configs (YAML)") and their meaning i
 softobs can trust a :class:`RobotConfig` or an :class:`ObserverConfig` completely.
 Problems raise :class:`~softobs.errors.ConfigError` with the file and key path, e.g.
 ``robot.yaml: robot.discs[2].radius: expected a positive number, got -0.01`` (list
-indices in key paths are 0-based; see :mod:`softobs.schema`).
+indices in key paths are 0-based; see :mod:`softobs.config.schema`).
 
 API
 ---
@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from os import PathLike
 from typing import Any
 
-from softobs.schema import (
+from softobs.config.schema import (
     REQUIRED,
     Loc,
     Section,
@@ -590,7 +590,7 @@ class ObserverConfig:
         >= 1.
     torque_filter : float
         Time constant of the first-order low-pass applied to tau^, s, >= 0; 0 = none
-        (read by :mod:`softobs.observer`; not in FORMATS.md yet).
+        (read by :mod:`softobs.observe.observer`; not in FORMATS.md yet).
     source : str
     text : str
         The exact YAML text read.

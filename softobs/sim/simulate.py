@@ -24,11 +24,11 @@ import numpy as np
 import pandas as pd
 from scipy.integrate import solve_ivp
 
-from softobs import switching
 from softobs.errors import ComputationError
-from softobs.model import Model
-from softobs.statics import solve_equilibrium
-from softobs.tables import OperatingTables, damping_matrix
+from softobs.model import switching
+from softobs.model.dynamics import Model
+from softobs.model.statics import solve_equilibrium
+from softobs.model.tables import OperatingTables, damping_matrix
 from softobs.units import PRESSURE_UNITS
 
 
@@ -165,7 +165,7 @@ def simulate_nonlinear(model: Model, time, pressure_fn, forces=(), *, q0=None, q
     model : the robot
     time : (T,) sample times, s, increasing
     pressure_fn : callable t -> Pa
-    forces : sequence of :class:`softobs.profiles.PointForce`
+    forces : sequence of :class:`softobs.sim.profiles.PointForce`
     breakpoints : times where the inputs are not smooth; the solver restarts there
     method : an implicit scipy method ('Radau' or 'BDF')
     progress : callable(t_done, t_end) or None

@@ -1,6 +1,6 @@
 """From generalized contact torques to contacts: which disc, where, and how hard.
 
-For every contact interval (:func:`softobs.contacts.detect`) the estimated torques
+For every contact interval (:func:`softobs.contact.detect.detect`) the estimated torques
 tau^ are explained by one point force f (world frame, N) at a point fixed on one disc
 (MODEL.md 3): tau = J_p(q)^T f. Weighted least squares on whitened torques throughout
 (docs/contacts.md has the reasoning and the benchmark numbers):
@@ -33,7 +33,7 @@ meets the disc plane once, so the point is determined unless f is nearly paralle
 the disc plane (then the line crosses the rim twice). A force along a thread at its
 attachment point (rim 0) passes through every axis of that thread, so it acts on the
 two discs the thread joins alike (docs/contacts.md, "What is identifiable").
-Discs are 0-based in arrays (as in :mod:`softobs.model`) and 1-based in the results.
+Discs are 0-based in arrays (as in :mod:`softobs.model.dynamics`) and 1-based in the results.
 """
 
 from __future__ import annotations
@@ -42,8 +42,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from softobs.contacts import Interval, noise_floor
-from softobs.model import Model, rim_point
+from softobs.contact.detect import Interval, noise_floor
+from softobs.model.dynamics import Model, rim_point
 
 
 # --------------------------------------------------------------------------- candidates
@@ -261,7 +261,7 @@ def noise_model(model: Model, est, intervals=(), *, signal: str = "raw", floor=N
     floor : (n,) per-coordinate sigma (N m) of that record; default the robust spread
         (1.4826 x the median absolute deviation) of its free-motion samples
         (:func:`free_mask`), or with fewer than 50 of those the noise floor of
-        :func:`softobs.contacts.noise_floor` (the estimator of contact detection)
+        :func:`softobs.contact.detect.noise_floor` (the estimator of contact detection)
     shape : 'model' (correlation from :func:`model_correlation` at the mean q^ and
         pressure of the free-motion samples, shrunk towards the identity) or
         'diagonal' (uncorrelated coordinates)
@@ -534,7 +534,7 @@ def identify_interval(model: Model, time, q_hat, tau_hat, interval: Interval, no
     model : the robot
     time : (T,) s; q_hat, tau_hat : (T, n) the observer's q^ and a torque record
         (:func:`torque_signal`; the raw one by default in :func:`identify`)
-    interval : a :class:`softobs.contacts.Interval` (its ``first``/``last`` samples)
+    interval : a :class:`softobs.contact.detect.Interval` (its ``first``/``last`` samples)
     noise : :class:`NoiseModel` of ``tau_hat``, or its per-sample sigma (n,) or
         covariance (n, n) (these two: white in time)
     candidates : default :func:`rim_candidates` every degree plus the centres

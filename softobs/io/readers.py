@@ -1,7 +1,7 @@
 """Readers for the marker logs labs export: OptiTrack Motive CSV, Vicon Nexus CSV and C3D.
 
-:func:`read_any` reads a softobs CSV log (by :func:`softobs.logs.read_log`) or a
-motion-capture export, and returns the same validated :class:`~softobs.logs.Log`:
+:func:`read_any` reads a softobs CSV log (by :func:`softobs.io.logs.read_log`) or a
+motion-capture export, and returns the same validated :class:`~softobs.io.logs.Log`:
 
 - ``motive``: an OptiTrack Motive CSV export. Line 1 is ``Format Version,...`` with
   key/value pairs (``Length Units`` gives the unit), then a blank line, the ``Type``,
@@ -22,7 +22,7 @@ A blank cell (or ``NaN``) is a missing sample; a marker with any coordinate miss
 missing as a whole. Positions are converted to m (``marker_unit`` overrides the unit
 the file declares). Exports carry no pressure: it comes from a separate softobs pressure
 file (``time,pressure``), interpolated onto the marker times and never extrapolated
-unless ``hold_pressure``, exactly as :func:`softobs.logs.read_log` does.
+unless ``hold_pressure``, exactly as :func:`softobs.io.logs.read_log` does.
 
 The robot's marker names are matched to the export's labels by a marker map,
 ``{markers: {m1: "Robot:Marker1", ...}}`` in a YAML file or a dict, and otherwise
@@ -52,7 +52,7 @@ import pandas as pd
 import yaml
 
 from softobs.errors import DataError
-from softobs.logs import (
+from softobs.io.logs import (
     LENGTH_UNITS,
     PRESSURE_UNITS,
     Log,

@@ -2,7 +2,7 @@
 
     python benchmarks/bench_methods.py [--quick] [-o benchmarks]
 
-For every method of :mod:`softobs.baselines` and every scenario (the shipped logs
+For every method of :mod:`softobs.observe.baselines` and every scenario (the shipped logs
 data/*.csv.gz, a marker-noise sweep and a dropout sweep of contact.yaml) the RMS errors
 of q, qdot and tau, the false torque in free motion, the convergence time and the
 overshoot after a contact onset, and the speed; written to ``out_dir/RESULTS.md``
@@ -28,16 +28,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from softobs import baselines
-from softobs.baselines import CAUSAL, METHODS, run_method
-from softobs.config import load_observer_config, load_robot_config, pressure_to_pa
+from softobs.config.parse import load_observer_config, load_robot_config, pressure_to_pa
 from softobs.errors import ComputationError
-from softobs.logs import Log, log_from_arrays, read_log
-from softobs.model import Model
-from softobs.scenario import load_scenario, parse_scenario, run_scenario
-from softobs.tables import compute_tables
+from softobs.io.logs import Log, log_from_arrays, read_log
+from softobs.model.dynamics import Model
+from softobs.model.tables import compute_tables
+from softobs.observe import baselines
+from softobs.observe.baselines import CAUSAL, METHODS, run_method
+from softobs.resources import shipped
+from softobs.sim.scenario import load_scenario, parse_scenario, run_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ("contact", "ramp_free", "experiment", "case1", "case2", "case3")
 NONLINEAR = ("contact", "ramp_free", "experiment")
 SWEEPS = ("noise", "dropout")
@@ -178,12 +178,12 @@ def build_cases(scenarios, model, tables, quick, say) -> list[Case]:
     for name in scenarios:
         if name in SHIPPED:
             say(f"reading data/{name}.csv.gz")
-            log = read_log(ROOT / "data" / f"{name}.csv.gz", model.marker_names)
+            log = read_log(shipped("data", f"{name}.csv.gz"), model.marker_names)
             if quick:
                 log = _truncate(log, QUICK_DURATION if name != "contact" else 3.0)
             kind = "lpv" if name.startswith("case") else "nonlinear"
             cases.append(_case(name, "shipped", kind, math.nan, log, coords))
-    base = _short(load_scenario(ROOT / "configs" / "scenarios" / "contact.yaml"), quick)
+    base = _short(load_scenario(shipped("scenarios", "contact.yaml")), quick)
     if "noise" in scenarios:
         for mm in ((0.0, 0.5) if quick else NOISE_MM):
             say(f"simulating contact.yaml with {mm} mm marker noise")
@@ -289,18 +289,18 @@ def tune_grid(method, model, tables, cfg, case: Case, grid: dict, say=None):
 
 # ----------------------------------------------------------------------------- run
 def _settings():
-    rcfg = load_robot_config(ROOT / "configs" / "robot.yaml")
+    rcfg = load_robot_config(shipped("configs", "robot.yaml"))
     model = Model.from_config(rcfg)
-    default = load_observer_config(ROOT / "configs" / "observer.yaml")
-    paper = load_observer_config(ROOT / "configs" / "observer-paper.yaml")
+    default = load_observer_config(shipped("configs", "observer.yaml"))
+    paper = load_observer_config(shipped("configs", "observer-paper.yaml"))
     tables = compute_tables(model, default.operating_points_pa)
     return model, tables, {"nonlinear": default, "lpv": paper}
 
 
 def _warm(model, tables, cfgs):
     """Compile the kernels once, so that the timings are steady-state."""
-    from softobs.profiles import Table
-    from softobs.simulate import Effects, measure, sample_times, simulate_lpv
+    from softobs.sim.profiles import Table
+    from softobs.sim.simulate import Effects, measure, sample_times, simulate_lpv
 
     t = sample_times(0.2, 240.0, 0.0, None)
     tr = simulate_lpv(tables, t, Table((0.0,), (float(tables.pressures[1]),)), subsystem=1)
@@ -327,7 +327,7 @@ def run_benchmark(scenarios=None, out_dir="benchmarks", *, methods=None, quick=F
     -------
     pandas.DataFrame, one row per (scenario, method)
     """
-    from softobs.tune import tune
+    from softobs.observe.tune import tune
 
     say = progress or (lambda msg: None)
     scenarios = list(SHIPPED + SWEEPS) if scenarios is None else list(scenarios)
@@ -409,8 +409,8 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--out", default=None,
-                    help="output folder (default: benchmarks/, with --quick build/bench-quick/"
-                         ", so that a quick run never overwrites the committed results)")
+                    help="output folder (default: build/benchmark/, with --quick build/bench-quick/"
+                         ", so that no run overwrites the committed results unless told)")
     ap.add_argument("--quick", action="store_true", help="CI mode: no grid, short logs")
     ap.add_argument("--scenario", action="append", default=None,
                     help=f"one of {', '.join(SHIPPED + SWEEPS)} (repeatable; default all)")
@@ -419,7 +419,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     say = None if args.quiet else (lambda msg: print(msg, flush=True))
-    out = args.out or str(ROOT / ("build/bench-quick" if args.quick else "benchmarks"))
+    out = args.out or ("build/bench-quick" if args.quick else "build/benchmark")
     os.makedirs(out, exist_ok=True)
     run_benchmark(args.scenario, out, methods=args.method, quick=args.quick, progress=say)
     return 0
@@ -697,7 +697,7 @@ def write_report(df, out: Path, *, tuned, tuning, quick, elapsed, rule_reports) 
     md += ["## Tuning", ""]
     if quick:
         md += ["Quick mode: no grid; every method uses the choice of the last full run "
-               "(`softobs.benchmark.TUNED`).", ""]
+               "(`softobs.app.benchmark.TUNED`).", ""]
     rows = []
     for kind, per in tuned.items():
         for m, opts in per.items():

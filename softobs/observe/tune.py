@@ -36,7 +36,7 @@ every number the rule used, so that the choice can be checked by hand
    sigma_tau per sample. The optimal (Kalman) estimator of such a signal is, in steady
    state, a first-order low-pass of time constant T = sigma_tau sqrt(h / q_tau):
    **torque_filter = T** (clipped to [0, ``max_filter``]). The same prior q_tau is the
-   EKF's random-walk intensity (:mod:`softobs.baselines`), so both are tuned alike.
+   EKF's random-walk intensity (:mod:`softobs.observe.baselines`), so both are tuned alike.
 """
 
 from __future__ import annotations
@@ -46,8 +46,8 @@ import dataclasses
 import numpy as np
 from scipy.signal import savgol_coeffs, savgol_filter
 
-from softobs import switching
-from softobs.measurement import measure_linear, measure_nonlinear
+from softobs.model import switching
+from softobs.observe.measurement import measure_linear, measure_nonlinear
 
 #: white noise: var(third difference) = 20 sigma^2; MAD -> sigma for a Gaussian
 _D3 = np.sqrt(20.0)
@@ -156,7 +156,7 @@ def tune(model, tables, cfg, log, **rule_overrides):
     Parameters
     ----------
     model, tables, cfg : the robot, its operating points, the observer settings
-    log : :class:`softobs.logs.Log` (time, pressure Pa, markers)
+    log : :class:`softobs.io.logs.Log` (time, pressure Pa, markers)
     rule_overrides : any of :data:`RULE`
 
     Returns

@@ -2,7 +2,8 @@
 
 :func:`run_method` runs one of
 
-- ``smo``: the switched sliding-mode observer itself (:func:`softobs.observer.run_observer`);
+- ``smo``: the switched sliding-mode observer itself
+  (:func:`softobs.observe.observer.run_observer`);
 - ``momentum``: the generalized-momentum observer of De Luca et al. (a first-order
   residual with gain K_O), its velocities from Levant's robust exact differentiator of
   q_m (the SMO's own, same L), so it needs no acceleration;
@@ -16,7 +17,7 @@
 
 All of them use the same model as the observer (``cfg.model``: ``frozen``,
 ``linearized`` or ``nonlinear``), the same measurement (``cfg.measurement``) and the
-same switching rule, and return the same :class:`softobs.observer.Estimate`.
+same switching rule, and return the same :class:`softobs.observe.observer.Estimate`.
 ``options`` holds each method's tuning knobs (:data:`DEFAULTS`); docs/benchmark.md
 explains how the benchmark chooses them.
 """
@@ -31,11 +32,14 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.signal import savgol_filter
 
-from softobs import smo_kernels, switching
 from softobs.errors import ComputationError, ConfigError, DataError
-from softobs.measurement import measure_linear, measure_nonlinear
-from softobs.model import Model
-from softobs.observer import (
+from softobs.model import switching
+from softobs.model.dynamics import Model
+from softobs.model.switching import per_subsystem
+from softobs.model.tables import OperatingTables, damping_matrix
+from softobs.observe import smo_kernels
+from softobs.observe.measurement import measure_linear, measure_nonlinear
+from softobs.observe.observer import (
     Estimate,
     _diverged,
     gains_array,
@@ -44,8 +48,6 @@ from softobs.observer import (
     model_torques,
     run_observer,
 )
-from softobs.switching import per_subsystem
-from softobs.tables import OperatingTables, damping_matrix
 
 METHODS = ("smo", "momentum", "ekf", "inversion", "rts")
 #: causal (online) methods; the others use the whole log
@@ -59,7 +61,7 @@ DEFAULTS = {
     # K_O (1/s): residual bandwidth; L: of the differentiator giving qdot
     "momentum": {"K_O": 32.0, "L": None},
     # sigma_m (m) marker noise and sigma_p (Pa) pressure noise: None = measured noise
-    # floor of the log (softobs.tune); q_tau ((N m)^2/s) random-walk intensity of tau;
+    # floor of the log (softobs.observe.tune); q_tau ((N m)^2/s) random-walk intensity of tau;
     # q_v ((rad/s)^2/s) of qdot (model error); relinearize every so many samples or
     # when q moved by dq_relin (rad) or P by dp_relin (Pa); p0: initial std of (q, qdot,
     # tau); switch_reset: add the initial covariance at a switch of a switched model
@@ -292,7 +294,7 @@ def _ekf(model, tables, cfg, t, P, Y, sub, opts, smooth: bool, meas):
     Returns (X, Xf, (sigma_m, sigma_p)): X (T, 3n) the filtered or smoothed states
     (q, qdot, tau), Xf the filtered ones, and the noise levels used.
     """
-    from softobs.tune import marker_noise_floor, pressure_noise_floor
+    from softobs.observe.tune import marker_noise_floor, pressure_noise_floor
 
     n = tables.n
     N = 3 * n

@@ -1,6 +1,6 @@
 """``make reproduce``: the paper's evaluation from scratch, and what softobs adds.
 
-    python -m softobs.reproduce [-o build/reproduce] [--simulate] [--quick]
+    python -m softobs.app.reproduce [-o build/reproduce] [--simulate] [--quick]
 
 1. the operating-point tables and the poses (the paper's Fig. 2);
 2. the logs: the shipped ``data/*.csv.gz`` (``--simulate`` makes them anew from
@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import html
 import json
 import sys
@@ -25,16 +26,15 @@ from pathlib import Path
 import click
 import numpy as np
 
+from softobs.app.pipeline import run_log
 from softobs.atomic import atomic_write_text, write_csv
-from softobs.config import load_observer_config, load_robot_config
-from softobs.logs import read_log
-from softobs.model import Model
-from softobs.observer import run_observer
-from softobs.results import write_results
-from softobs.scenario import load_scenario, run_scenario
-from softobs.tables import compute_tables
+from softobs.config.parse import load_observer_config, load_robot_config
+from softobs.model.dynamics import Model
+from softobs.model.tables import compute_tables
+from softobs.observe.observer import run_observer
+from softobs.resources import shipped
+from softobs.sim.scenario import load_scenario, run_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
 RUNS = (("case1", "observer-paper.yaml"), ("case2", "observer-paper.yaml"),
         ("case3", "observer-paper.yaml"), ("contact", "observer.yaml"),
         ("ramp_free", "observer.yaml"), ("experiment", "observer.yaml"))
@@ -43,14 +43,20 @@ MODELS = ("frozen", "linearized", "nonlinear")
 
 def _log_path(out: Path, name: str, simulate: bool, quick: bool, model, tables) -> Path:
     if not simulate and not quick:
-        return ROOT / "data" / f"{name}.csv.gz"
-    scen = load_scenario(ROOT / "configs" / "scenarios" / f"{name}.yaml")
+        return shipped("data", f"{name}.csv.gz")
+    scen = load_scenario(shipped("scenarios", f"{name}.yaml"))
     if quick:                            # CI: the same scenario, at most 4 s long
         scen = dataclasses.replace(scen, duration=min(scen.duration, 4.0 if name != "contact"
                                                       else 5.0))
     path = out / "logs" / f"{name}.csv.gz"
     write_csv(path, run_scenario(scen, model, tables))
     return path
+
+
+def _echo_warning(name: str, msg: str) -> None:
+    """Pass a log's warnings on to the terminal (progress stages are not shown)."""
+    if msg.startswith("Warning"):
+        click.echo(f"{name}: {msg}", err=True)
 
 
 def comparison(out: Path, model, tables, cfg, logs) -> list[dict]:
@@ -132,14 +138,14 @@ The frozen model of the paper cannot see a sustained contact.</p>
 @click.option("--quick", is_flag=True, help="Shortened scenarios (CI).")
 def main(output, simulate, quick):
     """Reproduce the paper's Figs. 2-6 and the model comparison into OUTPUT."""
-    from softobs.plots import plot_poses
-    from softobs.report import build_report
+    from softobs.report.page import build_report
+    from softobs.report.plots import plot_poses
 
     tic = time.perf_counter()
     out = Path(output).resolve()
-    rcfg = load_robot_config(ROOT / "configs" / "robot.yaml")
+    rcfg = load_robot_config(shipped("configs", "robot.yaml"))
     model = Model.from_config(rcfg)
-    cfgs = {n: load_observer_config(ROOT / "configs" / n) for n in ("observer.yaml",
+    cfgs = {n: load_observer_config(shipped("configs", n)) for n in ("observer.yaml",
                                                                    "observer-paper.yaml")}
     base = cfgs["observer.yaml"]
     tables = compute_tables(model, base.operating_points_pa, robot_yaml=rcfg.text,
@@ -151,16 +157,15 @@ def main(output, simulate, quick):
     runs, logs = [], {}
     for name, cfg_name in RUNS:
         path = _log_path(out, name, simulate, quick, model, tables)
-        lg = read_log(path, model.marker_names)
-        logs[name] = lg
         cfg = cfgs[cfg_name]
-        est = run_observer(model, tables, cfg, lg.time, lg.pressure, lg.markers)
         res_dir = out / name
-        summary = write_results(res_dir, est=est, log=lg, model=model, tables=tables, cfg=cfg,
-                                warnings=list(lg.warnings), inputs=[path],
-                                command="python -m softobs.reproduce " + " ".join(sys.argv[1:]),
-                                configs={"robot_yaml": rcfg.text, "observer_yaml": cfg.text},
-                                force=True, tables_note="computed by softobs.reproduce")
+        run = run_log(str(path), res_dir, rcfg=rcfg, ocfg=cfg, model=model, tables=tables,
+                      force=True, tables_note="computed by softobs.app.reproduce",
+                      command="python -m softobs.app.reproduce " + " ".join(sys.argv[1:]),
+                      configs={"robot_yaml": rcfg.text, "observer_yaml": cfg.text},
+                      progress=functools.partial(_echo_warning, name))
+        lg, summary = run.log, run.summary
+        logs[name] = lg
         index = build_report(str(res_dir), str(res_dir / "report"), force=True)
         tau = summary.get("errors_vs_truth", {}).get("tau", {}).get("rmse")
         runs.append({"name": name, "config": cfg_name,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from softobs.statics import PSI
+from softobs.model.statics import PSI
 
 #: a marker gap longer than this (s) is reported
 LONG_GAP_S = 0.5

@@ -38,12 +38,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from softobs.config import pressure_to_pa
+from softobs.config.parse import pressure_to_pa
+from softobs.config.schema import Section, load_document, parse_document, to_float, to_floats
 from softobs.errors import ConfigError
-from softobs.model import Model, rim_point
-from softobs.profiles import Envelope, PointForce, Sine, Table
-from softobs.schema import Section, load_document, parse_document, to_float, to_floats
-from softobs.simulate import (
+from softobs.model.dynamics import Model, rim_point
+from softobs.sim.profiles import Envelope, PointForce, Sine, Table
+from softobs.sim.simulate import (
     Effects,
     measure,
     sample_times,
@@ -271,7 +271,7 @@ def _check_contacts(scen: Scenario, model: Model):
 def run_scenario(scen: Scenario, model: Model, tables=None, progress=None) -> pd.DataFrame:
     """Simulate a scenario and return its log table (FORMATS.md).
 
-    ``tables`` (:class:`softobs.tables.OperatingTables`) is needed for ``truth: lpv``.
+    ``tables`` (:class:`softobs.model.tables.OperatingTables`) is needed for ``truth: lpv``.
     The random draws come from ``numpy.random.default_rng(scen.seed)`` in a fixed order:
     LPV contact torques, sample-time jitter, then the measurement effects.
     """

@@ -562,7 +562,7 @@ def plot_pose3d(model, qs, labels, paths, *, kinds=None, measured=None,
 
     Parameters
     ----------
-    model : softobs.model.Model
+    model : softobs.model.dynamics.Model
     qs : (P, n) poses; labels : P legend labels
     kinds : P strings, ``'time'`` (sequential colours) or ``'contact'`` (red, dashed)
     measured : (P, m, 3) or None, measured markers at those times (NaN = missing)
@@ -624,7 +624,7 @@ def animate_poses(model, time, q, path, *, frames: int = 48, measured=None,
 
     Parameters
     ----------
-    model : softobs.model.Model
+    model : softobs.model.dynamics.Model
     time : (T,) s; q : (T, n) estimated poses
     path : the .gif file
     measured : (T, m, 3) or None, measured markers (crosses)
@@ -713,8 +713,8 @@ def plot_poses(model, tables, path) -> None:
 
     Parameters
     ----------
-    model : softobs.model.Model
-    tables : softobs.tables.OperatingTables; ``tables.q`` (K, n) equilibria,
+    model : softobs.model.dynamics.Model
+    tables : softobs.model.tables.OperatingTables; ``tables.q`` (K, n) equilibria,
         ``tables.pressures`` (K,) Pa
     path : PNG (or PDF) file, written atomically
     """

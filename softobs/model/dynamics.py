@@ -1,9 +1,9 @@
 """The disc-thread model: a thin class over the robot's arrays (MODEL.md 1-4).
 
 :class:`Model` holds immutable, checked arrays (the robot in SI units) and calls the
-compiled kernels of :mod:`softobs.kernels`. It knows nothing of YAML:
+compiled kernels of :mod:`softobs.model.kernels`. It knows nothing of YAML:
 :meth:`Model.from_config` is the one bridge from a parsed
-:class:`softobs.config.RobotConfig`.
+:class:`softobs.config.parse.RobotConfig`.
 
 Equations of motion in momentum form (eq. 3, sign of MODEL.md 4)::
 
@@ -22,8 +22,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from softobs import kernels
 from softobs.errors import ComputationError
+from softobs.model import kernels
 
 COORD_LETTERS = ("alpha", "beta", "gamma", "psi", "phi")
 
@@ -163,7 +163,7 @@ class Model:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_config(cls, cfg) -> Model:
-        """Build the arrays from a :class:`softobs.config.RobotConfig`."""
+        """Build the arrays from a :class:`softobs.config.parse.RobotConfig`."""
         radius = [d.radius for d in cfg.discs]
         pair, a, b, k, c, rest = [], [], [], [], [], []
         for t, springs in enumerate(cfg.springs):

@@ -1,0 +1,1 @@
+"""Configs: YAML parsed once, at the edge, into immutable, validated objects (robot, observer)."""

@@ -1,0 +1,1 @@
+"""Contacts: detection of contact intervals and identification of the point forces behind them."""

@@ -1,0 +1,1 @@
+"""Files in and out: input logs and tracker exports, results folders, input checks."""

@@ -1,0 +1,1 @@
+"""The disc-thread model: kinematics and dynamics, equilibria, operating-point tables, switching."""

@@ -1,0 +1,1 @@
+"""Estimation: the marker measurement, the switched sliding-mode observer, tuning, baselines."""

@@ -1,0 +1,1 @@
+"""Figures and HTML reports of a results folder."""

@@ -1,0 +1,1 @@
+"""Ground truth: input profiles, the LPV and nonlinear simulators, and scenario files."""
