@@ -149,3 +149,29 @@ def measure_nonlinear(model: Model, tables: OperatingTables, Y, sub, q_start=Non
                     np.asarray(q_start, dtype=float), model.lengths, model.marker_disc,
                     model.marker_local, max_iter, tol)
     return Measurement(Q, use, conds[inverse])
+
+
+def measure(kind: str, model: Model, tables: OperatingTables, Y, sub) -> Measurement:
+    """Measure q_m by the method ``kind`` of the observer settings (``cfg.measurement``).
+
+    Parameters
+    ----------
+    kind : {'linear', 'nonlinear'}
+        :func:`measure_linear` or :func:`measure_nonlinear`.
+    model : Model
+        The robot (its forward kinematics, for ``nonlinear``).
+    tables : OperatingTables
+        The operating points.
+    Y : ndarray, shape (T, n_markers, 3)
+        Marker positions in m, NaN where missing.
+    sub : ndarray of int, shape (T,)
+        The 0-based active subsystem.
+
+    Returns
+    -------
+    Measurement
+        q_m (T, n), measured (T,), cond (T,).
+    """
+    if kind == "linear":
+        return measure_linear(tables, Y, sub)
+    return measure_nonlinear(model, tables, Y, sub)

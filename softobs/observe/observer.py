@@ -27,6 +27,7 @@ tau (on the robot, MODEL.md 4) from a marker log. Its stages, each a pure functi
 
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 from dataclasses import dataclass, field
 
@@ -38,7 +39,7 @@ from softobs.model.dynamics import Model
 from softobs.model.switching import per_subsystem
 from softobs.model.tables import OperatingTables
 from softobs.observe import smo_kernels
-from softobs.observe.measurement import measure_linear, measure_nonlinear
+from softobs.observe.measurement import Measurement, measure
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,6 +91,31 @@ def scheme_name(cfg) -> str:
     return f"explicit Euler, {cfg.substeps} substep(s) per sample"
 
 
+def with_gains(cfg, L=None, torque_filter=None):
+    """Return the observer settings with every subsystem's L and/or the torque filter replaced.
+
+    Parameters
+    ----------
+    cfg : ObserverConfig
+        The observer settings.
+    L : float, optional
+        The differentiator's L (rad/s^3) for every subsystem; None keeps each.
+    torque_filter : float, optional
+        The torque low-pass time constant (s); None keeps it.
+
+    Returns
+    -------
+    ObserverConfig
+        ``cfg`` itself when nothing is replaced.
+    """
+    kw = {}
+    if L is not None:
+        kw["gains"] = tuple(dataclasses.replace(g, L=float(L)) for g in cfg.gains)
+    if torque_filter is not None:
+        kw["torque_filter"] = float(torque_filter)
+    return dataclasses.replace(cfg, **kw) if kw else cfg
+
+
 def gains_array(cfg, K: int) -> np.ndarray:
     """(K, 7) rows (k1, k2, k3, k4, k5, k6, L) per subsystem."""
     if len(cfg.gains) != K:
@@ -112,6 +138,72 @@ def initial_state(cfg, model: Model, tables: OperatingTables, j0: int, q_first=N
         q0 = np.broadcast_to(np.asarray(iq, dtype=float), (n,)).copy()
     qd0 = np.broadcast_to(np.asarray(cfg.initial_qd, dtype=float), (n,)).copy()
     return q0, qd0
+
+
+def initial_from_measurement(cfg, model: Model, tables: OperatingTables, sub,
+                             meas: Measurement):
+    """Return the initial (q^, qdot^), each (n,), seeded by the first measured q_m.
+
+    Parameters
+    ----------
+    cfg : ObserverConfig
+        The observer settings (``initial_q``, ``initial_qd``).
+    model : Model
+        The robot.
+    tables : OperatingTables
+        The operating points.
+    sub : ndarray of int, shape (T,)
+        The active subsystem; ``sub[0]`` gives the initial operating point.
+    meas : Measurement
+        The measurement along the log.
+
+    Returns
+    -------
+    q0, qd0 : ndarray, shape (n,)
+    """
+    first = np.flatnonzero(meas.measured)
+    return initial_state(cfg, model, tables, int(sub[0]),
+                         meas.q[first[0]] if first.size else None)
+
+
+def differentiate(cfg, tables: OperatingTables, t, qm, measured, sub, q0, qd0):
+    """Run Levant's second-order differentiator of q_m (the observer's loop, step 3).
+
+    Parameters
+    ----------
+    cfg : ObserverConfig
+        The observer settings (gains, method, substeps).
+    tables : OperatingTables
+        The operating points.
+    t : ndarray, shape (T,)
+        Sample times, s.
+    qm : ndarray, shape (T, n)
+        The measurement q_m (rows where not ``measured`` are never read).
+    measured : ndarray of bool, shape (T,)
+        Where q_m is available.
+    sub : ndarray of int, shape (T,)
+        The active subsystem.
+    q0, qd0 : ndarray, shape (n,)
+        The initial state.
+
+    Returns
+    -------
+    ndarray, shape (T, 3, n)
+        (q^, qdot^, a) at every sample.
+
+    Raises
+    ------
+    ComputationError
+        When the loop diverges.
+    """
+    gains = gains_array(cfg, tables.n_points)
+    z0 = np.stack([q0, qd0, np.zeros(tables.n)])
+    method = smo_kernels.IMPLICIT if cfg.method == "implicit" else smo_kernels.EXPLICIT
+    Z, fail = smo_kernels.differentiator_loop(t, qm, measured, sub, gains, z0, method,
+                                              cfg.substeps)
+    if fail >= 0:
+        raise _diverged(cfg, t[fail], fail)
+    return Z
 
 
 def lpv_theta(tables: OperatingTables, model_name: str, sub, q, qd, P) -> np.ndarray:
@@ -179,28 +271,18 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
     timings = {}
     tic = _time.perf_counter()
     sub = switching.sequence(tables.pressures, P, cfg.hysteresis_pa)
-    if cfg.measurement == "linear":
-        meas = measure_linear(tables, Y, sub)
-    else:
-        meas = measure_nonlinear(model, tables, Y, sub)
+    meas = measure(cfg.measurement, model, tables, Y, sub)
     timings["measurement_s"] = _time.perf_counter() - tic
 
     tic = _time.perf_counter()
-    first = np.flatnonzero(meas.measured)
-    q0, qd0 = initial_state(cfg, model, tables, int(sub[0]),
-                            meas.q[first[0]] if first.size else None)
-    gains = gains_array(cfg, tables.n_points)
+    q0, qd0 = initial_from_measurement(cfg, model, tables, sub, meas)
     qm = meas.q          # NaN where not measured: the loops never read those rows
     n = tables.n
     if cfg.parameterization == "acceleration":
-        z0 = np.stack([q0, qd0, np.zeros(n)])
-        method = smo_kernels.IMPLICIT if cfg.method == "implicit" else smo_kernels.EXPLICIT
-        Z, fail = smo_kernels.differentiator_loop(t, qm, meas.measured, sub, gains, z0, method,
-                                                  cfg.substeps)
-        if fail >= 0:
-            raise _diverged(cfg, t[fail], fail)
+        Z = differentiate(cfg, tables, t, qm, meas.measured, sub, q0, qd0)
         q_hat, qd_hat, a_hat = Z[:, 0], Z[:, 1], Z[:, 2]
     else:
+        gains = gains_array(cfg, tables.n_points)
         Minv = np.linalg.inv(tables.M)
         x0 = np.stack([q0, tables.M[sub[0]] @ qd0, np.zeros(n)])
         X, fail = smo_kernels.torque_form_loop(t, qm, meas.measured, sub, gains, tables.M, Minv,

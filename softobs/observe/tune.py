@@ -47,7 +47,7 @@ import numpy as np
 from scipy.signal import savgol_coeffs, savgol_filter
 
 from softobs.model import switching
-from softobs.observe.measurement import measure_linear, measure_nonlinear
+from softobs.observe.measurement import measure
 
 #: white noise: var(third difference) = 20 sigma^2; MAD -> sigma for a Gaussian
 _D3 = np.sqrt(20.0)
@@ -174,8 +174,7 @@ def tune(model, tables, cfg, log, **rule_overrides):
     P = np.asarray(log.pressure, float)
     Y = np.asarray(log.markers, float)
     sub = switching.sequence(tables.pressures, P, cfg.hysteresis_pa)
-    meas = (measure_linear(tables, Y, sub) if cfg.measurement == "linear"
-            else measure_nonlinear(model, tables, Y, sub))
+    meas = measure(cfg.measurement, model, tables, Y, sub)
     h = float((t[-1] - t[0]) / (t.shape[0] - 1))
     sigma_m_meas = marker_noise_floor(Y)
     sigma_m = max(sigma_m_meas, rule["sigma_m_floor"])
