@@ -178,7 +178,7 @@ BAD = [
         "time-decreasing",
         HEADER + "\n" + row(0) + "\n" + row(0.2) + "\n" + row(0.1) + "\n",
         {},
-        ["line 4", "0.1 s is before 0.2 s on line 3", "strictly increasing"],
+        ["line 4", "0.1 s is not after 0.2 s on line 3", "strictly increasing"],
     ),
     (
         "time-duplicated",

@@ -36,6 +36,7 @@ import numpy as np
 import pandas as pd
 
 from softobs.errors import DataError
+from softobs.io.text import check_time, read_bytes
 
 __all__ = [
     "LENGTH_UNITS",
@@ -224,17 +225,7 @@ def _short(value: object) -> str:
 
 def read_log_text(path: str) -> str:
     """The file's text: gunzipped if gzip, decoded, newlines normalized to ``'\\n'``."""
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-    except FileNotFoundError:
-        raise DataError(
-            f"{path}: file not found (looked for {os.path.abspath(path)}); check the path"
-        ) from None
-    except IsADirectoryError:
-        raise DataError(f"{path}: is a folder, not a CSV log; give the log file") from None
-    except OSError as exc:
-        raise DataError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
+    raw = read_bytes(path)
 
     if raw[:2] == b"\x1f\x8b":
         try:
@@ -471,39 +462,6 @@ def _py_float(text: str) -> float:
 # ---------------------------------------------------------------------------------------
 # Checks shared by the log and the pressure file
 # ---------------------------------------------------------------------------------------
-def _check_count(table: _Csv, n: int) -> None:
-    if n < 2:
-        raise DataError(
-            f"{table.path}: only {n} sample ({table.where(0)}); a log needs at least 2 samples"
-        )
-
-
-def _check_time(table: _Csv, t: np.ndarray) -> None:
-    nan = np.isnan(t)
-    if nan.any():
-        r = int(np.argmax(nan))
-        raise DataError(
-            f"{table.path}: {table.where(r)}, column 'time': empty or NaN; every sample needs "
-            "a time in s. Fill it in or delete the line"
-        )
-    with np.errstate(invalid="ignore", over="ignore"):
-        d = np.diff(t)
-    bad = ~(d > 0)
-    if bad.any():
-        r = int(np.argmax(bad)) + 1
-        if d[r - 1] == 0:
-            raise DataError(
-                f"{table.path}: {table.where(r)}, column 'time': time {t[r]:.9g} s is "
-                f"duplicated (same as {table.where(r - 1)}); times must be strictly "
-                "increasing. Delete the duplicated sample"
-            )
-        raise DataError(
-            f"{table.path}: {table.where(r)}, column 'time': time {t[r]:.9g} s is before "
-            f"{t[r - 1]:.9g} s on {table.where(r - 1)}; times must be strictly increasing. "
-            "Sort the log by time or fix the line"
-        )
-
-
 #: negative gauge readings down to this (Pa, 0.05 psi) are sensor noise around zero:
 #: clipped to 0 with a warning; anything lower is an error
 NEGATIVE_PRESSURE_TOLERANCE_PA = 0.05 * PSI_TO_PA
@@ -681,9 +639,8 @@ def read_log(
         spec[c] = "a number (ground truth)"
     cols = table.load(spec)
     n = table.n_rows
-    _check_count(table, n)
     t = cols["time"]
-    _check_time(table, t)
+    check_time(table.path, t, table.where, "column 'time'")
 
     if separate:
         pressure_pa = pressure_from_file(
@@ -721,9 +678,8 @@ def pressure_from_file(
     if missing:
         raise ptable.missing_error(missing, "time and pressure")
     cols = ptable.load({"time": "a time in s", "pressure": f"a pressure in {unit}"})
-    _check_count(ptable, ptable.n_rows)
     tp, p = cols["time"], cols["pressure"]
-    _check_time(ptable, tp)
+    check_time(ptable.path, tp, ptable.where, "column 'time'")
     p = _check_pressure(ptable, p, unit)
     early = tp[0] - t[0]
     late = t[-1] - tp[-1]
@@ -807,19 +763,7 @@ def log_from_arrays(
     if t.ndim != 1:
         raise DataError(f"log_from_arrays: time must have shape (T,), got shape {t.shape}")
     n = t.shape[0]
-    if n < 2:
-        raise DataError(f"log_from_arrays: time has {n} sample(s); a log needs at least 2")
-    if not np.isfinite(t).all():
-        r = int(np.argmax(~np.isfinite(t)))
-        raise DataError(f"log_from_arrays: time[{r}] = {t[r]} is not finite")
-    with np.errstate(over="ignore", invalid="ignore"):
-        bad = ~(np.diff(t) > 0)
-    if bad.any():
-        r = int(np.argmax(bad)) + 1
-        raise DataError(
-            f"log_from_arrays: time must be strictly increasing; time[{r}] = {t[r]:.9g} "
-            f"follows time[{r - 1}] = {t[r - 1]:.9g}"
-        )
+    check_time("log_from_arrays", t, lambda r: f"time[{r}]")
 
     p = _as_float_array(pressure_pa, "pressure_pa", f"(T,) = ({n},)")
     if p.shape != (n,):

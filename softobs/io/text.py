@@ -1,0 +1,95 @@
+"""What every reader of a user's file shares: opening it, and checking its time column.
+
+:func:`read_bytes` turns the operating system's errors into one
+:class:`~softobs.errors.DataError` naming the file and the fix; :func:`check_time` refuses
+a time column that is too short, not finite or not strictly increasing, naming the
+sample (a line, a frame or an array index) where it goes wrong.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+
+import numpy as np
+
+from softobs.errors import DataError
+
+
+def read_bytes(path: str, n: int | None = None) -> bytes:
+    """Read the first ``n`` bytes of a file (all when None).
+
+    Parameters
+    ----------
+    path : str
+        The file.
+    n : int, optional
+        How many bytes; None reads the whole file.
+
+    Returns
+    -------
+    bytes
+
+    Raises
+    ------
+    DataError
+        When the file is missing, a folder or unreadable.
+    """
+    try:
+        with open(path, "rb") as fh:
+            return fh.read() if n is None else fh.read(n)
+    except FileNotFoundError:
+        raise DataError(
+            f"{path}: file not found (looked for {os.path.abspath(path)}); check the path"
+        ) from None
+    except IsADirectoryError:
+        raise DataError(f"{path}: is a folder, not a log; give the log file") from None
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
+
+
+def check_time(source: str, t: np.ndarray, where: Callable[[int], str], column: str = "",
+               ) -> None:
+    """Refuse a time column with fewer than 2 samples, a non-finite or a non-increasing time.
+
+    Parameters
+    ----------
+    source : str
+        The file (or function) the times come from, first in the message.
+    t : ndarray, shape (T,)
+        The times, s.
+    where : callable
+        Sample index (0-based) -> where it is, for messages (``'line 9'``, ``'frame 3'``,
+        ``'time[2]'``).
+    column : str, optional
+        The column, for messages (``"column 'time'"``).
+
+    Raises
+    ------
+    DataError
+        Naming the sample, the value and the fix.
+    """
+    n = t.shape[0]
+    if n < 2:
+        at = f" ({where(0)})" if n else ""
+        raise DataError(f"{source}: only {n} sample(s){at}; a log needs at least 2 samples")
+    place = (lambda r: f"{where(r)}, {column}") if column else where
+    bad = ~np.isfinite(t)
+    if bad.any():
+        r = int(np.argmax(bad))
+        what = "empty or NaN" if np.isnan(t[r]) else repr(float(t[r]))
+        raise DataError(
+            f"{source}: {place(r)}: {what}, not finite; every sample needs a time in s. "
+            "Fill it in or delete the line"
+        )
+    with np.errstate(invalid="ignore", over="ignore"):
+        d = np.diff(t)
+    bad = ~(d > 0)
+    if bad.any():
+        r = int(np.argmax(bad)) + 1
+        dup = " (duplicated)" if d[r - 1] == 0 else ""
+        raise DataError(
+            f"{source}: {place(r)}: time {t[r]:.9g} s is not after {t[r - 1]:.9g} s on "
+            f"{where(r - 1)}{dup}; times must be strictly increasing. Sort by time, or delete "
+            "the duplicated or out-of-order sample"
+        )
