@@ -36,7 +36,6 @@ from softobs.config.parse import load_observer_config, load_robot_config  # noqa
 from softobs.contact.detect import detect  # noqa: E402
 from softobs.contact.identify import identify  # noqa: E402
 from softobs.model.dynamics import Model, rim_point  # noqa: E402
-from softobs.model.statics import PSI  # noqa: E402
 from softobs.model.tables import compute_tables  # noqa: E402
 from softobs.observe.observer import run_observer  # noqa: E402
 from softobs.sim.profiles import Envelope, PointForce, Table  # noqa: E402
@@ -47,6 +46,7 @@ from softobs.sim.simulate import (  # noqa: E402
     sample_times,
     simulate_nonlinear,
 )
+from softobs.units import PSI  # noqa: E402
 
 DURATION, RATE, PRESSURE_PSI = 3.0, 240.0, 3.0
 T_ON, T_OFF, RAMP = 1.0, 2.2, 0.05

@@ -20,7 +20,7 @@ import numpy as np
 
 from softobs.config.parse import parse_robot_config
 from softobs.model.dynamics import Model
-from softobs.model.statics import PSI
+from softobs.units import PSI
 
 DISCS = (4, 8, 16)
 REPEATS = 7          # timed blocks; the median is reported

@@ -18,8 +18,8 @@ import numpy as np
 
 from softobs.config.parse import load_observer_config, load_robot_config
 from softobs.model.dynamics import Model
-from softobs.model.statics import PSI
 from softobs.model.tables import compute_tables
+from softobs.units import PSI
 
 ROOT = Path(__file__).resolve().parents[1]
 REPEATS = 3

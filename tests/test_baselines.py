@@ -17,12 +17,12 @@ from softobs.app.benchmark import (
 )
 from softobs.errors import ConfigError
 from softobs.io.logs import log_from_arrays
-from softobs.model.statics import PSI
 from softobs.observe import tune as tune_mod
 from softobs.observe.baselines import METHODS, method_options, run_method, with_gains
 from softobs.observe.observer import Estimate, run_observer
 from softobs.sim.profiles import Envelope, PointForce, Table
 from softobs.sim.simulate import Effects, measure, sample_times, simulate_lpv, simulate_nonlinear
+from softobs.units import PSI
 
 
 @pytest.fixture(scope="module")

@@ -15,13 +15,13 @@ from hypothesis import strategies as st
 from softobs.atomic import write_csv
 from softobs.errors import DataError
 from softobs.io.logs import (
-    PSI_TO_PA,
     Log,
     length_factor,
     log_from_arrays,
     pressure_factor,
     read_log,
 )
+from softobs.units import PSI as PSI_TO_PA
 
 MARKERS = ["m1", "m2"]
 HEADER = "time,pressure,m1_x,m1_y,m1_z,m2_x,m2_y,m2_z"

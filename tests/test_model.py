@@ -10,7 +10,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from softobs.model.dynamics import Model, rim_point
-from softobs.model.statics import PSI, continuation
+from softobs.model.statics import continuation
+from softobs.units import PSI
 from tests.numerics import fd, rel_err
 
 

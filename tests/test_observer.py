@@ -8,11 +8,11 @@ from click.testing import CliRunner
 
 from softobs.cli import main
 from softobs.errors import ComputationError, ConfigError
-from softobs.model.statics import PSI
 from softobs.observe.observer import low_pass, run_observer
 from softobs.sim.profiles import Envelope, PointForce, Table
 from softobs.sim.scenario import parse_scenario, run_scenario
 from softobs.sim.simulate import Effects, measure, sample_times, simulate_lpv, simulate_nonlinear
+from softobs.units import PSI
 
 
 def settings(cfg, **kw):

@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 
 from softobs.errors import DataError
-from softobs.io.logs import PSI_TO_PA, Log
+from softobs.io.logs import Log
 from softobs.io.readers import FORMATS, detect_format, load_marker_map, read_any
+from softobs.units import PSI as PSI_TO_PA
 
 DATA = Path(__file__).resolve().parent / "data"
 MOTIVE = DATA / "motive_sample.csv"

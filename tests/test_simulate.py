@@ -16,10 +16,10 @@ import pytest
 from softobs.atomic import csv_bytes
 from softobs.errors import ConfigError
 from softobs.model.dynamics import Model, rim_point
-from softobs.model.statics import PSI
 from softobs.sim.profiles import Envelope, PointForce
 from softobs.sim.scenario import load_scenario, parse_scenario, run_scenario
 from softobs.sim.simulate import Effects, Truth, measure, sample_times, simulate_nonlinear
+from softobs.units import PSI
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "configs" / "scenarios"
 SWITCH_TIMES = np.array([0.0, 1.0, 2.0, 3.0])    # cases 1 and 2: 1.5, 2.5, 3.0, 3.5 psi

@@ -14,8 +14,8 @@ import pytest
 
 from softobs.errors import ComputationError, DataError
 from softobs.model.dynamics import Model
-from softobs.model.statics import PSI
 from softobs.model.tables import OperatingTables, check_point, compute_tables
+from softobs.units import PSI
 from tests.numerics import fd, rel_err
 
 PAPER_PSI = (1.5, 2.5, 3.0, 3.5)

@@ -36,6 +36,7 @@ from softobs.model.tables import compute_tables
 from softobs.observe import baselines
 from softobs.observe.baselines import CAUSAL, METHODS, run_method
 from softobs.resources import shipped
+from softobs.series import true_runs
 from softobs.sim.scenario import load_scenario, parse_scenario, run_scenario
 
 SHIPPED = ("contact", "ramp_free", "experiment", "case1", "case2", "case3")
@@ -206,9 +207,7 @@ def contact_windows(t, tau):
     on = np.abs(tau).max(axis=1) > 1e-12 * max(np.abs(tau).max(), 1e-300)
     if not on.any():
         return []
-    edges = np.diff(np.concatenate([[0], on.astype(int), [0]]))
-    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
-    return [(s, e) for s, e in zip(starts, ends, strict=True) if e - s >= 3]
+    return [(s, e) for s, e in true_runs(on) if e - s >= 3]
 
 
 def score(est, case: Case) -> dict:

@@ -19,12 +19,13 @@ API
 ``parse_observer_config(text, source='<string>') -> ObserverConfig``
     The observer settings; pressures converted to Pa, gains (:class:`Gains`) one per
     operating point. ``ObserverConfig.check_against(robot)`` checks what needs the robot.
-``PSI``, ``PRESSURE_UNITS``, ``pressure_to_pa(value, unit)``, ``pa_to_pressure(value, unit)``
-    Pressure units (1 psi = 6894.757 Pa, 1 kPa = 1000 Pa).
+``pressure_to_pa(value, unit)``, ``pa_to_pressure(value, unit)``
+    Pressure conversions with the units of :mod:`softobs.units` (1 psi = 6894.757 Pa).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -44,11 +45,12 @@ from softobs.config.schema import (
     to_section,
     to_str,
 )
+from softobs.units import PRESSURE_UNITS, PSI
 
 __all__ = [
-    "PRESSURE_UNITS",
-    "PSI",
     "COORDINATE_BASES",
+    "coord_names",
+    "default_pressure_area",
     "DiscSpec",
     "Gains",
     "MarkerSpec",
@@ -66,8 +68,6 @@ __all__ = [
 # ---------------------------------------------------------------------------------------
 # Units
 # ---------------------------------------------------------------------------------------
-
-from softobs.units import PRESSURE_UNITS, PSI  # noqa: E402,F401  (re-exported)
 
 
 def pressure_to_pa(value: Any, unit: str) -> Any:
@@ -112,6 +112,37 @@ def pa_to_pressure(value: Any, unit: str) -> Any:
 #: Names of the five coordinates of a thread, in order (MODEL.md 1).
 COORDINATE_BASES = ("alpha", "beta", "gamma", "psi", "phi")
 _PER_THREAD = len(COORDINATE_BASES)
+
+
+def coord_names(n_threads: int) -> tuple[str, ...]:
+    """Return the coordinate names ``alpha1 beta1 gamma1 psi1 phi1 alpha2 ...`` (MODEL.md 1).
+
+    Parameters
+    ----------
+    n_threads : int
+        N - 1, the number of threads.
+
+    Returns
+    -------
+    tuple of str
+        Length 5 n_threads.
+    """
+    return tuple(f"{base}{i}" for i in range(1, n_threads + 1) for base in COORDINATE_BASES)
+
+
+def default_pressure_area(tip_radius: float) -> float:
+    """Return the default pressure area A = pi r_N^2, m^2, of the tip disc's radius (m).
+
+    Parameters
+    ----------
+    tip_radius : float
+        r_N, m.
+
+    Returns
+    -------
+    float
+    """
+    return math.pi * tip_radius ** 2
 
 _DISC_SHAPES = ("ring", "disc")
 _ROBOT_KEYS = (
@@ -255,9 +286,7 @@ class RobotConfig:
     @property
     def coord_names(self) -> tuple[str, ...]:
         """``('alpha1', 'beta1', 'gamma1', 'psi1', 'phi1', 'alpha2', ...)``."""
-        return tuple(
-            f"{base}{i}" for i in range(1, self.n_threads + 1) for base in COORDINATE_BASES
-        )
+        return coord_names(self.n_threads)
 
     @property
     def marker_names(self) -> tuple[str, ...]:
@@ -274,7 +303,7 @@ class RobotConfig:
         """The pressure area A: ``pressure_area`` if given, else pi r_N^2."""
         if self.pressure_area is not None:
             return self.pressure_area
-        return math.pi * self.discs[-1].radius ** 2
+        return default_pressure_area(self.discs[-1].radius)
 
 
 def _resolve_inertia(shape: str, mass: float, radius: float) -> tuple[float, float, float]:
@@ -533,10 +562,10 @@ class Gains:
     L: float = 100.0
 
 
-# (key, default, positive): positive -> > 0, else >= 0.
-_GAIN_KEYS: tuple[tuple[str, float, bool], ...] = (
-    ("k1", 2.0, True), ("k2", 0.0, False), ("k3", 1.5, True), ("k4", 0.0, False),
-    ("k5", 1.1, True), ("k6", 0.0, False), ("L", 100.0, True),
+# (key, positive): positive -> > 0, else >= 0; the defaults are the fields of Gains.
+_GAIN_KEYS: tuple[tuple[str, bool], ...] = (
+    ("k1", True), ("k2", False), ("k3", True), ("k4", False), ("k5", True), ("k6", False),
+    ("L", True),
 )
 
 
@@ -590,7 +619,7 @@ class ObserverConfig:
         >= 1.
     torque_filter : float
         Time constant of the first-order low-pass applied to tau^, s, >= 0; 0 = none
-        (read by :mod:`softobs.observe.observer`; not in FORMATS.md yet).
+        (read by :mod:`softobs.observe.observer`; default 0.25).
     source : str
     text : str
         The exact YAML text read.
@@ -616,7 +645,7 @@ class ObserverConfig:
     pressure_step_pa: float = 0.05 * PSI
     tolerance: float = 1.0e-10
     max_iterations: int = 50
-    torque_filter: float = 0.0
+    torque_filter: float = 0.25
     source: str = "<string>"
     text: str = field(default="", repr=False)
 
@@ -664,29 +693,37 @@ class ObserverConfig:
         return (float(self.initial_qd),) * n
 
 
-# --- Table-driven readers. Each reader gets (section, key, ctx); ctx holds the values
-# read so far (by attribute name), e.g. the pressure unit.
+# --- Table-driven readers. Each reader gets (section, key, ctx, default); ctx holds the
+# values read so far (by attribute name), e.g. the pressure unit; default is the
+# ObserverConfig field's (the one home of every default).
 
-_Reader = Callable[[Section, str, dict[str, Any]], Any]
-
-
-def _choice(default: str, *choices: str) -> _Reader:
-    return lambda s, k, ctx: s.get_str(k, default, choices=choices)
+_Reader = Callable[[Section, str, dict[str, Any], Any], Any]
 
 
-def _number(default: float | None, **checks: bool) -> _Reader:
-    return lambda s, k, ctx: s.get_float(k, default, **checks)
+def _field_defaults(cls) -> dict[str, Any]:
+    """Return each field's default of a dataclass (``dataclasses.MISSING`` when none)."""
+    return {f.name: f.default for f in dataclasses.fields(cls)}
 
 
-def _integer(default: int, minimum: int) -> _Reader:
-    return lambda s, k, ctx: s.get_int(k, default, minimum=minimum)
+def _choice(*choices: str) -> _Reader:
+    return lambda s, k, ctx, default: s.get_str(k, default, choices=choices)
 
 
-def _pressure(default_pa: float, **checks: bool) -> _Reader:
-    """A pressure in the file's unit; the default (absent key) is given in Pa, so that
-    it does not change with ``pressure_unit``."""
+def _number(**checks: bool) -> _Reader:
+    return lambda s, k, ctx, default: s.get_float(k, default, **checks)
 
-    def read(s: Section, k: str, ctx: dict[str, Any]) -> float:
+
+def _integer(minimum: int) -> _Reader:
+    return lambda s, k, ctx, default: s.get_int(k, default, minimum=minimum)
+
+
+def _pressure(**checks: bool) -> _Reader:
+    """Read a pressure in the file's unit; the default (absent key) is in Pa.
+
+    So that the default does not change with ``pressure_unit``.
+    """
+
+    def read(s: Section, k: str, ctx: dict[str, Any], default_pa: float) -> float:
         if k not in s:
             return default_pa
         return pressure_to_pa(s.get_float(k, **checks), ctx["pressure_unit"])
@@ -694,7 +731,8 @@ def _pressure(default_pa: float, **checks: bool) -> _Reader:
     return read
 
 
-def _read_operating_points(s: Section, k: str, ctx: dict[str, Any]) -> tuple[float, ...]:
+def _read_operating_points(s: Section, k: str, ctx: dict[str, Any],
+                           default: Any) -> tuple[float, ...]:
     values = s.get_floats(k, nonnegative=True)
     loc = s.at(k)
     if not values:
@@ -710,14 +748,15 @@ def _read_operating_points(s: Section, k: str, ctx: dict[str, Any]) -> tuple[flo
 
 def _read_gain_mapping(value: Any, loc: Loc) -> Gains:
     g = to_section(value, loc)
-    g.check_keys([key for key, _, _ in _GAIN_KEYS])
+    g.check_keys([key for key, _ in _GAIN_KEYS])
+    defaults = _field_defaults(Gains)
     return Gains(**{
-        key: g.get_float(key, default, positive=positive, nonnegative=not positive)
-        for key, default, positive in _GAIN_KEYS
+        key: g.get_float(key, defaults[key], positive=positive, nonnegative=not positive)
+        for key, positive in _GAIN_KEYS
     })
 
 
-def _read_gains(s: Section, k: str, ctx: dict[str, Any]) -> tuple[Gains, ...]:
+def _read_gains(s: Section, k: str, ctx: dict[str, Any], default: Any) -> tuple[Gains, ...]:
     n = len(ctx["operating_points_pa"])
     value, loc = s.get(k, None), s.at(k)
     if isinstance(value, list):
@@ -747,8 +786,9 @@ def _read_number_or_list(value: Any, loc: Loc, what: str) -> float | tuple[float
     raise loc.error(f"expected {what}, got {describe(value)}")
 
 
-def _read_initial_q(s: Section, k: str, ctx: dict[str, Any]) -> str | float | tuple[float, ...]:
-    value, loc = s.get(k, "operating_point"), s.at(k)
+def _read_initial_q(s: Section, k: str, ctx: dict[str, Any],
+                    default: str) -> str | float | tuple[float, ...]:
+    value, loc = s.get(k, default), s.at(k)
     if isinstance(value, str):
         return to_str(value, loc, choices=_INITIAL_Q_WORDS)
     return _read_number_or_list(
@@ -756,15 +796,16 @@ def _read_initial_q(s: Section, k: str, ctx: dict[str, Any]) -> str | float | tu
         "a list of n numbers")
 
 
-def _read_initial_qd(s: Section, k: str, ctx: dict[str, Any]) -> float | tuple[float, ...]:
+def _read_initial_qd(s: Section, k: str, ctx: dict[str, Any],
+                     default: float) -> float | tuple[float, ...]:
     if k not in s:
-        return 0.0
+        return default
     return _read_number_or_list(
         s.get(k), s.at(k), "a number (rad/s, every coordinate) or a list of n numbers")
 
 
-def _read_release(s: Section, k: str, ctx: dict[str, Any]) -> float:
-    value = s.get_float(k, 0.5)
+def _read_release(s: Section, k: str, ctx: dict[str, Any], default: float) -> float:
+    value = s.get_float(k, default)
     if not 0.0 < value <= 1.0:
         raise s.at(k).error(f"expected a number in (0, 1], got {describe(s.get(k))}")
     return value
@@ -782,30 +823,27 @@ class _Key:
 # Read in this order (a reader may use what earlier ones read, via ctx). To add a
 # setting: one line here and one field in ObserverConfig.
 _OBSERVER_KEYS: tuple[_Key, ...] = (
-    _Key("pressure_unit", ("pressure_unit",), _choice("psi", *PRESSURE_UNITS)),
+    _Key("pressure_unit", ("pressure_unit",), _choice(*PRESSURE_UNITS)),
     _Key("operating_points_pa", ("operating_points",), _read_operating_points),
-    _Key("form", ("form",), _choice("scaled", "scaled", "literal")),
-    _Key("parameterization", ("parameterization",),
-         _choice("acceleration", "acceleration", "torque")),
-    _Key("model", ("model",), _choice("nonlinear", "frozen", "linearized", "nonlinear")),
-    _Key("measurement", ("measurement",), _choice("nonlinear", "linear", "nonlinear")),
-    _Key("method", ("discretization", "method"), _choice("implicit", "implicit", "explicit")),
-    _Key("substeps", ("discretization", "substeps"), _integer(1, 1)),
+    _Key("form", ("form",), _choice("scaled", "literal")),
+    _Key("parameterization", ("parameterization",), _choice("acceleration", "torque")),
+    _Key("model", ("model",), _choice("frozen", "linearized", "nonlinear")),
+    _Key("measurement", ("measurement",), _choice("linear", "nonlinear")),
+    _Key("method", ("discretization", "method"), _choice("implicit", "explicit")),
+    _Key("substeps", ("discretization", "substeps"), _integer(1)),
     _Key("gains", ("gains",), _read_gains),
-    _Key("hysteresis_pa", ("switching", "hysteresis"), _pressure(0.0, nonnegative=True)),
+    _Key("hysteresis_pa", ("switching", "hysteresis"), _pressure(nonnegative=True)),
     _Key("initial_q", ("initial", "q"), _read_initial_q),
     _Key("initial_qd", ("initial", "qd"), _read_initial_qd),
-    _Key("contact_threshold", ("contact", "threshold"),
-         _number(None, positive=True, nullable=True)),
-    _Key("contact_factor", ("contact", "factor"), _number(15.0, positive=True)),
+    _Key("contact_threshold", ("contact", "threshold"), _number(positive=True, nullable=True)),
+    _Key("contact_factor", ("contact", "factor"), _number(positive=True)),
     _Key("contact_release", ("contact", "release"), _read_release),
-    _Key("contact_min_duration", ("contact", "min_duration"), _number(0.05, nonnegative=True)),
-    _Key("contact_skip", ("contact", "skip"), _number(1.0, nonnegative=True)),
-    _Key("pressure_step_pa", ("precompute", "pressure_step"), _pressure(0.05 * PSI,
-                                                                         positive=True)),
-    _Key("tolerance", ("precompute", "tolerance"), _number(1.0e-10, positive=True)),
-    _Key("max_iterations", ("precompute", "max_iterations"), _integer(50, 1)),
-    _Key("torque_filter", ("torque_filter",), _number(0.25, nonnegative=True)),
+    _Key("contact_min_duration", ("contact", "min_duration"), _number(nonnegative=True)),
+    _Key("contact_skip", ("contact", "skip"), _number(nonnegative=True)),
+    _Key("pressure_step_pa", ("precompute", "pressure_step"), _pressure(positive=True)),
+    _Key("tolerance", ("precompute", "tolerance"), _number(positive=True)),
+    _Key("max_iterations", ("precompute", "max_iterations"), _integer(1)),
+    _Key("torque_filter", ("torque_filter",), _number(nonnegative=True)),
 )
 
 
@@ -826,6 +864,7 @@ def _observer_from_section(root: Section, text: str) -> ObserverConfig:
     allowed = _allowed_keys()
     sections[()].check_keys(allowed[()])
     values: dict[str, Any] = {}
+    defaults = _field_defaults(ObserverConfig)
     for key in _OBSERVER_KEYS:
         *parents, leaf = key.path
         for depth in range(1, len(parents) + 1):
@@ -834,7 +873,7 @@ def _observer_from_section(root: Section, text: str) -> ObserverConfig:
                 sub = sections[prefix[:-1]].get_section(prefix[-1])
                 sub.check_keys(allowed[prefix])
                 sections[prefix] = sub
-        values[key.attr] = key.read(sections[tuple(parents)], leaf, values)
+        values[key.attr] = key.read(sections[tuple(parents)], leaf, values, defaults[key.attr])
     return ObserverConfig(**values, source=root.loc.source, text=text)
 
 

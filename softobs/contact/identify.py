@@ -44,6 +44,7 @@ import numpy as np
 
 from softobs.contact.detect import Interval, noise_floor
 from softobs.model.dynamics import Model, rim_point
+from softobs.series import true_runs
 
 
 # --------------------------------------------------------------------------- candidates
@@ -210,8 +211,7 @@ def correlation_time(time, tau, mask, max_lag: float = 2.0) -> float:
     if mask.sum() < 50:
         return float("nan")
     dt = float(np.median(np.diff(time)))
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
-    runs = [(a, b) for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a >= 10]
+    runs = [(a, b) for a, b in true_runs(mask) if b - a >= 10]
     if not runs:
         return float("nan")
     x = tau[mask]
@@ -523,6 +523,45 @@ def grow_interval(time, tau, interval: Interval, noise, *, smooth: float = 0.25,
     return Interval(float(time[a]), float(time[b]), interval.peak_tau, interval.coord, a, b)
 
 
+@dataclass(frozen=True, eq=False)
+class _Fit:
+    """The best force fit at one candidate point of a disc.
+
+    Attributes
+    ----------
+    chi2 : float
+        The whitened residual's squared norm.
+    force : ndarray, shape (3,)
+        The fitted force, N.
+    cov : ndarray, shape (3, 3)
+        Its least-squares covariance.
+    local : ndarray, shape (3,)
+        The point in the disc frame, m.
+    rim : float
+        Its rim angle, degrees (NaN for a non-rim point).
+    label : str
+        Its name (``'rim 42.0'``, ``'centre'``...).
+    """
+
+    chi2: float
+    force: np.ndarray
+    cov: np.ndarray
+    local: np.ndarray
+    rim: float
+    label: str
+
+
+def _refine(model: Model, q_bar, W, tau_w, k: int, rim: float, step: float,
+            refine_deg: float) -> _Fit:
+    """Return the best fit on disc k on a fine grid of rim angles rim +- step."""
+    fine = rim + np.arange(-step, step + 1e-9, refine_deg)
+    loc = np.array([rim_point(model.radius[k], th) for th in fine])
+    c2f, Ff, Gf = _score(model, q_bar, W, tau_w, np.full(fine.shape, k), loc)
+    j = int(np.argmin(c2f))
+    th = float(fine[j] % 360.0)
+    return _Fit(c2f[j], Ff[j], Gf[j], loc[j], th, f"rim {th:.1f}")
+
+
 def identify_interval(model: Model, time, q_hat, tau_hat, interval: Interval, noise,
                       candidates: Candidates | None = None, *, smooth: float = 0.25,
                       grow: float | None = 2.5, core_tol: float = 0.05,
@@ -574,24 +613,15 @@ def identify_interval(model: Model, time, q_hat, tau_hat, interval: Interval, no
 
     chi2, F, G = _score(model, q_bar, W, tau_w, cands.disc, cands.local)
     disc_of = cands.disc
-    best = {}                                     # disc0 -> (chi2, f, G, local, rim, label)
+    best: dict[int, _Fit] = {}                    # disc0 -> its best candidate
     for k in np.unique(disc_of):
         idx = np.flatnonzero(disc_of == k)
         i = idx[np.argmin(chi2[idx])]
-        best[k] = (chi2[i], F[i], G[i], cands.local[i], cands.rim_deg[i], cands.label[i])
+        best[k] = _Fit(chi2[i], F[i], G[i], cands.local[i], cands.rim_deg[i], cands.label[i])
     # refine the rim angle of each disc's best rim candidate on a fine grid
-    def refine(k, rim, step):
-        """The best (chi2, f, G, local, rim, label) on a fine grid rim +- step."""
-        fine = rim + np.arange(-step, step + 1e-9, refine_deg)
-        loc = np.array([rim_point(model.radius[k], th) for th in fine])
-        c2f, Ff, Gf = _score(model, q_bar, W, tau_w, np.full(fine.shape, k), loc)
-        j = int(np.argmin(c2f))
-        th = float(fine[j] % 360.0)
-        return c2f[j], Ff[j], Gf[j], loc[j], th, f"rim {th:.1f}"
-
     halfwidth, alternative = {}, {}
     for k in list(best):
-        rim = best[k][4]
+        rim = best[k].rim
         if not np.isfinite(rim):
             continue
         sel = (disc_of == k) & np.isfinite(cands.rim_deg)
@@ -599,22 +629,23 @@ def identify_interval(model: Model, time, q_hat, tau_hat, interval: Interval, no
         step = float(np.min(np.diff(rims))) if rims.size > 1 else 0.0
         fine = cands.grid and refine_deg > 0.0 and step > refine_deg
         if fine:
-            r = refine(k, rim, step)
-            if r[0] < best[k][0]:
+            r = _refine(model, q_bar, W, tau_w, k, rim, step, refine_deg)
+            if r.chi2 < best[k].chi2:
                 best[k] = r
         if not cands.grid:
             continue
         halfwidth[k], alternative[k] = _rim_profile(cands.rim_deg[sel], chi2[sel],
-                                                    best[k][4], best[k][0])
+                                                    best[k].rim, best[k].chi2)
         if fine and np.isfinite(alternative[k][0]):
-            r = refine(k, alternative[k][0], step)
-            alternative[k] = (r[4], min(float(r[0]), alternative[k][1]))
+            r = _refine(model, q_bar, W, tau_w, k, alternative[k][0], step, refine_deg)
+            alternative[k] = (r.rim, min(float(r.chi2), alternative[k][1]))
 
-    order = sorted(best, key=lambda j: best[j][0])
+    order = sorted(best, key=lambda j: best[j].chi2)
     k = order[0]
-    c2, f, Gk, loc, rim, label = best[k]
+    fit = best[k]
+    c2, f, Gk, loc, rim, label = fit.chi2, fit.force, fit.cov, fit.local, fit.rim, fit.label
     runner = order[1] if len(order) > 1 else None
-    c2r = float(best[runner][0]) if runner is not None else float("inf")
+    c2r = float(best[runner].chi2) if runner is not None else float("inf")
     # residual ratio; the +1 (one noise unit) keeps an exact tie of two noise-free fits
     # at ratio 1 instead of a ratio of round-off
     ratio = float(np.sqrt((c2 + 1.0) / (c2r + 1.0))) if np.isfinite(c2r) else 0.0
@@ -672,7 +703,7 @@ def identify_interval(model: Model, time, q_hat, tau_hat, interval: Interval, no
         runner_up_chi2=c2r, ratio=ratio, confidence=1.0 - ratio,
         disc_probability={j + 1: ev[j] / tot for j in sorted(ev)} if tot > 0 else {},
         force_cov_point=cov_point,
-        disc_chi2={int(j) + 1: float(best[j][0]) for j in sorted(best)},
+        disc_chi2={int(j) + 1: float(best[j].chi2) for j in sorted(best)},
         rim_halfwidth_deg=halfwidth.get(k, float("nan")),
         alt_label=alt_label, alt_rim_deg=alt_rim, alt_chi2=alt_c2,
         point_confidence=point_conf,

@@ -8,18 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from softobs.model.statics import PSI
+from softobs.series import true_runs
+from softobs.units import LENGTH_UNITS, PSI
 
 #: a marker gap longer than this (s) is reported
 LONG_GAP_S = 0.5
 #: measured samples whose marker rows have a condition number above this are reported
 POOR_COND = 1e4
-
-
-def _runs(mask):
-    """(start, stop) index pairs of the True runs of a boolean array."""
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.nonzero(d == 1)[0], np.nonzero(d == -1)[0], strict=True))
 
 
 def pressure_warnings(log, tables) -> list[str]:
@@ -42,7 +37,7 @@ def gap_warnings(log) -> list[str]:
     out = []
     missing = np.isnan(log.markers).any(axis=2)
     for i, name in enumerate(log.marker_names):
-        gaps = [(a, b) for a, b in _runs(missing[:, i])
+        gaps = [(a, b) for a, b in true_runs(missing[:, i])
                 if log.time[b - 1] - log.time[a] >= LONG_GAP_S]
         if gaps:
             longest = max(log.time[b - 1] - log.time[a] for a, b in gaps)
@@ -58,7 +53,7 @@ def estimate_warnings(log, est) -> list[str]:
     out = []
     un = ~est.measured
     if un.any():
-        runs = _runs(un)
+        runs = true_runs(un)
         out.append(f"{log.path}: the markers left could not determine q at {int(un.sum())} "
                    f"sample(s) in {len(runs)} stretch(es) (first at t = "
                    f"{log.time[runs[0][0]]:.3f} s); the observer ran without correction there "
@@ -88,7 +83,7 @@ def check_marker_scale(log, tables, marker_unit: str) -> None:
     ratio = float(np.median(y)) / ref
     if 1 / 20 < ratio < 20:
         return
-    to_m = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
+    to_m = LENGTH_UNITS
     raw = ratio / to_m[marker_unit]            # the ratio if the numbers were metres
     best = min(to_m, key=lambda u: abs(np.log(raw * to_m[u])))
     raise DataError(f"{log.path}: the markers are {ratio:.3g} times this robot's size (median "

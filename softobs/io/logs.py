@@ -37,11 +37,9 @@ import pandas as pd
 
 from softobs.errors import DataError
 from softobs.io.text import check_time, read_bytes
+from softobs.units import LENGTH_UNITS, PRESSURE_UNITS, PSI
 
 __all__ = [
-    "LENGTH_UNITS",
-    "PRESSURE_UNITS",
-    "PSI_TO_PA",
     "Log",
     "check_marker_names",
     "check_marker_range",
@@ -53,9 +51,6 @@ __all__ = [
     "read_log",
     "read_log_text",
 ]
-
-from softobs.units import LENGTH_UNITS, PRESSURE_UNITS  # noqa: E402  (re-exported)
-from softobs.units import PSI as PSI_TO_PA  # noqa: E402
 
 # Cells read as a missing sample (besides an empty or blank cell), compared lower-case.
 _NAN_TOKENS = ("nan", "-nan", "+nan")
@@ -464,7 +459,7 @@ def _py_float(text: str) -> float:
 # ---------------------------------------------------------------------------------------
 #: negative gauge readings down to this (Pa, 0.05 psi) are sensor noise around zero:
 #: clipped to 0 with a warning; anything lower is an error
-NEGATIVE_PRESSURE_TOLERANCE_PA = 0.05 * PSI_TO_PA
+NEGATIVE_PRESSURE_TOLERANCE_PA = 0.05 * PSI
 
 
 def _check_pressure(table: _Csv, p: np.ndarray, unit: str, warnings: list | None = None

@@ -22,15 +22,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from softobs.config.parse import coord_names
 from softobs.errors import ComputationError
 from softobs.model import kernels
-
-COORD_LETTERS = ("alpha", "beta", "gamma", "psi", "phi")
-
-
-def coord_names(n_threads: int) -> tuple[str, ...]:
-    """Coordinate names ``alpha1 beta1 gamma1 psi1 phi1 alpha2 ...`` (MODEL.md 1)."""
-    return tuple(f"{c}{t + 1}" for t in range(n_threads) for c in COORD_LETTERS)
 
 
 def rim_point(radius: float, theta_deg: float, height: float = 0.0) -> np.ndarray:
@@ -174,9 +168,7 @@ class Model:
                 k.append(s.stiffness)
                 c.append(s.damping)
                 rest.append(np.nan if s.rest_length is None else s.rest_length)
-        area = cfg.pressure_area
-        if area is None:
-            area = np.pi * radius[-1] ** 2
+        area = cfg.effective_pressure_area
         return cls(
             lengths=cfg.lengths, radius=radius, mass=[d.mass for d in cfg.discs],
             inertia=[d.inertia for d in cfg.discs], gravity=cfg.gravity,

@@ -18,7 +18,7 @@ import numpy as np
 
 from softobs.errors import ComputationError
 from softobs.model.dynamics import Model
-from softobs.units import PSI  # noqa: E402,F401  (Pa per psi)
+from softobs.units import PSI
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,8 @@ from softobs import __version__
 from softobs.atomic import atomic_write_bytes
 from softobs.errors import ComputationError, DataError
 from softobs.model.dynamics import Model, rim_point
-from softobs.model.statics import PSI, continuation
+from softobs.model.statics import continuation
+from softobs.units import PSI
 
 #: condition number of C1 above which an operating point is refused
 MAX_COND_C1 = 1e6

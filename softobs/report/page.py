@@ -30,6 +30,7 @@ import pandas as pd
 from softobs import __version__
 from softobs.atomic import ResultsFolder, csv_bytes, sha256_file
 from softobs.errors import ConfigError, DataError
+from softobs.units import PSI
 
 __all__ = [
     "CONVERGENCE_FRACTION",
@@ -48,8 +49,6 @@ __all__ = [
     "settle_time",
     "truth_events",
 ]
-
-from softobs.units import PSI  # noqa: E402
 
 #: Quantities of a results folder: key -> (name, unit).
 QUANTITIES = {"q": ("angles", "rad"), "qd": ("angular velocities", "rad/s"),

@@ -37,6 +37,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from softobs.series import value_runs
+from softobs.units import PSI
+
 __all__ = [
     "DPI",
     "PAGE_WIDTH",
@@ -63,9 +66,6 @@ PAGE_WIDTH = 7.0
 #: Resolution and size of the animation frames.
 GIF_DPI = 72
 GIF_SIZE = (4.0, 4.0)
-#: Pascal per psi.
-from softobs.units import PSI  # noqa: E402
-
 _RC = {
     "font.size": 8.0,
     "axes.titlesize": 8.5,
@@ -163,17 +163,6 @@ def _rc():
 
 
 # --------------------------------------------------------------------------- shading
-def _runs(values: np.ndarray) -> list[tuple[int, int, int]]:
-    """(start, stop, value) of the runs of equal values (stop exclusive)."""
-    v = np.asarray(values)
-    if v.size == 0:
-        return []
-    cut = np.flatnonzero(v[1:] != v[:-1]) + 1
-    starts = np.concatenate([[0], cut])
-    stops = np.concatenate([cut, [v.size]])
-    return [(int(a), int(b), int(v[a])) for a, b in zip(starts, stops, strict=True)]
-
-
 def _subsystem_colors(n_sub: int) -> list[tuple[float, float, float]]:
     """Greys from light (subsystem 1) to dark (subsystem n_sub)."""
     n = max(int(n_sub), 1)
@@ -186,7 +175,7 @@ def _shade_subsystems(ax, time, subsystem, n_sub) -> None:
         return
     colors = _subsystem_colors(n_sub)
     t = np.asarray(time, dtype=float)
-    for a, b, j in _runs(np.asarray(subsystem, dtype=int)):
+    for a, b, j in value_runs(np.asarray(subsystem, dtype=int)):
         t1 = t[b] if b < t.size else t[-1]
         if 1 <= j <= len(colors):
             ax.axvspan(t[a], t1, color=colors[j - 1], lw=0, zorder=0)
@@ -411,7 +400,7 @@ def plot_residuals(time, err_mm, missing, names, paths, *, title: str = "") -> N
         fig = _figure(figure_size("residuals", k))
         axes = fig.subplots(k, 1, sharex=True, sharey=True, squeeze=False)[:, 0]
         for i, ax in enumerate(axes):
-            for a, b, v in _runs(missing[:, i].astype(int)):
+            for a, b, v in value_runs(missing[:, i].astype(int)):
                 if v:
                     t1 = time[b] if b < time.size else time[-1]
                     ax.axvspan(time[a], t1, color="tab:orange", alpha=0.35, lw=0, zorder=0)

@@ -11,8 +11,6 @@ import numpy as np
 
 from softobs.errors import DataError
 from softobs.io.logs import (
-    LENGTH_UNITS,
-    PRESSURE_UNITS,
     Log,
     check_marker_names,
     check_marker_range,
@@ -29,6 +27,7 @@ from softobs.io.readers.markermap import load_marker_map, resolve_markers
 from softobs.io.readers.motive import read_motive
 from softobs.io.readers.softobs_log import read_softobs
 from softobs.io.readers.vicon import read_vicon
+from softobs.units import LENGTH_UNITS, PRESSURE_UNITS
 
 _READERS = {"motive": read_motive, "vicon": read_vicon, "c3d": read_c3d}
 
