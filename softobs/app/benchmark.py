@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from softobs.atomic import atomic_write_text
 from softobs.config.parse import load_observer_config, load_robot_config, pressure_to_pa
 from softobs.errors import ComputationError
 from softobs.io.logs import Log, log_from_arrays, read_log
@@ -35,6 +36,7 @@ from softobs.model.dynamics import Model
 from softobs.model.tables import compute_tables
 from softobs.observe import baselines
 from softobs.observe.baselines import CAUSAL, METHODS, run_method
+from softobs.report.plots import new_figure, save_figure
 from softobs.resources import shipped
 from softobs.series import true_runs
 from softobs.sim.scenario import load_scenario, parse_scenario, run_scenario
@@ -504,11 +506,6 @@ def dominance(tuning, a="smo", b="ekf", kind="nonlinear"):
 
 
 def _plots(df, out: Path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     colors = {"smo": "tab:blue", "smo_default": "tab:cyan", "smo_rule": "tab:purple",
               "momentum": "tab:orange", "ekf": "tab:green", "inversion": "tab:red",
               "rts": "tab:brown"}
@@ -519,7 +516,8 @@ def _plots(df, out: Path):
         d = df[df.family == fam]
         if d.empty:
             continue
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+        fig = new_figure((10, 4), layout=None)
+        axes = fig.subplots(1, 2)
         for key, g in d.groupby("method", sort=False):
             g = g.sort_values("value")
             style = "-" if CAUSAL.get(key, True) else "--"
@@ -535,12 +533,12 @@ def _plots(df, out: Path):
         axes[0].legend(fontsize=8)
         fig.suptitle(f"contact.yaml, {fam} sweep (dashed: offline)")
         fig.tight_layout()
-        fig.savefig(out / fname, dpi=110)
-        plt.close(fig)
+        save_figure(fig, out / fname, dpi=110)
         files.append(fname)
     d = df[(df.family == "shipped") & df.scenario.isin(NONLINEAR)]
     if not d.empty:
-        fig, ax = plt.subplots(figsize=(6.5, 4.5))
+        fig = new_figure((6.5, 4.5), layout=None)
+        ax = fig.subplots()
         pts = []
         for key, g in d.groupby("method", sort=False):
             x = float(np.nanmedian(g.samples_per_s))
@@ -561,21 +559,16 @@ def _plots(df, out: Path):
         ax.legend(fontsize=8)
         ax.set_title("accuracy vs speed (circles causal, squares offline)")
         fig.tight_layout()
-        fig.savefig(out / "methods_pareto.png", dpi=110)
-        plt.close(fig)
+        save_figure(fig, out / "methods_pareto.png", dpi=110)
         files.append("methods_pareto.png")
     return files
 
 
 def _tradeoff_plot(tuning, tuned, out: Path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     colors = {"smo": "tab:blue", "momentum": "tab:orange", "ekf": "tab:green",
               "inversion": "tab:red", "rts": "tab:brown"}
-    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+    fig = new_figure((6.5, 4.8), layout=None)
+    ax = fig.subplots()
     any_ = False
     for (kind, m), rows in tuning.items():
         if kind != "nonlinear":
@@ -598,7 +591,6 @@ def _tradeoff_plot(tuning, tuned, out: Path):
             ax.scatter([best[0]["false_tau"] * 1e3], [best[0]["contact_tau"] * 1e3], s=120,
                        facecolors="none", edgecolors=colors[m], linewidths=1.5)
     if not any_:
-        plt.close(fig)
         return None
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -608,16 +600,13 @@ def _tradeoff_plot(tuning, tuned, out: Path):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "methods_tradeoff.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "methods_tradeoff.png", dpi=110)
     return "methods_tradeoff.png"
 
 
 def write_report(df, out: Path, *, tuned, tuning, quick, elapsed, rule_reports) -> None:
     """RESULTS.md, methods.csv and the plots into ``out``."""
-    from softobs.atomic import atomic_write_text
-
-    df.to_csv(out / "methods.csv", index=False, float_format="%.6g")
+    atomic_write_text(out / "methods.csv", df.to_csv(index=False, float_format="%.6g"))
     figs = _plots(df, out)
     trade = _tradeoff_plot(tuning, tuned, out) if tuning else None
     if trade:

@@ -32,6 +32,7 @@ from softobs.config.parse import load_observer_config, load_robot_config
 from softobs.model.dynamics import Model
 from softobs.model.tables import compute_tables
 from softobs.observe.observer import run_observer
+from softobs.report.plots import new_figure, save_figure
 from softobs.resources import shipped
 from softobs.sim.scenario import load_scenario, run_scenario
 
@@ -61,18 +62,14 @@ def _echo_warning(name: str, msg: str) -> None:
 
 def comparison(out: Path, model, tables, cfg, logs) -> list[dict]:
     """Frozen vs linearized vs nonlinear Theta on contact and ramp_free: table + figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     coords = model.coord_names
     contact = logs["contact"]
     tt_c = np.column_stack([contact.truth[f"true_tau_{c}"] for c in coords])
     steady = (contact.time >= 2.5) & (contact.time < min(4.0, contact.time[-1]))
     ref = float(np.sqrt(np.mean(tt_c[steady] ** 2)))
     rows = []
-    fig, axes = plt.subplots(2, 1, figsize=(7.0, 5.2), sharex=False)
+    fig = new_figure((7.0, 5.2), layout=None)
+    axes = fig.subplots(2, 1, sharex=False)
     show = int(np.argmax(np.abs(tt_c[steady]).mean(axis=0)))
     for name, lg in (("contact", contact), ("ramp_free", logs["ramp_free"])):
         tt = np.column_stack([lg.truth[f"true_tau_{c}"] for c in coords])
@@ -94,9 +91,7 @@ def comparison(out: Path, model, tables, cfg, logs) -> list[dict]:
     axes[0].legend(loc="upper right", fontsize=8, ncol=4)
     fig.tight_layout()
     (out / "comparison").mkdir(parents=True, exist_ok=True)
-    for ext in ("png", "pdf"):
-        fig.savefig(out / "comparison" / f"models.{ext}", dpi=150)
-    plt.close(fig)
+    save_figure(fig, [out / "comparison" / f"models.{ext}" for ext in ("png", "pdf")], dpi=150)
     import pandas as pd
 
     write_csv(out / "comparison" / "models.csv", pd.DataFrame(rows))

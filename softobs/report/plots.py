@@ -46,6 +46,7 @@ __all__ = [
     "animate_poses",
     "figure_size",
     "grid_shape",
+    "new_figure",
     "pillow_available",
     "plot_angles",
     "plot_errors",
@@ -57,6 +58,7 @@ __all__ = [
     "plot_states",
     "plot_timeline",
     "plot_torques",
+    "save_figure",
 ]
 
 #: Resolution of every PNG, dots per inch.
@@ -134,8 +136,20 @@ def pillow_available() -> bool:
     return importlib.util.find_spec("PIL") is not None
 
 
-def _figure(size: tuple[float, float], *, layout: str | None = "constrained"):
-    """A new matplotlib Figure on an Agg canvas (no pyplot, no display)."""
+def new_figure(size: tuple[float, float], *, layout: str | None = "constrained"):
+    """Create a matplotlib Figure on an Agg canvas (no pyplot, no display).
+
+    Parameters
+    ----------
+    size : (float, float)
+        Width and height, inches.
+    layout : str or None, optional
+        The figure's layout engine (``'constrained'``, ``'tight'`` or None).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -144,16 +158,32 @@ def _figure(size: tuple[float, float], *, layout: str | None = "constrained"):
     return fig
 
 
-def _save(fig, paths: Sequence[str | os.PathLike[str]] | str | os.PathLike[str]) -> None:
-    """Save `fig` to every path (format from the extension), reproducibly."""
+def save_figure(fig, paths: Sequence[str | os.PathLike[str]] | str | os.PathLike[str], *,
+                dpi: float = DPI) -> None:
+    """Save a figure to every path (format from the extension), atomically and reproducibly.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    paths : path or sequence of paths
+        ``.png``, ``.pdf`` or ``.svg`` files; each is written whole or not at all.
+    dpi : float, optional
+        Resolution, dots per inch.
+    """
+    from softobs.atomic import atomic_write_bytes
+
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     for path in paths:
         path = os.fspath(path)
-        ext = os.path.splitext(path)[1].lower().lstrip(".")
+        ext = os.path.splitext(path)[1].lower().lstrip(".") or "png"
         meta = {"pdf": {"CreationDate": None, "Producer": None, "Creator": "softobs"},
                 "png": {"Software": "softobs"}}.get(ext, {})
-        fig.savefig(path, dpi=DPI, format=ext or "png", metadata=meta)
+        buf = io.BytesIO()
+        fig.savefig(buf, dpi=dpi, format=ext, metadata=meta)
+        atomic_write_bytes(path, buf.getvalue())
+
 
 
 def _rc():
@@ -244,7 +274,7 @@ def plot_states(time, est, true, coords, paths, *, symbol: str, unit: str, subsy
     k = est.shape[1]
     rows, cols = grid_shape(k)
     with _rc():
-        fig = _figure(figure_size("states", k))
+        fig = new_figure(figure_size("states", k))
         axes = fig.subplots(rows, cols, sharex=True, squeeze=False)
         for i in range(rows * cols):
             ax = axes.flat[i]
@@ -267,7 +297,7 @@ def plot_states(time, est, true, coords, paths, *, symbol: str, unit: str, subsy
                                             subsystem=subsystem))
         if title:
             fig.suptitle(title, x=0.01, ha="left", fontsize=9)
-        _save(fig, paths)
+        save_figure(fig, paths)
 
 
 def plot_angles(time, q, q_true, coords, paths, **kw) -> None:
@@ -303,7 +333,7 @@ def plot_markers(time, measured, estimated, names, paths, *, subsystem=None, n_s
     estimated = np.asarray(estimated, dtype=float)
     k = measured.shape[1]
     with _rc():
-        fig = _figure(figure_size("markers", k))
+        fig = new_figure(figure_size("markers", k))
         axes = fig.subplots(k, 3, sharex=True, squeeze=False)
         for i in range(k):
             for a, ax_name in enumerate("xyz"):
@@ -322,7 +352,7 @@ def plot_markers(time, measured, estimated, names, paths, *, subsystem=None, n_s
         _figure_legend(fig, handles)
         if title:
             fig.suptitle(title, x=0.01, ha="left", fontsize=9)
-        _save(fig, paths)
+        save_figure(fig, paths)
 
 
 # --------------------------------------------------------------------------- timeline
@@ -342,7 +372,7 @@ def plot_timeline(time, pressure_psi, subsystem, paths, *, n_sub: int, op_psi=No
 
     time = np.asarray(time, dtype=float)
     with _rc():
-        fig = _figure(figure_size("timeline"))
+        fig = new_figure(figure_size("timeline"))
         ax1, ax2 = fig.subplots(2, 1, sharex=True, height_ratios=[1.6, 1.0])
         for ax in (ax1, ax2):
             _shade_subsystems(ax, time, subsystem, n_sub)
@@ -375,7 +405,7 @@ def plot_timeline(time, pressure_psi, subsystem, paths, *, n_sub: int, op_psi=No
         _figure_legend(fig, handles)
         if title:
             fig.suptitle(title, x=0.01, ha="left", fontsize=9)
-        _save(fig, paths)
+        save_figure(fig, paths)
 
 
 # --------------------------------------------------------------------------- residuals
@@ -397,7 +427,7 @@ def plot_residuals(time, err_mm, missing, names, paths, *, title: str = "") -> N
     top = np.nanmax(err_mm) if np.isfinite(err_mm).any() else 1.0
     top = float(top) * 1.08 if top > 0 else 1.0
     with _rc():
-        fig = _figure(figure_size("residuals", k))
+        fig = new_figure(figure_size("residuals", k))
         axes = fig.subplots(k, 1, sharex=True, sharey=True, squeeze=False)[:, 0]
         for i, ax in enumerate(axes):
             for a, b, v in value_runs(missing[:, i].astype(int)):
@@ -417,7 +447,7 @@ def plot_residuals(time, err_mm, missing, names, paths, *, title: str = "") -> N
                              Patch(color="tab:orange", alpha=0.35, label="marker missing")])
         if title:
             fig.suptitle(title, x=0.01, ha="left", fontsize=9)
-        _save(fig, paths)
+        save_figure(fig, paths)
 
 
 def _max_n_locator(n):
@@ -446,7 +476,7 @@ def plot_errors(time, errors: dict, units: dict, paths, *, contacts=None, subsys
     rows, cols = grid_shape(len(keys))
     sym = {"q": "q", "qd": "q\u0307", "p": "p", "tau": "τ"}
     with _rc():
-        fig = _figure(figure_size("errors", len(keys)))
+        fig = new_figure(figure_size("errors", len(keys)))
         axes = fig.subplots(rows, cols, sharex=True, squeeze=False)
         for i in range(rows * cols):
             ax = axes.flat[i]
@@ -481,7 +511,7 @@ def plot_errors(time, errors: dict, units: dict, paths, *, contacts=None, subsys
         _figure_legend(fig, handles)
         if title:
             fig.suptitle(title, x=0.01, ha="left", fontsize=9)
-        _save(fig, paths)
+        save_figure(fig, paths)
 
 
 # --------------------------------------------------------------------------- 3-D poses
@@ -568,7 +598,7 @@ def plot_pose3d(model, qs, labels, paths, *, kinds=None, measured=None,
     reds = mpl.colormaps["autumn"]
     n_contact = len(qs) - n_time
     with _rc():
-        fig = _figure(figure_size("pose3d"), layout=None)
+        fig = new_figure(figure_size("pose3d"), layout=None)
         ax = _axes3d(fig, model, rect=(0.0, 0.0, 0.6, 0.95))
         pts = []
         it = ic = 0
@@ -602,7 +632,7 @@ def plot_pose3d(model, qs, labels, paths, *, kinds=None, measured=None,
                    frameon=False)
         if title:
             fig.suptitle(title, x=0.02, y=0.98, ha="left", fontsize=9)
-        _save(fig, paths)
+        save_figure(fig, paths)
 
 
 def animate_poses(model, time, q, path, *, frames: int = 48, measured=None,
@@ -679,7 +709,7 @@ def plot_forces(forces, windows, labels, paths, *, title: str = "") -> None:
     """
     n = len(forces)
     with _rc():
-        fig = _figure(figure_size("forces", n))
+        fig = new_figure(figure_size("forces", n))
         axes = fig.subplots(n, 1, squeeze=False)[:, 0]
         for ax, f, tw, lab in zip(axes, forces, windows, labels, strict=True):
             for i, (name, color) in enumerate(zip(("fx", "fy", "fz"),
@@ -694,7 +724,7 @@ def plot_forces(forces, windows, labels, paths, *, title: str = "") -> None:
         axes[0].legend(loc="upper right", fontsize=7, ncol=4)
         if title:
             fig.suptitle(title, x=0.02, ha="left", fontsize=9)
-        _save(fig, paths)
+        save_figure(fig, paths)
 
 
 def plot_poses(model, tables, path) -> None:
@@ -709,14 +739,12 @@ def plot_poses(model, tables, path) -> None:
     """
     import matplotlib as mpl
 
-    from softobs.atomic import atomic_write_bytes
-
     qs = [np.asarray(model.rest, dtype=float)] + [np.asarray(q) for q in tables.q]
     press = np.asarray(tables.pressures, dtype=float) / PSI
     labels = ["rest (0 psi)"] + [f"subsystem {j + 1}: {p:g} psi" for j, p in enumerate(press)]
     cmap = mpl.colormaps["Blues"]
     with _rc():
-        fig = _figure(figure_size("poses"), layout=None)
+        fig = new_figure(figure_size("poses"), layout=None)
         ax = _axes3d(fig, model, rect=(0.0, 0.0, 0.62, 0.95))
         pts = []
         for j, q in enumerate(qs):
@@ -727,8 +755,4 @@ def plot_poses(model, tables, path) -> None:
                    bbox_to_anchor=(0.72, 0.5), frameon=False)
         fig.suptitle(f"{getattr(model, 'name', 'robot')}: rest pose and the equilibrium at "
                      "each operating point", x=0.02, y=0.98, ha="left", fontsize=9)
-        buf = io.BytesIO()
-        ext = os.path.splitext(os.fspath(path))[1].lower().lstrip(".") or "png"
-        fig.savefig(buf, dpi=DPI, format=ext if ext in ("png", "pdf", "svg") else "png",
-                    metadata={"Software": "softobs"} if ext == "png" else None)
-    atomic_write_bytes(path, buf.getvalue())
+        save_figure(fig, path)
