@@ -113,9 +113,9 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8") -> None:
-    """Write `text` to `path` atomically (see :func:`atomic_write_bytes`).
+    r"""Write `text` to `path` atomically (see :func:`atomic_write_bytes`).
 
-    The text is encoded as is: no newline translation, so ``"\\n"`` stays ``"\\n"`` on
+    The text is encoded as is: no newline translation, so ``"\n"`` stays ``"\n"`` on
     every platform and the bytes are reproducible.
 
     Parameters
@@ -157,7 +157,7 @@ def _exact(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def csv_bytes(df: pd.DataFrame, *, float_format: str = "%.9g", gz: bool = False) -> bytes:
-    """Render a data frame as deterministic CSV bytes (what :func:`write_csv` writes).
+    r"""Render a data frame as deterministic CSV bytes (what :func:`write_csv` writes).
 
     Parameters
     ----------
@@ -188,8 +188,10 @@ def csv_bytes(df: pd.DataFrame, *, float_format: str = "%.9g", gz: bool = False)
 
 def write_csv_frames(path: str | os.PathLike[str], frames, *, float_format: str = "%.9g"
                      ) -> None:
-    """Write consecutive row blocks (an iterable of DataFrames with the same columns) as one
-    deterministic CSV file, atomically; the bytes equal :func:`write_csv` of their concat.
+    """Write consecutive row blocks as one deterministic CSV file, atomically.
+
+    The blocks are an iterable of DataFrames with the same columns; the bytes equal
+    :func:`write_csv` of their concatenation.
 
     The blocks are made one at a time, so a long log's table never sits in memory whole.
     """
@@ -219,9 +221,9 @@ def write_csv_frames(path: str | os.PathLike[str], frames, *, float_format: str 
 def write_csv(
     path: str | os.PathLike[str], df: pd.DataFrame, *, float_format: str = "%.9g"
 ) -> None:
-    """Write a data frame as a deterministic CSV file, atomically.
+    r"""Write a data frame as a deterministic CSV file, atomically.
 
-    Same data, same bytes: no index, ``'\\n'`` line ends, NaN as an empty cell, floats
+    Same data, same bytes: no index, ``'\n'`` line ends, NaN as an empty cell, floats
     formatted with `float_format`. A path ending in ``.gz`` is gzip-compressed at level
     6 with mtime 0 and no file name in the header, so the compressed bytes are
     reproducible too.
@@ -339,6 +341,7 @@ class ResultsFolder:
 
     # -- context manager ---------------------------------------------------------------
     def __enter__(self) -> ResultsFolder:
+        """Create the staging folder (refused if the target is full and not ``force``)."""
         if self._state != "new":
             raise RuntimeError("a ResultsFolder can be entered only once")
         if self._target_state() == "full" and not self.force:
@@ -361,6 +364,7 @@ class ResultsFolder:
         exc: BaseException | None,
         tb: types.TracebackType | None,
     ) -> None:
+        """Publish the staging folder on success; remove it on an exception."""
         if self._state != "open":
             return
         self._state = "done"

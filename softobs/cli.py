@@ -67,7 +67,7 @@ class _Progress:
         self.bar.update(target - self.bar.pos)
 
     def say(self, msg: str, quiet: bool = False) -> None:
-        """A message on its own line above the bar (which is redrawn)."""
+        """Print a message on its own line above the bar (which is redrawn)."""
         if quiet:
             return
         if self.bar is None:
@@ -378,7 +378,7 @@ LOG_SUFFIXES = (".csv.gz", ".csv", ".c3d", ".gz")
 
 
 def log_stem(path: str) -> str:
-    """The log's name without a known suffix ('run.v1.csv.gz' -> 'run.v1')."""
+    """Return the log's name without a known suffix ('run.v1.csv.gz' -> 'run.v1')."""
     name = Path(path).name
     for suffix in LOG_SUFFIXES:
         if name.lower().endswith(suffix):

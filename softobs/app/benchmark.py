@@ -167,7 +167,7 @@ def simulate_case(scen, model, tables, name, family, value, coords) -> Case:
 
 
 def _short(scen, quick):
-    """The contact scenario shortened for ``quick``: contact from 1.0 s to 2.0 s."""
+    """Return the contact scenario shortened for ``quick``: contact from 1.0 s to 2.0 s."""
     if not quick:
         return scen
     contacts = tuple(dataclasses.replace(c, start=1.0, end=2.0) for c in scen.contacts)
@@ -175,7 +175,7 @@ def _short(scen, quick):
 
 
 def build_cases(scenarios, model, tables, quick, say) -> list[Case]:
-    """The test cases: shipped logs (data/), then the sweeps (simulated here)."""
+    """Build the test cases: shipped logs (data/), then the sweeps (simulated here)."""
     coords = model.coord_names
     cases = []
     for name in scenarios:
@@ -266,6 +266,7 @@ def _run(method, model, tables, cfg, case: Case, options):
 
 # ----------------------------------------------------------------------------- tuning
 def grid_points(grid: dict) -> list[dict]:
+    """Return every combination of a grid's values, one dict of option -> value each."""
     keys = list(grid)
     return [dict(zip(keys, vals, strict=True)) for vals in itertools.product(*grid.values())]
 
@@ -442,8 +443,11 @@ def _md_table(header, rows) -> str:
 
 
 def verdict(df: pd.DataFrame) -> tuple[list[str], list[list]]:
-    """The goal: smo (tuned) the best causal tau estimator on every shipped nonlinear
-    scenario and within 1.5x of the best offline one. (sentences, table rows)"""
+    """Judge the goal plainly: returns (sentences, table rows).
+
+    The goal: smo (tuned) the best causal tau estimator on every shipped nonlinear
+    scenario and within 1.5x of the best offline one.
+    """
     lines, rows = [], []
     ok_all = True
     for name in NONLINEAR:
@@ -492,8 +496,11 @@ def verdict(df: pd.DataFrame) -> tuple[list[str], list[list]]:
 
 
 def dominance(tuning, a="smo", b="ekf", kind="nonlinear"):
-    """On the training grid: how many of a's settings some setting of b beats on both the
-    false torque and the contact error, and how many of a's beat every one of b's."""
+    """Compare two methods' settings on the training grid.
+
+    Counts how many of a's settings some setting of b beats on both the false torque
+    and the contact error, and how many of a's beat every one of b's.
+    """
     ra, rb = tuning.get((kind, a)), tuning.get((kind, b))
     if not ra or not rb:
         return None

@@ -100,8 +100,10 @@ def pressure_to_pa(value: Any, unit: str) -> Any:
 
 
 def pa_to_pressure(value: Any, unit: str) -> Any:
-    """Convert a pressure (number or array) from Pa to ``unit`` (inverse of
-    :func:`pressure_to_pa`)."""
+    """Convert a pressure (number or array) from Pa to ``unit``.
+
+    The inverse of :func:`pressure_to_pa`.
+    """
     return value / pressure_to_pa(1.0, unit)
 
 
@@ -178,8 +180,7 @@ class DiscSpec:
 
 @dataclass(frozen=True)
 class SpringSpec:
-    """One wall spring from disc i (rim angle ``origin_deg``) to disc i+1
-    (``insertion_deg``).
+    """One wall spring from disc i (rim angle ``origin_deg``) to disc i+1 (``insertion_deg``).
 
     Attributes
     ----------
@@ -341,9 +342,12 @@ def _per_thread(
     broadcast: bool,
     nonnegative: bool = False,
 ) -> tuple[float, ...]:
-    """Read five values per thread, flat: a flat list of 5(N-1) or one list of five per
-    thread; with ``broadcast`` also one number or one list of five (every thread).
-    ``default`` (a number, or REQUIRED) applies when the key is absent."""
+    """Read five values per thread, flat.
+
+    Accepts a flat list of 5(N-1) or one list of five per thread; with ``broadcast``
+    also one number or one list of five (every thread). ``default`` (a number, or
+    REQUIRED) applies when the key is absent.
+    """
     n = _PER_THREAD * n_threads
     if key not in sec:
         return (float(sec.get(key, default)),) * n
@@ -406,7 +410,7 @@ def _read_springs(sec: Section, n_threads: int) -> tuple[tuple[SpringSpec, ...],
 
 
 def _sincos_deg(deg: float) -> tuple[float, float]:
-    """sin and cos of an angle in degrees, exact at multiples of 90 degrees."""
+    """Return sin and cos of an angle in degrees, exact at multiples of 90 degrees."""
     quarter, rest = divmod(deg, 90.0)
     if rest == 0.0:
         return ((0.0, 1.0), (1.0, 0.0), (0.0, -1.0), (-1.0, 0.0))[int(quarter) % 4]
@@ -687,7 +691,7 @@ class ObserverConfig:
         return (float(self.initial_q),) * n
 
     def initial_qd_vector(self, n: int) -> tuple[float, ...]:
-        """n initial velocities, rad/s."""
+        """Return n initial velocities, rad/s."""
         if isinstance(self.initial_qd, tuple):
             return self.initial_qd
         return (float(self.initial_qd),) * n
@@ -848,7 +852,7 @@ _OBSERVER_KEYS: tuple[_Key, ...] = (
 
 
 def _allowed_keys() -> dict[tuple[str, ...], list[str]]:
-    """Allowed keys of every (sub)section, from the table, in table order."""
+    """Return the allowed keys of every (sub)section, from the table, in table order."""
     allowed: dict[tuple[str, ...], list[str]] = {}
     for key in _OBSERVER_KEYS:
         for depth in range(len(key.path)):

@@ -1,4 +1,4 @@
-"""Validation toolkit for the YAML files of softobs: parse once, at the edge, with key paths.
+r"""Validation toolkit for the YAML files of softobs: parse once, at the edge, with key paths.
 
 Every YAML file softobs reads (robot, observer, scenario) goes through this module. The
 text is parsed once; every value is then read through a :class:`Section`, a mapping that
@@ -53,7 +53,7 @@ Numbers: ``int`` and ``float`` are accepted wherever a number is expected, ``boo
 
 Examples
 --------
->>> root = parse_document("robot:\\n  radius: -0.01\\n", "robot.yaml")
+>>> root = parse_document("robot:\n  radius: -0.01\n", "robot.yaml")
 >>> robot = root.get_section("robot", required=True)
 >>> robot.get_float("radius", positive=True)
 Traceback (most recent call last):
@@ -101,6 +101,7 @@ class _Required:
     """Type of :data:`REQUIRED` (a singleton with a readable repr)."""
 
     def __repr__(self) -> str:
+        """Return the file, key path and keys."""
         return "REQUIRED"
 
 
@@ -116,7 +117,7 @@ _MAX_SHOWN = 40  # characters of a string shown in a message
 
 
 def _error(message: str) -> ConfigError:
-    """A ConfigError whose message is printable as UTF-8 (lone surrogates escaped)."""
+    """Return a ConfigError whose message is printable as UTF-8 (lone surrogates escaped)."""
     return ConfigError(message.encode("utf-8", "backslashreplace").decode("utf-8"))
 
 
@@ -659,12 +660,15 @@ class Section:
         self.loc = loc
 
     def __repr__(self) -> str:
+        """Return the file, key path and keys."""
         return f"Section({self.loc.source!r}, {self.loc.path!r}, keys={list(self.data)!r})"
 
     def __contains__(self, key: object) -> bool:
+        """Tell whether ``key`` is present."""
         return key in self.data
 
     def __iter__(self) -> Iterator[Any]:
+        """Iterate over the keys."""
         return iter(self.data)
 
     def at(self, key: Any) -> Loc:

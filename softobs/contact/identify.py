@@ -50,8 +50,10 @@ from softobs.series import true_runs
 # --------------------------------------------------------------------------- candidates
 @dataclass(frozen=True, eq=False)
 class Candidates:
-    """Candidate contact points: disc (C,) 0-based, local (C, 3) m in the disc frame,
-    rim_deg (C,) the rim angle or NaN (centre or a given point), label (C,) str.
+    """Candidate contact points, C of them.
+
+    disc (C,) 0-based, local (C, 3) m in the disc frame, rim_deg (C,) the rim angle or
+    NaN (centre or a given point), label (C,) str.
 
     ``grid``: the rim points sample a continuous rim (:func:`rim_candidates`), so the
     best angle is refined between grid points; False for a given point set, where
@@ -65,6 +67,7 @@ class Candidates:
     grid: bool = False
 
     def __post_init__(self):
+        """Check and normalize the arrays (C candidates)."""
         d = np.asarray(self.disc, dtype=np.int64).reshape(-1)
         loc = np.asarray(self.local, dtype=float).reshape(-1, 3)
         rim = np.asarray(self.rim_deg, dtype=float).reshape(-1)
@@ -79,9 +82,11 @@ class Candidates:
         object.__setattr__(self, "label", tuple(self.label))
 
     def __len__(self) -> int:
+        """Return the number of candidates C."""
         return int(self.disc.shape[0])
 
     def subset(self, mask) -> Candidates:
+        """Return the candidates where ``mask`` (C,) is True."""
         mask = np.asarray(mask)
         return Candidates(self.disc[mask], self.local[mask], self.rim_deg[mask],
                           tuple(np.asarray(self.label, dtype=object)[mask]), self.grid)
@@ -119,8 +124,10 @@ def rim_candidates(model: Model, step_deg: float = 1.0, *, centre: bool = True,
 
 
 def point_candidates(model: Model, points) -> Candidates:
-    """Candidates from a list of ``{disc (1-based), rim_deg | position, name?}`` dicts
-    (the marker syntax of MODEL.md 2, e.g. from a config)."""
+    """Build candidates from a list of ``{disc (1-based), rim_deg | position, name?}`` dicts.
+
+    The dicts use the marker syntax of MODEL.md 2 (e.g. from a config).
+    """
     d, loc, rim, lab = [], [], [], []
     for i, p in enumerate(points):
         k = int(p["disc"])
@@ -159,12 +166,14 @@ class NoiseModel:
         return np.sqrt(np.diag(self.cov))
 
     def scaled(self, factor: float) -> NoiseModel:
-        """The same noise with every standard deviation multiplied by ``factor``."""
+        """Return the same noise with every standard deviation multiplied by ``factor``."""
         return NoiseModel(self.cov * factor ** 2, self.correlation_time)
 
     def n_eff(self, window: float, samples: int) -> float:
-        """Effective number of independent samples in a mean of ``samples`` over
-        ``window`` s."""
+        """Return the effective number of independent samples in a mean.
+
+        The mean is over ``samples`` samples spanning ``window`` s.
+        """
         if self.correlation_time <= 0.0:
             return float(samples)
         return float(np.clip(window / self.correlation_time, 1.0, samples))
@@ -189,8 +198,11 @@ def model_correlation(model: Model, q, pressure) -> np.ndarray:
 
 def free_mask(time, intervals, *, before: float = 0.1, after: float = 0.5,
               skip: float = 0.3) -> np.ndarray:
-    """Samples of free motion: outside every interval widened by ``before``/``after``
-    s, and after the first ``skip`` s (the observer's start-up), (T,) bool."""
+    """Return the samples of free motion, (T,) bool.
+
+    Outside every interval widened by ``before``/``after`` s, and after the first
+    ``skip`` s (the observer's start-up).
+    """
     time = np.asarray(time, dtype=float)
     free = time >= time[0] + skip
     for iv in intervals:
@@ -238,7 +250,7 @@ SIGNALS = ("raw", "filtered")
 
 
 def torque_signal(est, signal: str = "raw") -> np.ndarray:
-    """The torque record that :func:`identify` averages, (T, n) N m.
+    """Return the torque record that :func:`identify` averages, (T, n) N m.
 
     'raw' (default): tau^ before the observer's torque low-pass (``est.tau_raw``). Its
     mean over an interval is free of the filter's lag (the filtered mean of a 1.2-s
@@ -256,7 +268,7 @@ def torque_signal(est, signal: str = "raw") -> np.ndarray:
 def noise_model(model: Model, est, intervals=(), *, signal: str = "raw", floor=None,
                 shape: str = "model", shrinkage: float = 0.3, corr_time=None,
                 before: float = 0.1, after: float = 0.5) -> NoiseModel:
-    """The noise of the torque record ``signal`` of an observer run, for :func:`identify`.
+    """Model the noise of the torque record ``signal`` of an observer run, for :func:`identify`.
 
     floor : (n,) per-coordinate sigma (N m) of that record; default the robust spread
         (1.4826 x the median absolute deviation) of its free-motion samples
@@ -392,8 +404,11 @@ class ContactEstimate:
     info: dict = field(default_factory=dict)
 
     def row(self) -> dict:
-        """The columns that contacts.csv gains: disc, point, fx, fy, fz, force (N),
-        force_std (N, one sigma of the magnitude), confidence."""
+        """Return the columns that contacts.csv gains.
+
+        disc, point, fx, fy, fz, force (N), force_std (N, one sigma of the magnitude),
+        confidence.
+        """
         return {"disc": self.disc,
                 "point": self.label,
                 "fx": float(self.force[0]), "fy": float(self.force[1]),
@@ -488,8 +503,10 @@ def _rim_profile(rims, chi2, best_deg: float, best_chi2: float, sep: float = 20.
 
 
 def _smoothed_score(time, tau, noise: NoiseModel, smooth: float):
-    """Zero-lag smoothed torque (T, n), its whitening W1 (n, n) and the score (T,):
-    |W1 smoothed| in units of the norm that noise alone gives it."""
+    """Return the zero-lag smoothed torque (T, n), its whitening W1 (n, n) and the score (T,).
+
+    The score is |W1 smoothed| in units of the norm that noise alone gives it.
+    """
     n = tau.shape[1]
     W1 = _whitener(noise.cov)
     SM = centred_mean(time, tau, smooth)
@@ -501,8 +518,9 @@ def _smoothed_score(time, tau, noise: NoiseModel, smooth: float):
 
 def grow_interval(time, tau, interval: Interval, noise, *, smooth: float = 0.25,
                   level: float = 2.5) -> Interval:
-    """The interval extended, on both sides, while the zero-lag smoothed torque stays
-    above ``level`` times the noise.
+    """Extend the interval on both sides while the smoothed torque is above ``level`` x noise.
+
+    The torque is smoothed without lag.
 
     Detection runs on the filtered torque, whose lag shifts an interval late: with a
     high threshold a 1.2-s contact can be detected only in the last 0.15 s, after the

@@ -18,7 +18,7 @@ POOR_COND = 1e4
 
 
 def pressure_warnings(log, tables) -> list[str]:
-    """The pressure outside the operating range: the nearest subsystem is used there."""
+    """Warn of the pressure outside the operating range: the nearest subsystem is used there."""
     out = []
     dt = np.diff(log.time, append=log.time[-1])
     lo, hi = tables.pressures[0], tables.pressures[-1]
@@ -49,7 +49,7 @@ def gap_warnings(log) -> list[str]:
 
 
 def estimate_warnings(log, est) -> list[str]:
-    """Samples the markers could not determine, and poorly conditioned ones."""
+    """Warn of the samples the markers could not determine, and poorly conditioned ones."""
     out = []
     un = ~est.measured
     if un.any():

@@ -29,14 +29,14 @@ import math
 import os
 import re
 import zlib
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
 from softobs.errors import DataError
-from softobs.io.text import check_time, read_bytes
+from softobs.io.text import check_time, read_bytes, to_float
 from softobs.units import LENGTH_UNITS, PRESSURE_UNITS, PSI
 
 __all__ = [
@@ -52,8 +52,6 @@ __all__ = [
     "read_log_text",
 ]
 
-# Cells read as a missing sample (besides an empty or blank cell), compared lower-case.
-_NAN_TOKENS = ("nan", "-nan", "+nan")
 _NA_VALUES = ["", "nan", "NaN", "NAN", "-nan", "-NaN", "+nan", "+NaN"]
 
 # Plausibility window of the median marker distance from the root-disc origin, m.
@@ -219,7 +217,7 @@ def _short(value: object) -> str:
 
 
 def read_log_text(path: str) -> str:
-    """The file's text: gunzipped if gzip, decoded, newlines normalized to ``'\\n'``."""
+    r"""Return the file's text: gunzipped if gzip, decoded, newlines normalized to ``'\n'``."""
     raw = read_bytes(path)
 
     if raw[:2] == b"\x1f\x8b":
@@ -396,7 +394,7 @@ class _Csv:
         out: dict[str, np.ndarray] = {}
         first_bad: tuple[int, int, str, str] | None = None  # (row, column index, name, value)
         for name, j in zip(columns, idx, strict=True):
-            values, bad, raw = _to_float(df[j])
+            values, bad, raw = to_float(df[j])
             out[name] = values
             if bad.any():
                 r = int(np.argmax(bad))
@@ -414,44 +412,6 @@ class _Csv:
                 )
             )
         return out
-
-
-def _to_float(series: pd.Series) -> tuple[np.ndarray, np.ndarray, Callable[[int], str]]:
-    """Float values (T,), a mask (T,) of bad cells and a getter of a cell's raw text."""
-    dtype = series.dtype
-    if (
-        pd.api.types.is_numeric_dtype(dtype)
-        and not pd.api.types.is_bool_dtype(dtype)
-        and not (pd.api.types.is_complex_dtype(dtype))
-    ):
-        values = series.to_numpy(dtype=float, na_value=np.nan)
-        bad = np.isinf(values)
-        return values, bad, lambda r: repr(float(values[r]))
-
-    texts = [
-        "" if (v is None or (isinstance(v, float) and math.isnan(v))) else str(v).strip()
-        for v in series.astype(object).tolist()
-    ]
-    stripped = pd.Series(texts, dtype=object)
-    missing = (stripped == "") | stripped.str.lower().isin(_NAN_TOKENS)
-    candidates = stripped.where(~missing, None)
-    try:
-        values = np.array(pd.to_numeric(candidates, errors="coerce"), dtype=float)
-    except (ValueError, TypeError, OverflowError):
-        values = np.array(
-            [_py_float(t) if not m else np.nan for t, m in zip(texts, missing, strict=True)]
-        )
-    missing_arr = missing.to_numpy(dtype=bool)
-    values[missing_arr] = np.nan
-    bad = (~missing_arr & np.isnan(values)) | np.isinf(values)
-    return values, bad, lambda r: texts[r]
-
-
-def _py_float(text: str) -> float:
-    try:
-        return float(text)
-    except (ValueError, OverflowError):
-        return math.nan
 
 
 # ---------------------------------------------------------------------------------------
@@ -694,6 +654,24 @@ def pressure_from_file(
 
 
 def check_marker_names(marker_names: object, argname: str) -> tuple[str, ...]:
+    """Check a sequence of marker names: non-empty strings, no duplicates.
+
+    Parameters
+    ----------
+    marker_names : sequence of str
+        The names.
+    argname : str
+        The argument, for messages.
+
+    Returns
+    -------
+    tuple of str
+
+    Raises
+    ------
+    DataError
+        Naming the argument and the bad name.
+    """
     if isinstance(marker_names, str) or not isinstance(marker_names, Iterable):
         raise DataError(
             f"{argname}: expected a sequence of marker names (e.g. ['m1', 'm2']), "

@@ -30,8 +30,11 @@ def _blocks(T):
 
 def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=None
                     ) -> pd.DataFrame:
-    """``time, pressure, subsystem (1-based), measured, q_*, qd_*, p_*, tau_*`` and, with
-    ``forces`` (T, 3), ``contact_fx, contact_fy, contact_fz`` (N, NaN outside contacts)."""
+    """Build the estimates table.
+
+    ``time, pressure, subsystem (1-based), measured, q_*, qd_*, p_*, tau_*`` and, with
+    ``forces`` (T, 3), ``contact_fx, contact_fy, contact_fz`` (N, NaN outside contacts).
+    """
     scale = PRESSURE_UNITS[pressure_unit]
     cols = {"time": est.time[rows], "pressure": est.pressure[rows] / scale,
             "subsystem": est.subsystem[rows] + 1, "measured": est.measured[rows].astype(int)}
@@ -45,8 +48,10 @@ def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=N
 
 
 def marker_errors(est, log) -> np.ndarray:
-    """Distance between measured and reconstructed markers, (T, n_markers) m, NaN where
-    the marker is missing."""
+    """Return the distance between measured and reconstructed markers, (T, n_markers) m.
+
+    NaN where the marker is missing.
+    """
     return np.linalg.norm(log.markers - est.markers, axis=2)
 
 
@@ -69,8 +74,11 @@ CONTACT_COLUMNS = ["start", "end", "peak_tau", "coord", "disc", "point", "fx", "
 
 
 def contacts_frame(intervals, coords, identified=None) -> pd.DataFrame:
-    """One row per contact interval; with ``identified`` (softobs.contact.identify), the disc,
-    the point, the force (world frame, N), its magnitude, sigma and the confidence."""
+    """Build the contacts table, one row per contact interval.
+
+    With ``identified`` (softobs.contact.identify): the disc, the point, the force
+    (world frame, N), its magnitude, sigma and the confidence.
+    """
     rows = []
     for k, iv in enumerate(intervals):
         row = {"start": iv.start, "end": iv.end, "peak_tau": iv.peak_tau,
@@ -82,7 +90,7 @@ def contacts_frame(intervals, coords, identified=None) -> pd.DataFrame:
 
 
 def sample_forces(time, identified) -> np.ndarray:
-    """The identified contact force per sample, (T, 3) N, NaN outside the contacts."""
+    """Return the identified contact force per sample, (T, 3) N, NaN outside the contacts."""
     out = np.full((time.shape[0], 3), np.nan)
     for c in identified:
         idx = np.searchsorted(time, c.time)

@@ -8,12 +8,17 @@ sample (a line, a frame or an array index) where it goes wrong.
 
 from __future__ import annotations
 
+import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
+import pandas as pd
 
 from softobs.errors import DataError
+
+#: Cells read as a missing sample (besides an empty or blank cell), compared lower-case.
+NAN_TOKENS = ("nan", "-nan", "+nan")
 
 
 def read_bytes(path: str, n: int | None = None) -> bytes:
@@ -93,3 +98,74 @@ def check_time(source: str, t: np.ndarray, where: Callable[[int], str], column: 
             f"{where(r - 1)}{dup}; times must be strictly increasing. Sort by time, or delete "
             "the duplicated or out-of-order sample"
         )
+
+
+def to_float(series: pd.Series) -> tuple[np.ndarray, np.ndarray, Callable[[int], str]]:
+    """Convert a column of cells to floats: blank or NaN cells are missing (NaN).
+
+    Parameters
+    ----------
+    series : pandas.Series, length T
+        The cells, numeric (parsed by pandas) or text.
+
+    Returns
+    -------
+    values : ndarray, shape (T,)
+        NaN where missing or bad.
+    bad : ndarray of bool, shape (T,)
+        The non-numeric or infinite cells.
+    raw : callable
+        Row -> the cell's text, for messages.
+    """
+    dtype = series.dtype
+    if (
+        pd.api.types.is_numeric_dtype(dtype)
+        and not pd.api.types.is_bool_dtype(dtype)
+        and not (pd.api.types.is_complex_dtype(dtype))
+    ):
+        values = series.to_numpy(dtype=float, na_value=np.nan)
+        bad = np.isinf(values)
+        return values, bad, lambda r: repr(float(values[r]))
+
+    texts = [
+        "" if (v is None or (isinstance(v, float) and math.isnan(v))) else str(v).strip()
+        for v in series.astype(object).tolist()
+    ]
+    stripped = pd.Series(texts, dtype=object)
+    missing = (stripped == "") | stripped.str.lower().isin(NAN_TOKENS)
+    candidates = stripped.where(~missing, None)
+    try:
+        values = np.array(pd.to_numeric(candidates, errors="coerce"), dtype=float)
+    except (ValueError, TypeError, OverflowError):
+        values = np.array(
+            [_py_float(t) if not m else np.nan for t, m in zip(texts, missing, strict=True)]
+        )
+    missing_arr = missing.to_numpy(dtype=bool)
+    values[missing_arr] = np.nan
+    bad = (~missing_arr & np.isnan(values)) | np.isinf(values)
+    return values, bad, lambda r: texts[r]
+
+
+def _py_float(text: str) -> float:
+    try:
+        return float(text)
+    except (ValueError, OverflowError):
+        return math.nan
+
+
+def numbers(cells: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Convert text cells to floats (blank or NaN -> NaN) and flag the bad ones.
+
+    Parameters
+    ----------
+    cells : sequence of str, length T
+        The cells.
+
+    Returns
+    -------
+    values : ndarray, shape (T,)
+    bad : ndarray of bool, shape (T,)
+        The non-numeric or infinite cells.
+    """
+    values, bad, _ = to_float(pd.Series(list(cells), dtype=object))
+    return values, bad

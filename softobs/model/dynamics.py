@@ -109,6 +109,7 @@ class Model:
     name: str = "robot"
 
     def __post_init__(self):
+        """Check every array's shape and value, and freeze it."""
         nt = np.size(self.lengths)
         if nt < 1:
             raise ValueError("Model.lengths: need at least one thread")
@@ -184,10 +185,12 @@ class Model:
     # ------------------------------------------------------------------ sizes
     @property
     def n_discs(self) -> int:
+        """Number of discs N."""
         return self.lengths.shape[0] + 1
 
     @property
     def n_threads(self) -> int:
+        """Number of threads N - 1."""
         return self.lengths.shape[0]
 
     @property
@@ -197,10 +200,12 @@ class Model:
 
     @property
     def n_markers(self) -> int:
+        """Number of markers."""
         return self.marker_disc.shape[0]
 
     @property
     def coord_names(self) -> tuple[str, ...]:
+        """Coordinate names, ``alpha1 beta1 gamma1 psi1 phi1 alpha2 ...``."""
         return coord_names(self.n_threads)
 
     # ------------------------------------------------------------------ kinematics
@@ -249,7 +254,7 @@ class Model:
         return x.reshape(-1), J.reshape(-1, self.n)
 
     def tip_normal(self, q) -> np.ndarray:
-        """z axis of the last disc (the end cap) in the world frame, (3,)."""
+        """Return the z axis of the last disc (the end cap) in the world frame, (3,)."""
         R, _ = self.frames(q)
         return R[-1, :, 2].copy()
 
@@ -306,13 +311,13 @@ class Model:
         return self.terms(q, qd).dLdq
 
     def generalized_force(self, q, qd, pressure, tau=None, terms=None) -> np.ndarray:
-        """pdot = dL/dq + P b + tau_c - D, (n,) (eq. 3, MODEL.md 4)."""
+        """Return pdot = dL/dq + P b + tau_c - D, (n,) (eq. 3, MODEL.md 4)."""
         t = self.terms(q, qd) if terms is None else terms
         f = t.dLdq + pressure * t.b - t.D
         return f if tau is None else f + tau
 
     def forward_dynamics(self, q, qd, pressure, tau=None) -> np.ndarray:
-        """qdd from M qdd = -dV/dq + P b + tau_c - D - h, (n,)."""
+        """Return qdd from M qdd = -dV/dq + P b + tau_c - D - h, (n,)."""
         t = self.terms(q, qd)
         rhs = -t.dVdq + pressure * t.b - t.D - t.h
         if tau is not None:
@@ -329,7 +334,7 @@ class Model:
 
     # ------------------------------------------------------------------ statics
     def residual(self, q, pressure) -> np.ndarray:
-        """Static residual r(q) = -dV/dq + P b(q), (n,) (MODEL.md 5)."""
+        """Return the static residual r(q) = -dV/dq + P b(q), (n,) (MODEL.md 5)."""
         dVdq, b = self.static(q)
         return -dVdq + pressure * b
 
@@ -370,7 +375,7 @@ class Model:
 
     # ------------------------------------------------------------------ batches
     def inverse_dynamics(self, Q, V, A, P):
-        """tau (T, n) and p (T, n) along a trajectory: tau = M(q) qdd - Theta(q, qd, P)."""
+        """Return tau (T, n) and p (T, n) on a trajectory: tau = M(q) qdd - Theta(q, qd, P)."""
         Q, V, A = (np.ascontiguousarray(x, dtype=float) for x in (Q, V, A))
         return kernels.inverse_dynamics_batch(
             Q, V, A, np.ascontiguousarray(P, dtype=float), self.lengths, self.centroid,

@@ -62,10 +62,12 @@ class OperatingTables:
 
     @property
     def n_points(self) -> int:
+        """Number of operating points K."""
         return self.pressures.shape[0]
 
     @property
     def n(self) -> int:
+        """Number of generalized coordinates n."""
         return self.q.shape[1]
 
     @property
@@ -75,7 +77,7 @@ class OperatingTables:
 
     # ----------------------------------------------------------------- file I/O
     def to_bytes(self) -> bytes:
-        """The ``.npz`` bytes, identical for identical tables."""
+        """Return the ``.npz`` bytes, identical for identical tables."""
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             for f in sorted(fields(self), key=lambda f: f.name):

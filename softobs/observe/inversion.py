@@ -15,6 +15,7 @@ from softobs.errors import ComputationError, ConfigError
 from softobs.model.dynamics import Model
 from softobs.model.tables import OperatingTables
 from softobs.observe.inputs import Inputs, assemble
+from softobs.observe.measurement import fill_gaps
 from softobs.observe.observer import Estimate, model_torques
 
 
@@ -34,38 +35,6 @@ def check_options(opts: dict) -> None:
     order = int(opts["polyorder"])
     if order < 2:
         raise ConfigError(f"method inversion: polyorder must be >= 2, got {order}")
-
-
-def fill_gaps(t, q, measured):
-    """Interpolate q_m linearly over the unmeasured samples (held at the ends).
-
-    Parameters
-    ----------
-    t : ndarray, shape (T,)
-        Sample times, s.
-    q : ndarray, shape (T, n)
-        q_m, anything where not measured.
-    measured : ndarray of bool, shape (T,)
-        Where q_m is valid.
-
-    Returns
-    -------
-    ndarray, shape (T, n)
-
-    Raises
-    ------
-    ComputationError
-        When no sample is measured.
-    """
-    if measured.all():
-        return q.copy()
-    if not measured.any():
-        raise ComputationError("inversion: no sample of the log determines q")
-    out = np.empty_like(q)
-    tm = t[measured]
-    for i in range(q.shape[1]):
-        out[:, i] = np.interp(t, tm, q[measured, i])
-    return out
 
 
 def _nearest(t, tu):

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from softobs.errors import ComputationError
 from softobs.model import kernels
 from softobs.model.dynamics import Model
 from softobs.model.tables import MAX_COND_C1, OperatingTables
@@ -32,7 +33,7 @@ class Measurement:
 
 
 def _groups(missing, sub):
-    """Unique (subsystem, missing-marker pattern) pairs and each sample's group."""
+    """Return the unique (subsystem, missing-marker pattern) pairs and each sample's group."""
     key = np.concatenate([sub[:, None], missing.astype(np.int64)], axis=1)
     uniq, inverse = np.unique(key, axis=0, return_inverse=True)
     return uniq, inverse.ravel()
@@ -61,7 +62,7 @@ def determinability(tables: OperatingTables, missing, sub):
 
 
 def measure_linear(tables: OperatingTables, Y, sub) -> Measurement:
-    """The paper's q_m = q_j + C1_j^+ (y - y_j), rows of missing markers dropped.
+    """Measure the paper's q_m = q_j + C1_j^+ (y - y_j), rows of missing markers dropped.
 
     Parameters
     ----------
@@ -175,3 +176,36 @@ def measure(kind: str, model: Model, tables: OperatingTables, Y, sub) -> Measure
     if kind == "linear":
         return measure_linear(tables, Y, sub)
     return measure_nonlinear(model, tables, Y, sub)
+
+
+def fill_gaps(t, q, measured):
+    """Interpolate q_m linearly over the unmeasured samples (held at the ends).
+
+    Parameters
+    ----------
+    t : ndarray, shape (T,)
+        Sample times, s.
+    q : ndarray, shape (T, n)
+        q_m, anything where not measured.
+    measured : ndarray of bool, shape (T,)
+        Where q_m is valid.
+
+    Returns
+    -------
+    ndarray, shape (T, n)
+
+    Raises
+    ------
+    ComputationError
+        When no sample is measured.
+    """
+    if measured.all():
+        return q.copy()
+    if not measured.any():
+        raise ComputationError("no sample of the log determines q: every sample misses "
+                               "too many markers")
+    out = np.empty_like(q)
+    tm = t[measured]
+    for i in range(q.shape[1]):
+        out[:, i] = np.interp(t, tm, q[measured, i])
+    return out

@@ -85,7 +85,7 @@ def check_settings(cfg) -> None:
 
 
 def scheme_name(cfg) -> str:
-    """A one-line description of the discretization that runs (for the summary)."""
+    """Describe in one line the discretization that runs (for the summary)."""
     if cfg.method == "implicit":
         return f"implicit Euler (chattering-free), {cfg.substeps} substep(s) per sample"
     return f"explicit Euler, {cfg.substeps} substep(s) per sample"
@@ -125,7 +125,7 @@ def gains_array(cfg, K: int) -> np.ndarray:
 
 
 def initial_state(cfg, model: Model, tables: OperatingTables, j0: int, q_first=None):
-    """Initial (q^, qdot^) from the settings, each (n,); ``q_first`` the first q_m."""
+    """Return the initial (q^, qdot^) from the settings, each (n,); ``q_first`` the first q_m."""
     n = tables.n
     iq = cfg.initial_q
     if iq == "measurement" and q_first is not None:
@@ -220,7 +220,7 @@ def lpv_theta(tables: OperatingTables, model_name: str, sub, q, qd, P) -> np.nda
 
 
 def model_torques(model: Model, tables: OperatingTables, model_name: str, sub, q, qd, a, P):
-    """tau = M a - Theta and p = M qd, (T, n) each, for the model of Theta (step 4)."""
+    """Return tau = M a - Theta and p = M qd, (T, n) each, for the model of Theta (step 4)."""
     if model_name == "nonlinear":
         return model.inverse_dynamics(q, qd, a, P)
     tau = per_subsystem(tables.M, sub, a) - lpv_theta(tables, model_name, sub, q, qd, P)

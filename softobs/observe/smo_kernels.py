@@ -45,7 +45,7 @@ def _sgnpow(x, a):
 
 @njit(cache=True)
 def _solve_G(c, h, k1, k2, k3, k4, k6, L):
-    """u >= 0 with G(u^3) = c > 0, G(e) = e + (h + h^3 k6 L) s + h^2 phi2(s), e = u^3."""
+    """Solve for u >= 0 with G(u^3) = c > 0, G(e) = e + (h + h^3 k6 L) s + h^2 phi2(s), e = u^3."""
     l1 = L ** (1.0 / 3.0)
     sL = np.sqrt(L)
     a = h + h ** 3 * k6 * L
@@ -141,7 +141,7 @@ def differentiator_loop(t, qm, measured, sub, gains, z0, method, substeps):
 
 @njit(cache=True)
 def torque_form_loop(t, qm, measured, sub, gains, M, Minv, Theta, x0, scaled, substeps):
-    """The paper's state (q^, p^, tau^) with a frozen Theta_j, explicit Euler.
+    """Run the paper's state (q^, p^, tau^) with a frozen Theta_j, explicit Euler.
 
     Parameters
     ----------

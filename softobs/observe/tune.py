@@ -47,7 +47,7 @@ import numpy as np
 from scipy.signal import savgol_coeffs, savgol_filter
 
 from softobs.model import switching
-from softobs.observe.measurement import measure
+from softobs.observe.measurement import fill_gaps, measure
 
 #: white noise: var(third difference) = 20 sigma^2; MAD -> sigma for a Gaussian
 _D3 = np.sqrt(20.0)
@@ -83,7 +83,7 @@ def _d3_sigma(x, valid=None):
 
 
 def marker_noise_floor(markers) -> float:
-    """The marker noise sigma (m, per axis): median over every marker coordinate."""
+    """Measure the marker noise sigma (m, per axis): median over every marker coordinate."""
     Y = np.asarray(markers, dtype=float)
     flat = Y.reshape(Y.shape[0], -1)
     s = np.array([_d3_sigma(flat[:, c]) for c in range(flat.shape[1])])
@@ -92,7 +92,7 @@ def marker_noise_floor(markers) -> float:
 
 
 def pressure_noise_floor(pressure) -> float:
-    """The pressure noise sigma (Pa)."""
+    """Measure the pressure noise sigma (Pa)."""
     s = _d3_sigma(np.asarray(pressure, dtype=float))
     return float(s) if np.isfinite(s) else 0.0
 
@@ -110,15 +110,8 @@ def torque_noise_floor(tables, j: int, sigma_m: float, sigma_p: float) -> float:
     return float(np.sqrt(np.mean(np.diag(cov_t))))
 
 
-def _fill(t, q, measured):
-    if measured.all():
-        return q
-    tm = t[measured]
-    return np.column_stack([np.interp(t, tm, q[measured, i]) for i in range(q.shape[1])])
-
-
 def jerk_bounds(tables, t, q_meas, measured, pressure, sub, sigma_q, rule) -> dict:
-    """The three bounds on |q'''| of rule 3, rad/s^3, and how each was found."""
+    """Return the three bounds on |q'''| of rule 3, rad/s^3, and how each was found."""
     T = t.shape[0]
     h = float((t[-1] - t[0]) / (T - 1))
     w = int(round(rule["jerk_window"] / h)) | 1
@@ -127,7 +120,7 @@ def jerk_bounds(tables, t, q_meas, measured, pressure, sub, sigma_q, rule) -> di
     j_main = int(np.bincount(sub).argmax())
     Kj = tables.K[j_main]
     if w >= 5 and measured.sum() >= w:
-        qf = _fill(t, q_meas, measured)
+        qf = fill_gaps(t, q_meas, measured)
         q3 = savgol_filter(qf, w, 3, deriv=3, delta=h, axis=0, mode="interp")
         gain = float(np.linalg.norm(savgol_coeffs(w, 3, deriv=3, delta=h, use="dot")))
         noise = np.asarray(sigma_q, float) * gain           # its std from noise alone

@@ -89,6 +89,7 @@ class Results:
 
     @property
     def time(self) -> np.ndarray:
+        """Sample times (T,), s."""
         return self.estimates["time"].to_numpy(dtype=float)
 
     def block(self, key: str, coords=None) -> np.ndarray:
@@ -98,17 +99,20 @@ class Results:
 
     @property
     def n_sub(self) -> int:
+        """Number of subsystems (operating points)."""
         ops = self.summary.get("settings", {}).get("operating_points_pa") or []
         sub = self.estimates["subsystem"].to_numpy()
         return max(len(ops), int(np.nanmax(sub)) if sub.size else 0)
 
     @property
     def op_psi(self) -> list:
+        """Operating pressures, psi."""
         ops = self.summary.get("settings", {}).get("operating_points_pa") or []
         return [float(p) / PSI for p in ops]
 
     @property
     def intervals(self) -> list:
+        """Contact intervals as (start, end) in s."""
         if self.contacts.empty:
             return []
         return [(float(a), float(b)) for a, b in
@@ -125,6 +129,7 @@ class Truth:
     note: str = ""
 
     def __bool__(self) -> bool:
+        """Tell whether any truth column was found."""
         return bool(self.blocks)
 
 
@@ -209,7 +214,7 @@ def load_results(results_dir: str | os.PathLike[str]) -> Results:
 
 
 def _log_path(res: Results) -> tuple[str | None, str | None]:
-    """The input log's path as recorded and its SHA-256 (None if not recorded).
+    """Return the input log's path as recorded and its SHA-256 (None if not recorded).
 
     ``summary['log']`` first: the manifest's ``inputs`` are written with sorted keys, so
     their first key need not be the log.
@@ -245,7 +250,7 @@ def _log_candidates(res: Results) -> list[str]:
 
 
 def load_truth(res: Results) -> Truth:
-    """The input log's ``true_*`` columns, if the log exists and is unchanged.
+    """Load the input log's ``true_*`` columns, if the log exists and is unchanged.
 
     The log is ``summary['log']`` (also an input of the manifest); a relative path
     is tried against the current directory and every ancestor of the results folder. A
@@ -307,7 +312,7 @@ def load_truth(res: Results) -> Truth:
 
 # --------------------------------------------------------------------------- metrics
 def error_floor(e) -> float:
-    """The error level a run ends at: max |e| over its last 10 % (at least 2 samples)."""
+    """Return the error level a run ends at: max |e| over its last 10 % (at least 2 samples)."""
     e = np.abs(np.asarray(e, dtype=float))
     tail = e[min(int(0.9 * e.size), max(e.size - 2, 0)):]
     tail = tail[np.isfinite(tail)]
@@ -411,9 +416,12 @@ def overshoot(est, true, min_range: float = 0.0) -> tuple[float, float]:
 
 
 def truth_events(time, truth: Truth, subsystem=None, threshold: float = 0.05) -> list:
-    """Times where the truth is disturbed: the start, every change of the true (else the
-    estimated) subsystem, and every onset and removal of a true contact (max_i |true
-    tau_i| crossing `threshold` x its largest value)."""
+    """Return the times where the truth is disturbed.
+
+    The start, every change of the true (else the estimated) subsystem, and every onset
+    and removal of a true contact (max_i |true tau_i| crossing `threshold` x its largest
+    value).
+    """
     t = np.asarray(time, dtype=float)
     ev = [float(t[0])]
     sub = truth.subsystem if truth.subsystem is not None else subsystem
@@ -527,7 +535,7 @@ def _pick_coords(coords, wanted, all_coords) -> list:
 
 
 def _torque_coords(res: Results, truth: Truth, all_coords) -> list:
-    """The 4 coordinates with the largest true |tau| peak (else estimated), in order."""
+    """Pick the 4 coordinates with the largest true |tau| peak (else estimated), in order."""
     if all_coords:
         return list(res.coords)
     src = truth.blocks.get("tau")
@@ -558,9 +566,12 @@ def _contact_point_local(model, disc0: int, point: str):
 
 
 def contact_forces(model, res: Results, t, q, tau) -> list[dict]:
-    """Per identified contact: the world point and force at its midpoint, and the force
-    per sample over the interval (least squares J(q^)^T f = tau^ at the identified
-    point). Contacts without a disc/point (older results) are skipped."""
+    """Return, per identified contact, its world point, force and force per sample.
+
+    The point and force at its midpoint, and the force per sample over the interval
+    (least squares J(q^)^T f = tau^ at the identified point). Contacts without a
+    disc/point (older results) are skipped.
+    """
     ct = res.contacts
     if ct is None or "disc" not in ct.columns or "point" not in ct.columns:
         return []
@@ -606,8 +617,10 @@ def _pose_times(res: Results) -> tuple[list, list, list]:
 
 
 def report_files(*, truth: bool, gif: bool, forces: bool = False) -> list[str]:
-    """The names a report folder holds (what :func:`build_report` writes); ``forces``
-    when the results identify at least one contact (contacts.csv with a disc)."""
+    """Return the names a report folder holds (what :func:`build_report` writes).
+
+    ``forces``: the results identify at least one contact (contacts.csv with a disc).
+    """
     names = [f"{f}.{ext}" for f in _FIGURES for ext in ("png", "pdf")]
     if truth:
         names += ["errors.png", "errors.pdf", "errors.csv"]

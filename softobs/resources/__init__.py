@@ -52,7 +52,7 @@ def shipped(kind: str, name: str) -> Path:
 
 
 def resolve(path: str | PathLike[str]) -> Path:
-    """A user's path, falling back to the shipped copy of a default path.
+    """Resolve a user's path, falling back to the shipped copy of a default path.
 
     Parameters
     ----------

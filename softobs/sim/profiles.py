@@ -32,6 +32,7 @@ class Table:
     interpolation: str = "linear"
 
     def __call__(self, t):
+        """Evaluate the profile at the times t (array_like), same shape."""
         t = np.asarray(t, dtype=float)
         ts, vs = np.asarray(self.times), np.asarray(self.values)
         if self.interpolation == "steps":
@@ -45,6 +46,7 @@ class Table:
 
     @property
     def breakpoints(self) -> tuple:
+        """Times (s) where the profile is not smooth (for the integrator)."""
         return tuple(self.times) if self.interpolation != "smooth" else ()
 
 
@@ -58,24 +60,30 @@ class Sine:
     phase: float = 0.0
 
     def __call__(self, t):
+        """Evaluate the profile at the times t (array_like), same shape."""
         t = np.asarray(t, dtype=float)
         return self.mean + self.amplitude * np.sin(2 * np.pi * self.frequency * t + self.phase)
 
     @property
     def breakpoints(self) -> tuple:
+        """Times (s) where the profile is not smooth (for the integrator)."""
         return ()
 
 
 @dataclass(frozen=True)
 class Envelope:
-    """Contact envelope: 0 before ``start``, a smootherstep up to 1 over ``ramp`` s,
-    1 until ``end``, a smootherstep down to 0 over ``ramp`` s after it."""
+    """Contact envelope, from 0 to 1 and back.
+
+    0 before ``start``, a smootherstep up to 1 over ``ramp`` s, 1 until ``end``, a
+    smootherstep down to 0 over ``ramp`` s after it.
+    """
 
     start: float
     end: float
     ramp: float = 0.0
 
     def __call__(self, t):
+        """Evaluate the profile at the times t (array_like), same shape."""
         t = np.asarray(t, dtype=float)
         if self.ramp <= 0.0:
             return ((t >= self.start) & (t < self.end)).astype(float)
@@ -85,6 +93,7 @@ class Envelope:
 
     @property
     def breakpoints(self) -> tuple:
+        """Times (s) where the profile is not smooth (for the integrator)."""
         if self.ramp <= 0.0:
             return (self.start, self.end)
         return (self.start, self.start + self.ramp, self.end, self.end + self.ramp)

@@ -73,6 +73,8 @@ class ContactSpec:
 
 @dataclass(frozen=True)
 class LpvSpec:
+    """The ``lpv`` section of a scenario: the switched LPV plant's settings."""
+
     subsystem: int | None = None          # 0-based
     on_switch: str = "reset"
     acceleration: tuple | float = 0.0
@@ -85,6 +87,8 @@ class LpvSpec:
 
 @dataclass(frozen=True)
 class Scenario:
+    """A parsed scenario file: what to simulate, its truth and effects, SI units."""
+
     name: str
     description: str
     truth: str

@@ -83,7 +83,7 @@ def sample_times(duration: float, rate: float, jitter: float, rng) -> np.ndarray
 def simulate_lpv(tables: OperatingTables, time, pressure_fn, *, subsystem=None,
                  on_switch: str = "reset", acceleration=None, torque_fn=None,
                  events=(), qd0=None) -> Truth:
-    """The switched LPV plant of eqs. (4)-(5), integrated exactly.
+    """Simulate the switched LPV plant of eqs. (4)-(5), integrated exactly.
 
     Parameters
     ----------
@@ -158,7 +158,7 @@ def simulate_nonlinear(model: Model, time, pressure_fn, forces=(), *, q0=None, q
                        breakpoints=(), method: str = "Radau", rtol: float = 1e-7,
                        atol: float = 1e-9, max_step: float = np.inf,
                        progress=None) -> Truth:
-    """The full model (eq. 3) from ``q0`` (default: the equilibrium at P(0)).
+    """Simulate the full model (eq. 3) from ``q0`` (default: the equilibrium at P(0)).
 
     Parameters
     ----------
@@ -260,7 +260,7 @@ def measure(model: Model, truth: Truth, effects: Effects, rng):
 
 
 def to_frame(model: Model, truth: Truth, markers, pressure, pressure_unit: str = "psi"):
-    """The log table of FORMATS.md: inputs plus every ``true_*`` column."""
+    """Build the log table: inputs plus every ``true_*`` column."""
     scale = PRESSURE_UNITS[pressure_unit]
     cols = {"time": truth.time, "pressure": pressure / scale}
     for i, name in enumerate(model.marker_names):

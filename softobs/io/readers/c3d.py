@@ -31,6 +31,22 @@ def _c3d_strings(reader: object, key: str) -> list[str]:
 
 
 def read_c3d(path: str) -> Export:
+    """Read a C3D file into an :class:`Export`.
+
+    Parameters
+    ----------
+    path : str
+        The file.
+
+    Returns
+    -------
+    Export
+
+    Raises
+    ------
+    DataError
+        For a damaged, truncated or non-C3D file, a bad frame rate or bad times.
+    """
     try:
         import c3d  # noqa: PLC0415 - optional at import time of softobs
     except ImportError:

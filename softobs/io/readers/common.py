@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -18,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from softobs.errors import DataError
+from softobs.io.text import numbers
 
 # Spellings of length units in exports (compared lower-case) -> softobs unit.
 _UNIT_ALIASES = {
@@ -28,11 +28,11 @@ _UNIT_ALIASES = {
     "millimetres": "mm",
 }
 
-_NAN_TOKENS = ("nan", "-nan", "+nan")
 _MAX_SHOWN = 30
 
 
 def list_items(items: Sequence[str], limit: int = _MAX_SHOWN) -> str:
+    """Return the items quoted and comma-separated, at most ``limit`` of them."""
     shown = ", ".join(repr(s) for s in items[:limit])
     if len(items) > limit:
         shown += f", ... ({len(items)} in all)"
@@ -45,29 +45,10 @@ def strip_subject(label: str) -> str:
 
 
 def canonical_unit(text: str | None) -> str | None:
+    """Return the softobs spelling (m, cm, mm) of an export's length unit, or None."""
     if text is None:
         return None
     return _UNIT_ALIASES.get(text.strip().lower())
-
-
-def numbers(cells: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
-    """Float values of text cells (blank or NaN -> NaN) and a mask of bad (non-numeric,
-    infinite) cells."""
-    cells = list(cells)
-    values = np.array(pd.to_numeric(pd.Series(cells, dtype=object), errors="coerce"),
-                      dtype=float)
-    bad = np.isinf(values)
-    for i in np.flatnonzero(np.isnan(values)):  # blanks, NaN tokens and non-numbers
-        text = str(cells[i]).strip()
-        if text == "" or text.lower() in _NAN_TOKENS:
-            continue
-        try:
-            values[i] = float(text)
-        except ValueError:
-            bad[i] = True
-        else:
-            bad[i] = not math.isfinite(values[i])
-    return values, bad
 
 
 def parse_rows(path: str, lines: Sequence[str], first_line: int) -> list[list[str]]:
@@ -101,8 +82,10 @@ class Export:
 
 
 class Table:
-    """The data lines[start:stop] (0-based) of an export, blank lines skipped; columns
-    parsed on demand (only those asked for: exports can be wide)."""
+    """The data lines[start:stop] (0-based) of an export, blank lines skipped.
+
+    Columns are parsed on demand (only those asked for: exports can be wide).
+    """
 
     def __init__(
         self, path: str, lines: Sequence[str], start: int, stop: int, width: int,
@@ -132,6 +115,7 @@ class Table:
 
     @property
     def n_rows(self) -> int:
+        """Return the number of data lines."""
         return len(self.where)
 
     def prefetch(self, js: Sequence[int]) -> None:
@@ -159,8 +143,10 @@ class Table:
             self._cache[j] = df[j].tolist()
 
     def values(self, j: int, what: str, expected: str, gaps_ok: bool = True) -> np.ndarray:
-        """Column j (0-based) as floats, NaN where blank; a DataError at the first bad
-        cell naming its line and column."""
+        """Return column j (0-based) as floats, NaN where blank.
+
+        Raises a DataError at the first bad cell, naming its line and column.
+        """
         self.prefetch([j])
         cells = self._cache.get(j, [])
         values, bad = numbers(cells)

@@ -33,13 +33,14 @@ def section_title(line: str) -> str | None:
 
 
 def looks_c3d(head: bytes) -> bool:
+    """Tell whether a file's first bytes are a C3D header."""
     # Byte 1 of a C3D file is 0x50 ('P'); byte 0 is the parameter block number (2 as a
     # rule), never a printable character as in a text file.
     return len(head) >= 2 and head[1] == 0x50 and 1 <= head[0] < 0x20
 
 
 def detect_format(path: str | os.PathLike[str]) -> str:
-    """The format of a log file: ``'c3d'``, ``'motive'``, ``'vicon'`` or ``'softobs'``.
+    """Detect the format of a log file: ``'c3d'``, ``'motive'``, ``'vicon'`` or ``'softobs'``.
 
     A ``.c3d`` name or a C3D header (byte 1 is 0x50) is C3D; a first line starting with
     ``Format Version`` is a Motive export; a first line that is a Vicon section title

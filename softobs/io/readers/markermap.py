@@ -23,7 +23,7 @@ def load_marker_map(
     marker_map: str | os.PathLike[str] | Mapping[str, object],
     marker_names: Sequence[str] | None = None,
 ) -> dict[str, str]:
-    """The marker map: softobs marker name -> the export's marker label.
+    """Load the marker map: softobs marker name -> the export's marker label.
 
     Parameters
     ----------
@@ -127,6 +127,31 @@ def load_marker_map(
 def resolve_markers(
     exp: Export, names: Sequence[str], mapping: Mapping[str, str], map_src: str | None
 ) -> dict[str, str]:
+    """Match the robot's markers to the export's labels.
+
+    Parameters
+    ----------
+    exp : Export
+        The export.
+    names : sequence of str
+        The robot's marker names.
+    mapping : mapping of str to str
+        The marker map (possibly partial); the other markers are matched by name,
+        case-insensitively, with or without the ``Subject:`` prefix.
+    map_src : str or None
+        Where the map came from, for messages.
+
+    Returns
+    -------
+    dict of str to str
+        Marker name -> label, one label each.
+
+    Raises
+    ------
+    DataError
+        For a map label the export lacks, a marker matching no label or several, or
+        two markers reading one label.
+    """
     labels = exp.labels
     found = f"Labels found ({exp.label_place}): {list_items(labels)}"
     out: dict[str, str] = {}

@@ -29,6 +29,22 @@ _MOTIVE_LAYOUT = (
 
 
 def read_motive(path: str) -> Export:
+    """Read an OptiTrack Motive CSV export into an :class:`Export`.
+
+    Parameters
+    ----------
+    path : str
+        The file.
+
+    Returns
+    -------
+    Export
+
+    Raises
+    ------
+    DataError
+        For a header that is not Motive's, no time column or bad cells.
+    """
     lines = read_log_text(path).split("\n")
     first = parse_rows(path, lines[:1], 1)[0] if lines else []
     if not first or not first[0].strip().startswith("Format Version"):

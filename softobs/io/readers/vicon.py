@@ -15,12 +15,28 @@ import numpy as np
 
 from softobs.errors import DataError
 from softobs.io.logs import read_log_text
-from softobs.io.readers.common import Export, Table, canonical_unit, numbers, parse_rows
+from softobs.io.readers.common import Export, Table, canonical_unit, parse_rows
 from softobs.io.readers.detect import section_title
-from softobs.io.text import check_time
+from softobs.io.text import check_time, numbers
 
 
 def read_vicon(path: str) -> Export:
+    """Read the Trajectories section of a Vicon Nexus CSV export into an :class:`Export`.
+
+    Parameters
+    ----------
+    path : str
+        The file.
+
+    Returns
+    -------
+    Export
+
+    Raises
+    ------
+    DataError
+        For a missing section, a bad frame rate, header or cells.
+    """
     lines = read_log_text(path).split("\n")
     titles = {i: s for i, ln in enumerate(lines) if (s := section_title(ln))}
     traj = next((i for i, s in titles.items() if s == "Trajectories"), None)
