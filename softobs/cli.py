@@ -322,10 +322,15 @@ def simulate(scenario, robot, observer, tables_path, output, quiet):
 @click.option("--force", is_flag=True, help="Replace an existing results folder.")
 @click.option("--forces", "per_sample_forces", is_flag=True,
               help="Add the identified contact force per sample to estimates.csv.")
+@click.option("--markers-frame", type=click.Choice(["root", "tracker"]), default="root",
+              show_default=True,
+              help="Frame of markers.csv: the root disc's, or the tracker's (base markers).")
+@click.option("--force-residual", is_flag=True,
+              help="Write even when the marker residual exceeds what the noise allows.")
 @click.option("--quiet", is_flag=True, help="No progress bar or messages.")
 def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, model_name,
              measurement, method, pressure_unit, marker_unit, fmt, marker_map, output, force,
-             per_sample_forces, quiet):
+             per_sample_forces, markers_frame, force_residual, quiet):
     """Run the observer over marker logs and write one results folder per log."""
     from softobs.app.pipeline import ReadOptions, run_log
     from softobs.observe.observer import check_settings
@@ -365,12 +370,17 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
                 command=shlex.join(["softobs", *sys.argv[1:]]),
                 configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
                          "overrides": over}, tables_note=note,
-                per_sample_forces=per_sample_forces, progress=progress).summary
+                per_sample_forces=per_sample_forces, progress=progress,
+                markers_frame=markers_frame, force_residual=force_residual).summary
             line = (f"{path} -> {out}: {summary['samples']} samples, marker residual RMS "
                     f"{summary['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm after the first "
                     f"second, {summary['contacts']} contact(s), {time.perf_counter() - tic:.2f} s")
             if "tau" in summary.get("errors_vs_truth", {}):
                 line += f", tau RMSE {summary['errors_vs_truth']['tau']['rmse']:.2e} N m"
+            if "registration" in summary:
+                from softobs.io.registration import describe
+
+                line += f"; {describe(summary['registration'])}"
             bar.say(line, quiet)
 
 
@@ -441,14 +451,15 @@ def tune(log, tables_path, robot, observer, pressure_unit, output, quiet):
     import json
     import re
 
+    from softobs.app.pipeline import ReadOptions, read_root, without_base
     from softobs.atomic import atomic_write_text
     from softobs.config.parse import parse_observer_config
-    from softobs.io.readers import read_any
     from softobs.observe.tune import tune as tune_log
 
     ctx = click.get_current_context()
     rcfg, ocfg, model, tables, _ = resolve_tables(ctx, robot, observer, tables_path, quiet)
-    lg = read_any(log, rcfg.marker_names, pressure_unit=pressure_unit)
+    lg, _ = read_root(log, rcfg, model, tables, ReadOptions(pressure_unit=pressure_unit))
+    lg = without_base(lg, model.marker_disc)
     new, report_ = tune_log(model, tables, ocfg, lg)
     L, tf = new.gains[0].L, new.torque_filter
     click.echo(json.dumps(report_, indent=2, sort_keys=True, default=float))

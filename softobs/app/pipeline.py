@@ -3,25 +3,32 @@
 ``run_log`` is the work of ``softobs estimate`` for one log, and of ``make reproduce``
 for each of its logs; each step is a function of the previous one's value:
 
-1. read: :func:`softobs.io.readers.read_any` (any format, units, marker map);
+1. read: :func:`softobs.io.readers.read_any` (any format, units, marker map), then
+   :func:`read_root`: the unit check and the registration to the root-disc frame by the
+   base markers (:func:`softobs.io.registration.register_log`);
 2. estimate: :func:`softobs.observe.observer.run_observer` (or a baseline method);
+   and the marker-residual check (:func:`softobs.observe.residual.check_residual`);
 3. analyse: :func:`softobs.contact.analysis.analyse` (intervals, identified contacts);
 4. write: :func:`softobs.io.results.write_results` (one atomic results folder).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from softobs.contact.analysis import analyse
-from softobs.io import checks
+from softobs.io import checks, registration
 from softobs.io.readers import read_any
 from softobs.io.results import write_results
 from softobs.observe.observer import run_observer
+from softobs.observe.residual import check_residual
 
-__all__ = ["LogRun", "ReadOptions", "estimate", "run_log"]
+__all__ = ["LogRun", "ReadOptions", "estimate", "read_root", "run_log", "without_base"]
 
 
 @dataclass(frozen=True)
@@ -46,6 +53,55 @@ class LogRun:
     summary: dict      #: summary.json's content
 
 
+def read_root(path, rcfg, model, tables, read: ReadOptions = ReadOptions()):
+    """Step 1: read a log and bring its markers into the root-disc frame.
+
+    Parameters
+    ----------
+    path : str
+        The log.
+    rcfg, model, tables : RobotConfig, Model, OperatingTables
+        The robot (its markers, the base markers among them) and its tables (its size).
+    read : ReadOptions, optional
+        How to read the log.
+
+    Returns
+    -------
+    log : softobs.io.logs.Log
+        Markers (T, n_markers, 3) in the root-disc frame, m.
+    reg : softobs.io.registration.Registration or None
+        The registration by the base markers (None without base markers).
+    """
+    log = read_any(path, rcfg.marker_names, fmt=read.fmt, marker_map=read.marker_map,
+                   pressure_path=read.pressure_path, pressure_unit=read.pressure_unit,
+                   marker_unit=read.marker_unit, hold_pressure=read.hold_pressure)
+    checks.check_marker_scale(log, tables, read.marker_unit or "m")
+    return registration.register_log(log, model.marker_disc, model.marker_local,
+                                      read.marker_unit or "m")
+
+
+def without_base(log, marker_disc):
+    """The log with its base markers blanked (NaN): they carry no information about q.
+
+    Parameters
+    ----------
+    log : softobs.io.logs.Log
+        Markers (T, n_markers, 3).
+    marker_disc : (n_markers,) int
+        0-based disc of each marker.
+
+    Returns
+    -------
+    softobs.io.logs.Log
+    """
+    base = registration.base_indices(marker_disc)
+    if base.size == 0:
+        return log
+    y = np.array(log.markers, dtype=float)
+    y[:, base] = np.nan
+    return dataclasses.replace(log, markers=y)
+
+
 def estimate(method, model, tables, cfg, log):
     """Step 2: the estimate of one log by ``method`` (``'smo'``: the observer itself)."""
     if method == "smo":        # the default: no need to import the baselines
@@ -60,7 +116,8 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
             command: str = "",
             configs: dict | None = None, tables_note: str = "",
             per_sample_forces: bool = False,
-            progress: Callable[[str], None] | None = None) -> LogRun:
+            progress: Callable[[str], None] | None = None,
+            markers_frame: str = "root", force_residual: bool = False) -> LogRun:
     """Read, estimate, analyse and write one log.
 
     Parameters
@@ -88,6 +145,12 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     progress : callable, optional
         Called with ``'read'``, ``'estimated'``, ``'written'`` and with ``'Warning: ...'``
         messages as the run goes.
+    markers_frame : {'root', 'tracker'}, optional
+        The frame of ``markers.csv``: the root disc's, or the tracker's (the inverse of
+        the registration, to overlay the raw export).
+    force_residual : bool, optional
+        Write even when the marker residual exceeds what the noise allows (flagged in
+        ``summary.json``) instead of stopping with a DataError.
 
     Returns
     -------
@@ -95,24 +158,37 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
         The log, the estimate, the contacts and the summary.
     """
     tell = progress or (lambda _msg: None)
-    log = read_any(path, rcfg.marker_names, fmt=read.fmt, marker_map=read.marker_map,
-                   pressure_path=read.pressure_path, pressure_unit=read.pressure_unit,
-                   marker_unit=read.marker_unit, hold_pressure=read.hold_pressure)
-    checks.check_marker_scale(log, tables, read.marker_unit or "m")
+    log, reg = read_root(path, rcfg, model, tables, read)
     tell("read")
-    est = estimate(method, model, tables, ocfg, log)
+    est = estimate(method, model, tables, ocfg, without_base(log, model.marker_disc))
+    check = check_residual(log, est, model, tables, reg=reg,
+                           marker_unit=read.marker_unit or "m", force=force_residual)
     contacts = analyse(model, est, ocfg)
     tell("estimated")
     warnings = [*log.warnings, *checks.pressure_warnings(log, tables),
                 *checks.gap_warnings(log), *checks.estimate_warnings(log, est)]
+    extra = {"marker_check": check}
+    if check.get("forced"):
+        warnings.append(f"{log.path}: written with --force-residual although the marker "
+                        f"residual exceeds what the noise allows; likely cause: "
+                        f"{check['cause']}")
+    if reg is not None:
+        extra["registration"] = registration.summary(reg)
+        if reg.skipped:
+            warnings.append(f"{log.path}: the base moves, and {reg.skipped} sample(s) had too "
+                            f"few base markers for a transform: skipped (measured = 0)")
     for w in warnings:
         tell(f"Warning: {w}")
     inputs = [path] + [p for p in (read.pressure_path, tables_path, read.marker_map,
                                    rcfg.source, ocfg.source) if p and os.path.isfile(p)]
-    summary = write_results(out, est=est, log=log, model=model, tables=tables, cfg=ocfg,
+    log_w, est_w = log, est
+    if markers_frame == "tracker" and reg is not None:
+        log_w = dataclasses.replace(log, markers=registration.to_tracker(reg, log.markers))
+        est_w = dataclasses.replace(est, markers=registration.to_tracker(reg, est.markers))
+    summary = write_results(out, est=est_w, log=log_w, model=model, tables=tables, cfg=ocfg,
                             contacts=contacts, warnings=warnings, inputs=inputs,
                             command=command, configs=configs, force=force,
                             tables_note=tables_note, method=method,
-                            per_sample_forces=per_sample_forces)
+                            per_sample_forces=per_sample_forces, extra=extra)
     tell("written")
     return LogRun(log, est, contacts, summary)

@@ -71,27 +71,39 @@ def estimate_warnings(log, est) -> list[str]:
     return out
 
 
+def _median_spacing(Y) -> float:
+    """Median distance between two markers of a sample (m): a size no frame changes."""
+    iu = np.triu_indices(Y.shape[1], 1)
+    d = np.linalg.norm(Y[:, iu[0]] - Y[:, iu[1]], axis=2)
+    d = d[np.isfinite(d)]
+    return float(np.median(d)) if d.size else float("nan")
+
+
 def check_marker_scale(log, tables, marker_unit: str) -> None:
     """DataError when the markers are far larger or smaller than this robot's.
 
-    Compares the median distance of the logged markers from the root with the robot's
-    own at its operating points; a ratio beyond 20 in either direction is a unit error
-    (the reader's generic range check cannot know the robot's size).
+    Compares the median distance between the logged markers with the robot's own at its
+    operating points (a distance between markers, so the check holds in any frame: a
+    tracker's too); a ratio beyond 20 in either direction is a unit error (the reader's
+    generic range check cannot know the robot's size).
     """
     from softobs.errors import DataError
 
-    y = np.linalg.norm(log.markers, axis=2)
-    y = y[np.isfinite(y)]
-    if y.size == 0:
+    Y = np.asarray(log.markers, dtype=float)
+    if Y.shape[1] < 2:
         return
-    ref = float(np.median(np.linalg.norm(tables.y.reshape(tables.n_points, -1, 3), axis=2)))
-    ratio = float(np.median(y)) / ref
+    Y = Y[np.unique(np.linspace(0, Y.shape[0] - 1, min(Y.shape[0], 2000)).astype(int))]
+    y = _median_spacing(Y)
+    if not np.isfinite(y):
+        return
+    ref = _median_spacing(tables.y.reshape(tables.n_points, -1, 3))
+    ratio = y / ref
     if 1 / 20 < ratio < 20:
         return
     to_m = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
     raw = ratio / to_m[marker_unit]            # the ratio if the numbers were metres
     best = min(to_m, key=lambda u: abs(np.log(raw * to_m[u])))
     raise DataError(f"{log.path}: the markers are {ratio:.3g} times this robot's size (median "
-                    f"distance from the root {np.median(y):.3g} m, the robot's {ref:.3g} m) "
-                    f"with --marker-unit {marker_unit}; the columns look like {best}: use "
-                    f"--marker-unit {best}")
+                    f"distance between markers {y:.3g} m, the robot's {ref:.3g} m) "
+                    f"with --marker-unit {marker_unit} (a marker unit error); the columns "
+                    f"look like {best}: use --marker-unit {best}")

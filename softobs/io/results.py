@@ -137,11 +137,11 @@ def _settings(cfg) -> dict:
 
 def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(), inputs=(),
                   command="", configs=None, force=False, tables_note="", method="smo",
-                  per_sample_forces=False) -> dict:
+                  per_sample_forces=False, extra=None) -> dict:
     """Write the five files of a results folder; returns the summary dict.
 
     ``contacts`` is what :func:`softobs.contact.analysis.analyse` found in ``est``; the
-    writer analyses nothing itself.
+    writer analyses nothing itself. ``extra`` (a dict) adds keys to ``summary.json``.
     """
     coords = model.coord_names
     intervals, level, identified = contacts.intervals, contacts.level, contacts.identified
@@ -171,6 +171,7 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
         "warning_count": len(warnings),
         "timings": dict(est.timings),
     }
+    summary.update(extra or {})
     errors = truth_errors(est, log, coords)
     if errors:
         summary["errors_vs_truth"] = errors
