@@ -156,7 +156,15 @@ def diagnose(model, tables, Y, sub, starts, fit, limit, *, reg=None, marker_unit
         return (f"the marker unit: the markers are {ratio:.3g} times as far apart as this "
                 f"robot's with --marker-unit {marker_unit}; the columns look like {best}: use "
                 f"--marker-unit {best}")
-    # 2. the frame: does a rigid motion of the robot near its operating point explain them?
+    # 2. the base markers' labels: a swap that fits them
+    if reg is not None and reg.residual_rms_m > limit:
+        if reg.swap is not None and reg.swap[2] <= limit:
+            a, b = reg.swap[0], reg.swap[1]
+            return (f"the marker labels: the base markers {a} and {b} look swapped (swapped "
+                    f"back, their rigid fit leaves {_mm(reg.swap[2])} instead of "
+                    f"{_mm(reg.residual_rms_m)}); exchange their labels (--marker-map) or "
+                    f"columns")
+    # 3. the frame: does a rigid motion of the robot near its operating point explain them?
     yj = model.markers_batch(tables.q[sub]).reshape(len(sub), -1, 3)
     ok = np.isfinite(Y).all(axis=2)
     rigid = np.full(ok.shape, np.nan)
@@ -179,7 +187,7 @@ def diagnose(model, tables, Y, sub, starts, fit, limit, *, reg=None, marker_unit
                     f"root-disc frame")
         return (f"the registration by the base markers {', '.join(reg.base_names)}: {moved}; "
                 f"check the base markers' positions (disc 1) in the robot config")
-    # 3. the labels: refit with the worst markers' pairs swapped
+    # 4. the labels: refit with the worst markers' pairs swapped
     with warnings.catch_warnings():                 # markers never fitted (base ones)
         warnings.simplefilter("ignore", RuntimeWarning)
         per = np.sqrt(np.nanmean(fit * fit, axis=0))
@@ -199,15 +207,9 @@ def diagnose(model, tables, Y, sub, starts, fit, limit, *, reg=None, marker_unit
                 f"the residual drops from {_mm(B)} to {_mm(best_B)}); exchange their labels "
                 f"(--marker-map) or columns")
     if reg is not None and reg.residual_rms_m > limit:
-        if reg.swap is not None and reg.swap[2] <= limit:
-            a, b = reg.swap[0], reg.swap[1]
-            return (f"the marker labels: the base markers {a} and {b} look swapped (swapped "
-                    f"back, their rigid fit leaves {_mm(reg.swap[2])} instead of "
-                    f"{_mm(reg.residual_rms_m)}); exchange their labels (--marker-map) or "
-                    f"columns")
         return (f"the base markers: their rigid fit leaves {_mm(reg.residual_rms_m)}; check "
                 f"their labels and their positions (disc 1) in the robot config")
-    # 4. the robot config
+    # 5. the robot config
     return (f"a wrong robot config or marker labels: no q fits the markers (the best leaves "
             f"{_mm(B)}, the largest at {top}); check those markers' labels and positions "
             f"and the thread lengths in the robot config")
