@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 from softobs.cli import main
 from softobs.errors import DataError
 from softobs.io import registration as rg
+from softobs.units import PSI
 from tests.conftest import CONFIGS
 
 # ------------------------------------------------------------------ units on arrays
@@ -278,6 +279,7 @@ def test_a_noisy_log_with_dropouts_passes_the_check(world, rng):
     check = run.summary["marker_check"]
     assert not check["exceeded"] and check["marker_residual_rms_m"] < check["limit_m"]
     assert 1.5e-4 < check["noise_floor_m"] < 4e-4        # sqrt(3) x 0.15 mm, measured
+    assert not run.summary["registration"]["moving"]     # noise and gaps are no motion
 
 
 def _cli(world, log, robot, *extra, out="cli_out"):
@@ -394,3 +396,32 @@ def test_exports_in_a_capture_volume_frame(world, root_run, fmt):
     assert np.allclose(a["quaternion_xyzw"], b["quaternion_xyzw"], atol=1e-8)
     assert np.allclose(a["translation_m"], b["translation_m"], atol=1e-8)
     assert np.allclose(run.log.markers, ref.log.markers, atol=1e-8)
+
+
+def test_base_markers_do_not_enter_the_estimate_of_q(world):
+    """Blanked for the estimate, base markers leave q exactly as without them."""
+    from softobs.app.pipeline import without_base
+    from softobs.io.logs import log_from_arrays
+    from softobs.observe.observer import run_observer
+
+    df = world["df"]
+    t, p = df["time"].to_numpy(), df["pressure"].to_numpy() * PSI
+    Y = np.stack([df[[f"{m}_{a}" for a in "xyz"]].to_numpy() for m in ROBOT + BASE], axis=1)
+    _, model_b, tables_b = world["base"]
+    _, model_p, tables_p = world["plain"]
+    log_b = without_base(log_from_arrays(t, p, Y, ROBOT + BASE), model_b.marker_disc)
+    assert np.isnan(log_b.markers[:, 7:]).all() and not np.isnan(log_b.markers[:, :7]).any()
+    est_b = run_observer(model_b, tables_b, world["ocfg"], t, p, log_b.markers)
+    est_p = run_observer(model_p, tables_p, world["ocfg"], t, p, Y[:, :7])
+    assert np.allclose(est_b.q, est_p.q, rtol=0, atol=1e-9)
+    assert np.allclose(est_b.tau, est_p.tau, rtol=0, atol=1e-8)
+
+
+def test_the_result_line_gives_the_transform(world):
+    d = world["dir"]
+    r = CliRunner().invoke(main, ["estimate", str(d / "moving.csv"), "--tables",
+                                  str(d / "t_base.npz"), "-o", str(d / "line"), "--force"])
+    assert r.exit_code == 0, r.output
+    line = [ln for ln in r.output.splitlines() if "registered by 3 base markers" in ln]
+    assert len(line) == 1 and "(moving base): rotation 110" in line[0], r.output
+    assert "moving by up to 4.9" in line[0] or "moving by up to 5.0" in line[0], line[0]
