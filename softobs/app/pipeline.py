@@ -81,7 +81,7 @@ def read_root(path, rcfg, model, tables, read: ReadOptions = ReadOptions()):
 
 
 def without_base(log, marker_disc):
-    """The log with its base markers blanked (NaN): they carry no information about q.
+    """Blank the log's base markers (NaN): they carry no information about q.
 
     Parameters
     ----------

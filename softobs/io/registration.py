@@ -116,7 +116,7 @@ class Registration:
 
 
 def base_indices(marker_disc) -> np.ndarray:
-    """Indices of the base markers (on the root disc).
+    """Return the indices of the base markers (on the root disc).
 
     Parameters
     ----------
@@ -153,7 +153,7 @@ def collinear(points, tol: float = COLLINEAR_M) -> bool:
 
 
 def rigid_fit(config, measured, weight=None):
-    """The weighted least-squares rigid transforms ``measured ~ R config + t`` (Kabsch).
+    """Fit the weighted least-squares rigid transforms ``measured ~ R config + t`` (Kabsch).
 
     Parameters
     ----------
@@ -195,7 +195,7 @@ def rigid_fit(config, measured, weight=None):
 
 
 def window_mean(x, n: int):
-    """The centred moving mean of each series over ``n`` samples, NaN ignored.
+    """Average each series over a centred window of ``n`` samples, NaN ignored.
 
     Parameters
     ----------
@@ -227,9 +227,10 @@ def window_mean(x, n: int):
 
 
 def window_line(x, time, n: int):
-    """The centred moving least-squares line of each series over ``n`` samples, at each
-    sample (NaN ignored): unbiased for a linear drift, also where the window is cut by
-    the log's ends.
+    """Fit each series by a centred moving least-squares line over ``n`` samples.
+
+    The line is evaluated at each sample (NaN ignored): unbiased for a linear drift, also
+    where the window is cut by the log's ends.
 
     Parameters
     ----------
@@ -407,7 +408,7 @@ def register(config, measured, time, *, window_s: float = WINDOW_S, moving=None,
 
 
 def _best_swap(c, y, usable, rms, names, n_samples: int = 10):
-    """The pair of base markers whose swapped labels fit best, if better than as is."""
+    """Find the pair of base markers whose swapped labels fit best, if better than as is."""
     idx = np.flatnonzero(usable & np.isfinite(y).all(axis=(1, 2)))
     if idx.size == 0 or c.shape[0] < 3:
         return None
@@ -491,7 +492,7 @@ def _pose(R, t) -> dict:
 
 
 def summary(reg: Registration) -> dict:
-    """The registration for ``summary.json``.
+    """Describe the registration for ``summary.json``.
 
     The transform maps root-disc coordinates to the tracker's (``y = R x + t``: the root
     disc's pose in the tracker frame), as a quaternion (x, y, z, w), an axis and angle and a
@@ -557,7 +558,7 @@ def describe(info: dict) -> str:
 
 def register_log(log, marker_disc, marker_local, marker_unit: str = "m", *,
                  window_s: float = WINDOW_S):
-    """The log in the root-disc frame, registered by its base markers (pipeline step).
+    """Register the log to the root-disc frame by its base markers (pipeline step).
 
     Parameters
     ----------

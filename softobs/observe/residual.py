@@ -46,7 +46,7 @@ SWAP_CANDIDATES = 4
 
 
 def residual_limit(noise_3d: float) -> float:
-    """The residual RMS (m) the noise allows: ``max(LIMIT_NOISE noise, LIMIT_FLOOR_M)``.
+    """Return the residual RMS (m) the noise allows: ``max(LIMIT_NOISE noise, LIMIT_FLOOR_M)``.
 
     Parameters
     ----------
@@ -119,7 +119,7 @@ def _mm(x: float) -> str:
 
 
 def diagnose(model, tables, Y, sub, starts, fit, limit, *, reg=None, marker_unit="m") -> str:
-    """The likely cause of a residual the noise cannot explain, as one sentence.
+    """Name the likely cause of a residual the noise cannot explain, in one sentence.
 
     Parameters
     ----------
