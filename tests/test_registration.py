@@ -425,3 +425,14 @@ def test_the_result_line_gives_the_transform(world):
     line = [ln for ln in r.output.splitlines() if "registered by 3 base markers" in ln]
     assert len(line) == 1 and "(moving base): rotation 110" in line[0], r.output
     assert "moving by up to 4.9" in line[0] or "moving by up to 5.0" in line[0], line[0]
+
+
+def test_the_shipped_example_has_three_usable_base_markers():
+    from softobs.config.parse import load_robot_config
+    from softobs.model.dynamics import Model
+
+    model = Model.from_config(load_robot_config(str(CONFIGS / "robot-base-markers.yaml")))
+    base = rg.base_indices(model.marker_disc)
+    assert [model.marker_names[i] for i in base] == BASE
+    assert not rg.collinear(model.marker_local[base])
+    assert np.allclose(model.markers(model.rest).reshape(-1, 3)[base], model.marker_local[base])
