@@ -305,16 +305,24 @@ def test_no_base_markers_declared_is_an_error_naming_the_frame(world):
     assert "not in the root-disc frame" in line and "base markers" in line, line
 
 
-def test_swapped_labels_are_an_error_naming_both(world):
+@pytest.mark.parametrize("a, b, noise", [
+    ("m3", "m6", 0.0),
+    # on one disc, 180 deg apart: a robot folded by pi fits them; at 0.15 mm of noise
+    ("m1", "m2", 1.5e-4),
+])
+def test_swapped_labels_are_an_error_naming_both(world, a, b, noise):
     df = pd.read_csv(world["dir"] / "tracker.csv")
-    for a in "xyz":
-        df[f"m3_{a}"], df[f"m6_{a}"] = df[f"m6_{a}"].copy(), df[f"m3_{a}"].copy()
+    cols = [f"{m}_{x}" for m in ROBOT + BASE for x in "xyz"]
+    df[cols] += noise * np.random.default_rng(5).standard_normal((len(df), len(cols)))
+    for x in "xyz":
+        df[f"{a}_{x}"], df[f"{b}_{x}"] = df[f"{b}_{x}"].copy(), df[f"{a}_{x}"].copy()
     df.to_csv(world["dir"] / "swapped.csv", index=False)
-    r, out = _cli(world, "swapped.csv", "robot_base.yaml", out="swapped")
+    r, out = _cli(world, "swapped.csv", "robot_base.yaml", out=f"swapped_{a}{b}")
     line = _one_error(r, out)
-    assert "m3 and m6 look swapped" in line, line
+    assert f"{a} and {b} look swapped" in line, line
     # --force-residual writes anyway, flagged
-    r, out = _cli(world, "swapped.csv", "robot_base.yaml", "--force-residual", out="swapped")
+    r, out = _cli(world, "swapped.csv", "robot_base.yaml", "--force-residual",
+                  out=f"swapped_{a}{b}")
     assert r.exit_code == 0, r.output
     summary = json.loads((out / "summary.json").read_text())
     assert summary["marker_check"]["exceeded"] and summary["marker_check"]["forced"]

@@ -7,12 +7,17 @@ noise allows, :func:`residual_limit`:
     limit = max(LIMIT_NOISE x noise floor, LIMIT_FLOOR_M),
 
 the noise floor being the 3-D RMS of the markers' white noise (from their second
-differences). 20 noise floors is far beyond noise (a residual RMS averages hundreds of
-samples), and the 2 mm floor covers noise-free logs and model error of a calibrated robot;
-a contact raises the residual only by the measurement's linearization error (0.4 mm on the
-shipped contact log). A residual above the limit can still be the estimator's, not the
-data's: the observer lags a jump of the state (the paper's LPV cases re-seat q at each
-switch) and the linear measurement is only exact at the operating points. So the data are
+differences). Noise alone leaves the best-fitting q about half a noise floor from the
+markers (15 coordinates fitted to 21 numbers), and the observer's own residual stays
+within a few noise floors (1.0 mm at 0.27 mm of noise, on a contact log with dropouts):
+ten noise floors is beyond both, yet a swap of two markers on the same disc (32 mm apart,
+about 6 mm of residual) still exceeds it at tracker noise of 0.15 mm. The 2 mm floor
+covers noise-free logs and the model error of a calibrated robot; a contact raises the
+residual only by the linear measurement's error away from the operating point (0.4 mm on
+the shipped contact log). A residual above the limit can still be the estimator's, not
+the data's: the observer lags a jump of the state (the paper's LPV cases re-seat q at
+each switch: 6.4 mm on the shipped case 1) and the linear measurement is only exact at
+the operating points. So the data are
 then tested directly: :func:`fit_residual` fits q to the markers of a few samples by
 Levenberg-Marquardt (the nonlinear measurement, no dynamics), and only when the best q
 leaves the markers beyond the limit is the run stopped, by a DataError that names the
@@ -36,11 +41,14 @@ __all__ = ["LIMIT_FLOOR_M", "LIMIT_NOISE", "check_residual", "diagnose", "fit_re
            "residual_limit"]
 
 #: the limit in noise floors
-LIMIT_NOISE = 20.0
+LIMIT_NOISE = 10.0
 #: and never below this (m)
 LIMIT_FLOOR_M = 2e-3
 #: samples (after the first second) the data test fits
 FIT_SAMPLES = 30
+#: an estimate whose median distance from the operating point (largest coordinate) exceeds
+#: this (rad) is tested too: the shipped logs stay within 0.3 rad, a folded robot is at pi
+Q_STRAY_RAD = 1.5
 #: the worst markers whose pairs are tried as swaps
 SWAP_CANDIDATES = 4
 
@@ -202,7 +210,7 @@ def diagnose(model, tables, Y, sub, starts, fit, limit, *, reg=None, marker_unit
             best_swap, best_B = (a, b), Bs
     top = ", ".join(f"{names[i]} ({_mm(per[i])})" for i in worst[:3])
     if best_swap is not None and best_B <= limit:
-        a, b = best_swap
+        a, b = sorted(best_swap)
         return (f"the marker labels: {names[a]} and {names[b]} look swapped (swapped back, "
                 f"the residual drops from {_mm(B)} to {_mm(best_B)}); exchange their labels "
                 f"(--marker-map) or columns")
@@ -252,12 +260,17 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
     late = est.time >= est.time[0] + settle
     err = np.linalg.norm(Y - est.markers, axis=2)[:, robot]
     A = _rms(err[late])
-    noise = registration.noise_floor(Y[:, robot]) * np.sqrt(3.0)
+    noise = float(registration.noise_floor(Y[:, robot]) * np.sqrt(3.0))
     limit = residual_limit(noise)
+    # how far the estimate is from the operating point: a folded robot (a joint turned by
+    # pi) can fit swapped markers on a symmetric disc with a small residual
+    dq = np.abs(est.q - tables.q[est.subsystem]).max(axis=1)
+    stray = float(np.median(dq[late])) if late.any() else 0.0
     info = {"marker_residual_rms_m": A, "noise_floor_m": noise, "limit_m": limit,
-            "exceeded": False}
+            "q_from_operating_point_rad": stray, "exceeded": False}
     base_bad = reg is not None and reg.residual_rms_m > limit
-    if not (A > limit or base_bad):
+    strays = stray > Q_STRAY_RAD
+    if not (A > limit or base_bad or strays):
         return info
     idx = np.flatnonzero(late & est.measured)
     if idx.size == 0:
@@ -265,16 +278,24 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
     if idx.size == 0:
         return info
     pick = idx[np.unique(np.linspace(0, idx.size - 1, FIT_SAMPLES).round().astype(int))]
-    fit = fit_residual(model, tables, Y[pick], est.subsystem[pick], est.q[pick])
+    sub = est.subsystem[pick]
+    # a straying estimate is not a start: the fit then stays near the operating point
+    starts = tables.q[sub] if strays else est.q[pick]
+    fit = fit_residual(model, tables, Y[pick], sub, starts)
     B = _rms(fit)
     info["fit_residual_rms_m"] = B
     if not (B > limit or base_bad):
         return info
-    cause = diagnose(model, tables, Y[pick], est.subsystem[pick], est.q[pick], fit, limit,
-                     reg=reg, marker_unit=marker_unit)
-    what = (f"the marker residual after the first second is {_mm(A)} RMS (no q fits better "
-            f"than {_mm(B)})" if not base_bad else
-            f"the base markers' rigid fit leaves {_mm(reg.residual_rms_m)} RMS")
+    cause = diagnose(model, tables, Y[pick], sub, starts, fit, limit, reg=reg,
+                     marker_unit=marker_unit)
+    if base_bad:
+        what = f"the base markers' rigid fit leaves {_mm(reg.residual_rms_m)} RMS"
+    elif A > limit:
+        what = (f"the marker residual after the first second is {_mm(A)} RMS (no q fits "
+                f"better than {_mm(B)})")
+    else:
+        what = (f"the estimate strays {stray:.3g} rad from the operating point (a folded "
+                f"robot), and near it no q fits the markers better than {_mm(B)} RMS")
     msg = (f"{log.path}: {what}, more than the noise allows ({_mm(limit)}: "
            f"{LIMIT_NOISE:g} x the noise floor {_mm(noise)}, at least "
            f"{_mm(LIMIT_FLOOR_M)}); likely cause: {cause}. Nothing written "
