@@ -483,5 +483,69 @@ def report(results_dir, output, robot, all_coords, force):
     click.echo(index)
 
 
+# --------------------------------------------------------------------------- calibrate
+@main.command()
+@click.argument("cal_file", metavar="CAL.yaml", type=click.Path(dir_okay=False))
+@click.option("--robot", default=DEFAULT_ROBOT, show_default=True,
+              help="Nominal robot config (the prior's centre).")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Calibrated robot config to write (calibration.json goes beside it).")
+@click.option("--report", "report_dir", default=None, type=click.Path(file_okay=False),
+              help="Also write an HTML page and figures here.")
+@click.option("--quiet", is_flag=True, help="No progress messages.")
+def calibrate(cal_file, robot, output, report_dir, quiet):
+    """Fit the robot's parameters to logs of the robot; write a robot config."""
+    from softobs.calibrate.config import load_calibration
+    from softobs.calibrate.run import calibrate as run_calibration
+    from softobs.calibrate.run import write_calibration
+    from softobs.config.parse import load_robot_config
+
+    if os.path.isdir(output):
+        raise DataError(f"{output}: is a folder; -o names the robot config to write")
+    cal = load_calibration(cal_file)
+    rcfg = load_robot_config(resolve(robot))
+    calib = run_calibration(cal, rcfg, say=lambda m: _say(m, quiet))
+    if report_dir:
+        from softobs.report.calibration import build_calibration_report
+
+        pages = build_calibration_report(calib, report_dir, say=lambda m: _say(m, quiet))
+    for w in calib.warnings:
+        _say(f"Warning: {w}")
+    written = write_calibration(calib, output)
+    if report_dir:
+        written += pages
+    click.echo(calib_summary(calib))
+    _say("wrote " + ", ".join(written), quiet)
+
+
+def calib_summary(calib) -> str:
+    """A few lines on a calibration: residuals, parameters moved, identifiability."""
+    rep = calib.report
+    lines = [f"{'log':<28} {'holds':>5} {'marker rms before':>18} {'after':>8}"]
+    for lg in rep["logs"]:
+        lines.append(f"{os.path.basename(lg['log']):<28} {lg['holds']:>5} "
+                     f"{lg['marker_rms_before_m'] * 1e3:>15.3f} mm {lg['marker_rms_after_m'] * 1e3:>5.3f} mm")
+    moved = sorted(rep["parameters"], key=lambda p: -abs(p["estimate"] - p["nominal"])
+                   / max(p["prior_sd"] * (abs(p["nominal"]) if p["relative"] else 1.0), 1e-300))
+    lines.append("largest changes (nominal -> estimate +- sd):")
+    for p in moved[:8]:
+        lines.append(f"  {p['name']:<18} {p['nominal']:.5g} -> {p['estimate']:.5g} "
+                     f"+- {p['sd']:.2g}")
+    idn = rep["identifiability"]
+    lines.append(f"{idn['n_determined']} parameter combinations determined; "
+                 f"{len(idn['at_prior'])} parameters stay near their prior"
+                 + (f" ({', '.join(idn['at_prior'][:6])}{', ...' if len(idn['at_prior']) > 6 else ''})"
+                    if idn["at_prior"] else ""))
+    sug = idn.get("suggestion")
+    if sug:
+        names = sorted(sug["before"], key=lambda k: sug["after"][k] / sug["before"][k])[:3]
+        lines.append(f"a known load of {sug['force']:g} N on disc {sug['disc']} along "
+                     f"{sug['direction']} (world) at {sug['pressure_psi']:g} psi would "
+                     "pin down " + ", ".join(
+                         f"{k} ({sug['before'][k]:.0%} -> {sug['after'][k]:.0%} of the prior sd)"
+                         for k in names))
+    return "\n".join(lines)
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -150,9 +150,9 @@ def _q_spec(value, loc, words):
     return to_float(value, loc)
 
 
-def _contacts(sec: Section) -> tuple:
+def _contacts(sec: Section, key: str = "contacts") -> tuple:
     out = []
-    for item, loc in sec.get_list("contacts", []) or []:
+    for item, loc in sec.get_list(key, []) or []:
         if not isinstance(item, dict):
             raise loc.error("expected a mapping {disc, rim_deg or position, force, start, end}")
         c = Section(item, loc)
@@ -168,6 +168,24 @@ def _contacts(sec: Section) -> tuple:
         out.append(ContactSpec(disc, local, tuple(c.get_floats("force", 3)), start, end,
                                c.get_float("ramp", 0.0, nonnegative=True)))
     return tuple(out)
+
+
+def parse_contacts(sec: Section, key: str = "contacts") -> tuple:
+    """Read the point forces under ``key`` of a section (the ``contacts`` format).
+
+    Parameters
+    ----------
+    sec : Section
+        The mapping that holds the list (a scenario, or a calibration log entry).
+    key : str, optional
+        Its key (``contacts`` in scenarios, ``loads`` in calibration files).
+
+    Returns
+    -------
+    tuple of ContactSpec
+        Disc 1-based (>= 2; the caller checks the upper bound against its robot).
+    """
+    return _contacts(sec, key)
 
 
 def _lpv(sec: Section) -> LpvSpec:

@@ -1,0 +1,1 @@
+"""Calibration: fit the robot model to logs of the robot (softobs calibrate)."""
