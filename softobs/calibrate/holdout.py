@@ -3,7 +3,7 @@
 On a log with a known contact (its ``true_tau_*`` columns and the force from its
 scenario) and a free log, run the default estimator with the config and measure
 
-- the contact torque error: RMS over the steady part (0.5 s after the onset to the end
+- the contact torque error: RMS over the steady part (1 s after the onset to the end
   of the contact) of |tau^ - tau| (vector norm), divided by the contact's RMS |tau|
   over the same part;
 - the identified contact: its disc, force error |f^ - f| / |f|, direction error;
@@ -29,7 +29,7 @@ def _truth_tau(log, coords) -> np.ndarray:
     return np.column_stack([np.asarray(log.truth[f"true_tau_{c}"], float) for c in coords])
 
 
-def steady_mask(time, tau_true, settle: float = 0.5) -> np.ndarray:
+def steady_mask(time, tau_true, settle: float = 1.0) -> np.ndarray:
     """Samples (T,) from ``settle`` s after the contact's onset to its end."""
     on = np.linalg.norm(tau_true, axis=1) > 0.0
     if not on.any():

@@ -24,13 +24,16 @@ AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0),
         "+z": (0, 0, 1), "-z": (0, 0, -1)}
 
 
-def identifiability(space, result, *, at_prior: float = 0.8, determined: float = 0.3) -> dict:
+def identifiability(space, result, *, fitted=None, at_prior: float = 0.8,
+                    determined: float = 0.3) -> dict:
     """Summarise the posterior spread of the fitted parameters.
 
     Parameters
     ----------
     space : ParameterSpace
     result : FitResult
+    fitted : sequence of int, optional
+        The parameters fitted (default: the static fit's); others are not listed.
     at_prior, determined : float
         Posterior/prior sd ratios above which a parameter "stays at its prior" and below
         which it is "determined".
@@ -47,10 +50,11 @@ def identifiability(space, result, *, at_prior: float = 0.8, determined: float =
     white = result.info * np.outer(sdp, sdp)
     sv = np.sort(np.clip(np.linalg.eigvalsh(0.5 * (white + white.T)), 0.0, None))[::-1]
     names = space.names
+    fitted = list(result.fit_idx) if fitted is None else list(fitted)
     return {
         "ratio": ratio,
-        "at_prior": [names[i] for i in range(space.size) if ratio[i] > at_prior],
-        "determined": [names[i] for i in range(space.size) if ratio[i] < determined],
+        "at_prior": [names[i] for i in fitted if ratio[i] > at_prior],
+        "determined": [names[i] for i in fitted if ratio[i] < determined],
         "singular_values": np.sqrt(sv),
         "n_determined": int(np.sum(sv > 8.0)),     # posterior var <= prior / 9
     }

@@ -8,6 +8,7 @@ before any output exists); :func:`write_calibration` then writes ``calibrated.ya
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime
 import json
 import os
@@ -20,7 +21,8 @@ import numpy as np
 from softobs.atomic import atomic_write_text, sha256_file
 from softobs.calibrate.config import CalibrationConfig
 from softobs.calibrate.fit import FitResult, fit
-from softobs.calibrate.holds import find_holds
+from softobs.calibrate.damping import fit_damping
+from softobs.calibrate.holds import find_holds, load_points
 from softobs.calibrate.identifiability import identifiability, suggest_log
 from softobs.calibrate.parameters import LOG_GROUPS, ParameterSpace, robot_yaml
 from softobs.config.parse import RobotConfig
@@ -122,7 +124,7 @@ def _outlier_warnings(cal, holds, result) -> list[str]:
     return out
 
 
-def calibrate(cal: CalibrationConfig, rcfg: RobotConfig, *, say=None,
+def calibrate(cal: CalibrationConfig, rcfg: RobotConfig, ocfg=None, *, say=None,
               suggest: bool = True) -> Calibration:
     """Fit the robot's parameters to the calibration logs.
 
@@ -132,6 +134,8 @@ def calibrate(cal: CalibrationConfig, rcfg: RobotConfig, *, say=None,
         The calibration file.
     rcfg : RobotConfig
         The nominal robot (the prior's centre).
+    ocfg : ObserverConfig, optional
+        The estimator used for the damping fit (default: the shipped observer config).
     say : callable, optional
         Progress messages.
     suggest : bool, optional
@@ -176,7 +180,28 @@ def calibrate(cal: CalibrationConfig, rcfg: RobotConfig, *, say=None,
                         f"{int((~used).sum())} of {len(holds)} holds rejected; are they logs "
                         f"of another robot?")
     warnings += _outlier_warnings(cal, holds, result)
-    ident = identifiability(space, result)
+    damping = {}
+    fitted = set(result.fit_idx.tolist())
+    if "damping" in cal.parameters:
+        if ocfg is None:
+            from softobs.config.parse import load_observer_config
+            from softobs.resources import shipped
+
+            ocfg = load_observer_config(shipped("configs", "observer.yaml"))
+        clean = [i for i in range(len(logs))
+                 if not any(result.weights[h] == 0 for h, hold in enumerate(holds)
+                            if hold.log == i)]
+        with _single_thread_blas():
+            theta, sd_d, idx_d, damping = fit_damping(
+                space, result.theta, [logs[i] for i in clean],
+                [load_points(space.model, cal.logs[i].loads) for i in clean], ocfg, say=tell)
+        sd = result.sd.copy()
+        sd[idx_d] = sd_d
+        result = dataclasses.replace(result, theta=theta, sd=sd)
+        fitted |= set(idx_d.tolist())
+        tell(f"damping: filtered equation error {damping.get('rms_before', 0) * 1e3:.3g} -> "
+             f"{damping.get('rms_after', 0) * 1e3:.3g} mN m")
+    ident = identifiability(space, result, fitted=sorted(fitted))
     suggestion = None
     if suggest:
         with _single_thread_blas():
@@ -186,13 +211,15 @@ def calibrate(cal: CalibrationConfig, rcfg: RobotConfig, *, say=None,
     config = space.config(result.theta, name=name)
     seconds = time.perf_counter() - tic
     report = _report(cal, rcfg, space, holds, result, ident, suggestion, logs, warnings,
-                     seconds)
+                     seconds, fitted)
+    report["damping_fit"] = damping
     text = robot_yaml(config, _header(cal, rcfg, report))
     return Calibration(cal, rcfg, space, holds, result, ident, suggestion, config, text,
                        report, logs, warnings, seconds)
 
 
-def _report(cal, rcfg, space, holds, result, ident, suggestion, logs, warnings, seconds):
+def _report(cal, rcfg, space, holds, result, ident, suggestion, logs, warnings, seconds,
+            fitted):
     nominal = space.nominal_values()
     values = space.values(result.theta)
     sd = space.value_sd(result.theta, result.sd)
@@ -203,7 +230,7 @@ def _report(cal, rcfg, space, holds, result, ident, suggestion, logs, warnings, 
                        "prior_sd": float(space.sd[i]),
                        "relative": space.group[i] in LOG_GROUPS,
                        "sd_ratio": float(ident["ratio"][i]),
-                       "fitted": bool(i in set(result.fit_idx.tolist()))})
+                       "fitted": bool(i in fitted)})
     per_log = []
     for i, spec in enumerate(cal.logs):
         idx = [h for h, hold in enumerate(holds) if hold.log == i]
@@ -234,8 +261,7 @@ def _report(cal, rcfg, space, holds, result, ident, suggestion, logs, warnings, 
                             "n_determined": ident["n_determined"],
                             "singular_values": [float(x) for x in ident["singular_values"]],
                             "suggestion": suggestion},
-        "not_fitted": [space.names[i] for i in range(space.size)
-                       if i not in set(result.fit_idx.tolist())],
+        "not_fitted": [space.names[i] for i in range(space.size) if i not in fitted],
         "warnings": list(warnings),
     }
 
