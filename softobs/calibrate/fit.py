@@ -19,6 +19,7 @@ is the theta block of (J^T J)^-1 at the optimum (Gauss-Newton; the q_h are margi
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,8 @@ from softobs.errors import ComputationError
 from softobs.model import kernels
 from softobs.model.statics import solve_equilibrium
 
-__all__ = ["FitResult", "Problem", "fit", "initial_q"]
+__all__ = ["FitResult", "Problem", "equilibrium", "fit", "fit_holds", "initial_q",
+           "single_thread_blas"]
 
 H_CS = 1e-30      # complex step
 
@@ -320,8 +322,24 @@ def _nominal_q(space, holds, Q0, sigma_static, weights):
     return np.concatenate([z[:prob.p], sol.x])
 
 
-def fit(space: ParameterSpace, holds, *, sigma_static: float = 1e-4, outlier_factor=10.0,
-        outlier_floor: float = 25.0, max_nfev: int = 60, say=None) -> FitResult:
+def single_thread_blas():
+    """A context with BLAS on one thread: the fit's dense SVDs are small, threads contend."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:                       # optional: slower, same numbers
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
+def fit(space: ParameterSpace, holds, **kw) -> FitResult:
+    """The MAP fit of the static parameters (see :func:`fit_holds`), BLAS on one thread."""
+    with single_thread_blas():
+        return fit_holds(space, holds, **kw)
+
+
+def fit_holds(space: ParameterSpace, holds, *, sigma_static: float = 1e-4,
+              outlier_factor=10.0, outlier_floor: float = 25.0, max_nfev: int = 60,
+              say=None) -> FitResult:
     """The MAP fit of the static parameters, with one round of outlier rejection.
 
     Parameters

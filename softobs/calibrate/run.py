@@ -7,7 +7,6 @@ before any output exists); :func:`write_calibration` then writes ``calibrated.ya
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import datetime
 import json
@@ -20,7 +19,7 @@ import numpy as np
 
 from softobs.atomic import atomic_write_text, sha256_file
 from softobs.calibrate.config import CalibrationConfig
-from softobs.calibrate.fit import FitResult, fit
+from softobs.calibrate.fit import FitResult, fit, single_thread_blas
 from softobs.calibrate.damping import fit_damping
 from softobs.calibrate.holds import find_holds, load_points
 from softobs.calibrate.identifiability import identifiability, suggest_log
@@ -74,15 +73,6 @@ class Calibration:
     logs: list
     warnings: list
     seconds: float
-
-
-def _single_thread_blas():
-    """BLAS on one thread: the fit's dense SVDs are small, threads only contend."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:                       # optional: slower, same numbers
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
 
 
 def _read(cal: CalibrationConfig, rcfg: RobotConfig):
@@ -170,7 +160,7 @@ def calibrate(cal: CalibrationConfig, rcfg: RobotConfig, ocfg=None, *, say=None,
                         f"{len(logs)} log(s), at least {MIN_HOLDS} are needed (hold the "
                         f"pressure still for 1-2 s at several pressures, with and without "
                         f"known loads)")
-    with _single_thread_blas():
+    with single_thread_blas():
         result = fit(space, holds, say=tell)
     used = result.weights > 0
     rms = float(np.sqrt(np.mean(result.marker_rms_after[used] ** 2)))
@@ -191,7 +181,7 @@ def calibrate(cal: CalibrationConfig, rcfg: RobotConfig, ocfg=None, *, say=None,
         clean = [i for i in range(len(logs))
                  if not any(result.weights[h] == 0 for h, hold in enumerate(holds)
                             if hold.log == i)]
-        with _single_thread_blas():
+        with single_thread_blas():
             theta, sd_d, idx_d, damping = fit_damping(
                 space, result.theta, [logs[i] for i in clean],
                 [load_points(space.model, cal.logs[i].loads) for i in clean], ocfg, say=tell)
@@ -204,7 +194,7 @@ def calibrate(cal: CalibrationConfig, rcfg: RobotConfig, ocfg=None, *, say=None,
     ident = identifiability(space, result, fitted=sorted(fitted))
     suggestion = None
     if suggest:
-        with _single_thread_blas():
+        with single_thread_blas():
             suggestion = suggest_log(space, result, [h for h, u in zip(holds, used,
                                                                        strict=True) if u])
     name = f"{rcfg.name}-calibrated"
