@@ -69,15 +69,15 @@ def run(seeds, cache: Path) -> list[dict]:
     for seed in seeds:
         folder = _example(seed, cache)
         cal = load_calibration(folder / "CAL.yaml")
-        tic = time.perf_counter()
+        tic, cpu = time.perf_counter(), time.process_time()
         full = calibrate(cal, nominal, ocfg, suggest=False)
-        t_full = time.perf_counter() - tic
+        t_full, c_full = time.perf_counter() - tic, time.process_time() - cpu
         sweep_only = dataclasses.replace(cal, logs=cal.logs[:1])
         alone = calibrate(sweep_only, nominal, ocfg, suggest=False)
         timing = dataclasses.replace(cal, logs=cal.logs + cal.logs[:2])
-        tic = time.perf_counter()
+        tic, cpu = time.perf_counter(), time.process_time()
         big = calibrate(timing, nominal, ocfg, suggest=False)
-        t_big = time.perf_counter() - tic
+        t_big, c_big = time.perf_counter() - tic, time.process_time() - cpu
         seconds = sum(lg.time[-1] - lg.time[0] for lg in big.logs)
         cl = read_log(folder / "contact.csv.gz", nominal.marker_names)
         fl = read_log(folder / "sine_free.csv.gz", nominal.marker_names)
@@ -87,7 +87,8 @@ def run(seeds, cache: Path) -> list[dict]:
             r = evaluate(rcfg, ocfg, cl, fl, CONTACT_FORCE, CONTACT_DISC)
             r.update(seed=seed, config=label)
             if label == "calibrated":
-                r.update(cal_seconds=t_full, timing_logs_s=seconds, timing_s=t_big)
+                r.update(cal_seconds=t_full, cal_cpu=c_full, timing_logs_s=seconds,
+                         timing_s=t_big, timing_cpu=c_big)
             rows.append(r)
             print(f"seed {seed} {label:<11} tau {_fmt(r['tau_error'])}  force "
                   f"{_fmt(r['force_error'])} disc {r['disc']}  false {_fmt(r['false_ratio'])}",
@@ -101,8 +102,9 @@ def table(rows) -> str:
             "false torque / contact RMS | calibration time |")
     lines = [head, "|" + "---|" * 8]
     for r in rows:
-        t = (f"{r['cal_seconds']:.0f} s ({r['timing_s']:.0f} s for {r['timing_logs_s']:.0f} s "
-             "of logs)") if "cal_seconds" in r else ""
+        t = (f"{r['cal_seconds']:.0f} s wall, {r['cal_cpu']:.0f} s CPU; "
+             f"{r['timing_logs_s']:.0f} s of logs: {r['timing_s']:.0f} s wall, "
+             f"{r['timing_cpu']:.0f} s CPU") if "cal_seconds" in r else ""
         disc = "not found" if not r["found"] else f"{r['disc']}" + (
             "" if r["right_disc"] else " (wrong)")
         dirn = "-" if not r["found"] else f"{r['direction_deg']:.1f} deg"

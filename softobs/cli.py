@@ -524,7 +524,8 @@ def calib_summary(calib) -> str:
     lines = [f"{'log':<28} {'holds':>5} {'marker rms before':>18} {'after':>8}"]
     for lg in rep["logs"]:
         lines.append(f"{os.path.basename(lg['log']):<28} {lg['holds']:>5} "
-                     f"{lg['marker_rms_before_m'] * 1e3:>15.3f} mm {lg['marker_rms_after_m'] * 1e3:>5.3f} mm")
+                     f"{lg['marker_rms_before_m'] * 1e3:>15.3f} mm "
+                     f"{lg['marker_rms_after_m'] * 1e3:>5.3f} mm")
     moved = sorted(rep["parameters"], key=lambda p: -abs(p["estimate"] - p["nominal"])
                    / max(p["prior_sd"] * (abs(p["nominal"]) if p["relative"] else 1.0), 1e-300))
     lines.append("largest changes (nominal -> estimate +- sd):")
@@ -532,10 +533,10 @@ def calib_summary(calib) -> str:
         lines.append(f"  {p['name']:<18} {p['nominal']:.5g} -> {p['estimate']:.5g} "
                      f"+- {p['sd']:.2g}")
     idn = rep["identifiability"]
+    few = ", ".join(idn["at_prior"][:6]) + (", ..." if len(idn["at_prior"]) > 6 else "")
     lines.append(f"{idn['n_determined']} parameter combinations determined; "
                  f"{len(idn['at_prior'])} parameters stay near their prior"
-                 + (f" ({', '.join(idn['at_prior'][:6])}{', ...' if len(idn['at_prior']) > 6 else ''})"
-                    if idn["at_prior"] else ""))
+                 + (f" ({few})" if idn["at_prior"] else ""))
     sug = idn.get("suggestion")
     if sug:
         names = sorted(sug["before"], key=lambda k: sug["after"][k] / sug["before"][k])[:3]

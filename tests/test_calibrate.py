@@ -82,7 +82,7 @@ def synthetic(nominal):
 def test_recovers_known_parameters_within_reported_sd(synthetic):
     space, holds, true_theta, _, res = synthetic
     z = (res.theta - true_theta)[res.fit_idx] / res.sd[res.fit_idx]
-    assert np.all(np.abs(z) < 3.5), dict(zip(np.array(space.names)[res.fit_idx], z))
+    assert np.all(np.abs(z) < 3.5), dict(zip(np.array(space.names)[res.fit_idx], z, strict=True))
     assert np.mean(np.abs(z) < 1.0) > 0.6          # about 68 % for a calibrated sd
     # the well-determined ones are determined: joint stiffness and rest pose of thread 1
     for name in ("kq beta1", "rest alpha1", "rest beta1"):

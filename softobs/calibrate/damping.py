@@ -21,13 +21,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from softobs.model import kernels
+from softobs.model import kernels, switching
 from softobs.model.dynamics import Model
 from softobs.model.tables import compute_tables
-from softobs.model import switching
 from softobs.observe.measurement import measure_nonlinear
 
-__all__ = ["damping_regressors", "fit_damping"]
+__all__ = ["damping_regressors", "fit_damping", "load_torque"]
 
 
 def damping_regressors(model: Model, Q, V) -> np.ndarray:
@@ -65,7 +64,11 @@ def damping_regressors(model: Model, Q, V) -> np.ndarray:
     return out
 
 
-def _load_torque(model, q, time, loads):
+def load_torque(model, q, time, loads) -> np.ndarray:
+    """Generalized torque (T, n) of the known loads along q (T, n) at ``time`` (T,).
+
+    ``loads`` as :func:`softobs.calibrate.holds.load_points` gives them.
+    """
     tau = np.zeros_like(q)
     for disc, local, force, env in loads:
         s = env(time)
@@ -157,7 +160,7 @@ def fit_damping(space, theta, logs, loads, ocfg, *, skip: float = 1.0, every: in
     for log, ld in zip(logs, loads, strict=True):
         t, Qd, Vd, Ad, P = _derivatives(model, tables, log, window)
         tau_raw, _ = model.inverse_dynamics(Qd, Vd, Ad, P)
-        e = tau_raw - _load_torque(model, Qd, t, ld)
+        e = tau_raw - load_torque(model, Qd, t, ld)
         sel = np.nonzero(t >= t[0] + skip)[0][::every]
         Phi = damping_regressors(model, Qd[sel], Vd[sel])[:, :, cols]
         E.append(e[sel])

@@ -19,8 +19,8 @@ import numpy as np
 
 from softobs.atomic import atomic_write_text, sha256_file
 from softobs.calibrate.config import CalibrationConfig
-from softobs.calibrate.fit import FitResult, fit, single_thread_blas
 from softobs.calibrate.damping import fit_damping
+from softobs.calibrate.fit import FitResult, fit, single_thread_blas
 from softobs.calibrate.holds import find_holds, load_points
 from softobs.calibrate.identifiability import identifiability, suggest_log
 from softobs.calibrate.parameters import LOG_GROUPS, ParameterSpace, robot_yaml
