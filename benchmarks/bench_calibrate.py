@@ -97,7 +97,7 @@ def run(seeds, cache: Path) -> list[dict]:
 
 
 def table(rows) -> str:
-    """The Markdown table of the rows."""
+    """Format the rows as a Markdown table."""
     head = ("| seed | config | contact tau error | disc | force error | direction | "
             "false torque / contact RMS | calibration time |")
     lines = [head, "|" + "---|" * 8]

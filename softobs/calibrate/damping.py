@@ -81,8 +81,11 @@ def load_torque(model, q, time, loads) -> np.ndarray:
 
 
 def _derivatives(model, tables, log, window):
-    """q, qd, qdd (T, n) from the markers: inverse kinematics, then a zero-phase cubic
-    Savitzky-Golay fit over ``window`` s (no lag, unlike a causal differentiator)."""
+    """Estimate q, qd, qdd (T, n) from the markers without lag.
+
+    Inverse kinematics, then a zero-phase cubic Savitzky-Golay fit over ``window`` s
+    (no lag, unlike a causal differentiator).
+    """
     from scipy.signal import savgol_filter
 
     t = np.asarray(log.time, float)

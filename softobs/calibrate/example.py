@@ -58,7 +58,7 @@ def _smooth(levels, hold=2.0, ramp=0.3):
 
 
 def scenario_texts(seed: int) -> dict:
-    """The six scenario files of an example (name -> YAML text); ``seed`` sets the noise."""
+    """Write the six scenario texts of an example (name -> YAML); ``seed`` sets the noise."""
     out = {}
     levels = [0.0, 0.7, 1.4, 2.1, 2.8, 3.5, 2.8, 2.1, 1.4, 0.7, 0.0]
     t, v = _smooth(levels)
@@ -90,7 +90,7 @@ def scenario_texts(seed: int) -> dict:
 
 
 def cal_yaml() -> str:
-    """The CAL.yaml of an example (logs next to it)."""
+    """Write the CAL.yaml text of an example (logs next to it)."""
     lines = ["# Calibration of the lab robot from a free sweep and three known loads",
              "# (softobs calibrate CAL.yaml -o calibrated.yaml; docs/calibrate.md).",
              "calibration:", "  logs:", "    - log: sweep.csv.gz          # free motion"]

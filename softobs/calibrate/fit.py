@@ -73,7 +73,7 @@ class Problem:
 
     # ---------------------------------------------------------------- pieces
     def theta_full(self, th):
-        """The full parameter vector (p_all,) with the fitted entries ``th`` (p,)."""
+        """Expand the fitted entries ``th`` (p,) to the full parameter vector (p_all,)."""
         full = np.zeros(self.space.size, dtype=np.result_type(th, float))
         full[self.fit_idx] = th
         return full
@@ -92,7 +92,7 @@ class Problem:
         return r
 
     def split(self, z):
-        """theta (p,) and Q (H, n) from z."""
+        """Split z into theta (p,) and Q (H, n)."""
         return z[:self.p], z[self.p:].reshape(self.H, self.n)
 
     def residuals(self, z) -> np.ndarray:
@@ -182,7 +182,7 @@ class Problem:
 
 def equilibrium(space: ParameterSpace, theta, pressure: float, loads, q0, *,
                 steps: int = 4, tol: float = 1e-11, max_iter: int = 40) -> np.ndarray:
-    """Static equilibrium q (n,) with known loads at ``theta`` (p_all,), from ``q0`` (n,).
+    """Solve the static equilibrium q (n,) with known loads at ``theta`` (p_all,) from ``q0``.
 
     The loads are ramped in ``steps`` (continuation); Newton with the complex-step
     stiffness at each step.
@@ -232,8 +232,10 @@ def _ik(model, y, q0, local, iters: int = 30):
 
 
 def initial_q(model, holds) -> np.ndarray:
-    """Starting configurations (H, n): the markers' inverse kinematics from the nominal
-    equilibrium at each hold's pressure."""
+    """Start every hold's configuration (H, n) by inverse kinematics of its markers.
+
+    Each starts from the nominal equilibrium at the hold's pressure.
+    """
     Q = np.empty((len(holds), model.n))
     cache = {}
     local = np.ascontiguousarray(model.marker_local)
@@ -323,7 +325,7 @@ def _nominal_q(space, holds, Q0, sigma_static, weights):
 
 
 def single_thread_blas():
-    """A context with BLAS on one thread: the fit's dense SVDs are small, threads contend."""
+    """Return a context with BLAS on one thread (the fit's dense SVDs are small)."""
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:                       # optional: slower, same numbers
@@ -332,7 +334,7 @@ def single_thread_blas():
 
 
 def fit(space: ParameterSpace, holds, **kw) -> FitResult:
-    """The MAP fit of the static parameters (see :func:`fit_holds`), BLAS on one thread."""
+    """Fit the static parameters (see :func:`fit_holds`) with BLAS on one thread."""
     with single_thread_blas():
         return fit_holds(space, holds, **kw)
 
@@ -340,7 +342,7 @@ def fit(space: ParameterSpace, holds, **kw) -> FitResult:
 def fit_holds(space: ParameterSpace, holds, *, sigma_static: float = 1e-4,
               outlier_factor=10.0, outlier_floor: float = 25.0, max_nfev: int = 60,
               say=None) -> FitResult:
-    """The MAP fit of the static parameters, with one round of outlier rejection.
+    """Fit the static parameters (MAP), leaving out outlying holds.
 
     Parameters
     ----------

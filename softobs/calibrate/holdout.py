@@ -30,7 +30,7 @@ def _truth_tau(log, coords) -> np.ndarray:
 
 
 def steady_mask(time, tau_true, settle: float = 1.0) -> np.ndarray:
-    """Samples (T,) from ``settle`` s after the contact's onset to its end."""
+    """Select the samples (T,) from ``settle`` s after the contact's onset to its end."""
     on = np.linalg.norm(tau_true, axis=1) > 0.0
     if not on.any():
         return np.zeros(time.shape, bool)

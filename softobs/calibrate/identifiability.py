@@ -70,7 +70,7 @@ def _schur(J, p):
 
 def suggest_log(space, result, holds, targets=None, *, force: float = 0.3,
                 pressures_psi=(1.0, 3.0), sigma_static: float = 1e-4) -> dict | None:
-    """The one extra known-load hold that would shrink the spread of ``targets`` most.
+    """Find the one extra known-load hold that would shrink the spread of ``targets`` most.
 
     Parameters
     ----------

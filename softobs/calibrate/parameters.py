@@ -64,6 +64,7 @@ class ParameterSpace:
     prior: dict
 
     def __post_init__(self):
+        """Build the parameter list from the nominal robot."""
         model = Model.from_config(self.rcfg)
         set_ = object.__setattr__
         set_(self, "model", model)
@@ -119,12 +120,14 @@ class ParameterSpace:
         return len(self.names)
 
     def indices(self, groups) -> np.ndarray:
-        """Indices (k,) of the parameters in ``groups``."""
+        """Return the indices (k,) of the parameters in ``groups``."""
         return np.array([i for i, g in enumerate(self.group) if g in groups], dtype=np.int64)
 
     def kind_index(self, kind: str) -> tuple[np.ndarray, np.ndarray]:
-        """Parameter indices (k,) of one kind (``k``, ``kq``, ``rest``, ``c``, ``cm``,
-        ``cq``, ``marker``) and the array entries (k,) they change."""
+        """Return the parameter indices (k,) of one kind and the array entries (k,) they change.
+
+        Kinds: ``k``, ``kq``, ``rest``, ``c``, ``cm``, ``cq``, ``marker``.
+        """
         sel = [(i, j) for i, (kk, j) in enumerate(self.where) if kk == kind]
         if not sel:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
@@ -200,13 +203,13 @@ class ParameterSpace:
         return np.array([arrays[kind][j] for kind, j in self.where], dtype=float)
 
     def value_sd(self, theta, sd) -> np.ndarray:
-        """Standard deviations (p,) of the physical values, from those of ``theta`` (p,)."""
+        """Convert standard deviations of ``theta`` (p,) to those of the physical values (p,)."""
         vals = self.values(theta)
         is_log = np.array([g in LOG_GROUPS for g in self.group])
         return np.where(is_log, np.abs(vals) * np.asarray(sd), np.asarray(sd))
 
     def config(self, theta, name: str | None = None) -> RobotConfig:
-        """The robot config (springs per pair, markers by position) at ``theta`` (p,)."""
+        """Build the robot config (springs per pair, markers by position) at ``theta`` (p,)."""
         theta = np.asarray(theta, dtype=float)
         k, kq, rest, _, local = self.static_arrays(theta)
         c, cm, cq = self.damping_arrays(theta)
