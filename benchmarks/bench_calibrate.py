@@ -98,7 +98,7 @@ def run(seeds, cache: Path) -> list[dict]:
 
 def table(rows) -> str:
     """Format the rows as a Markdown table."""
-    head = ("| seed | config | contact tau error | disc | force error | direction | "
+    head = ("| seed | config | contact tau error (bias) | disc | force error | direction | "
             "false torque / contact RMS | calibration time |")
     lines = [head, "|" + "---|" * 8]
     for r in rows:
@@ -108,7 +108,8 @@ def table(rows) -> str:
         disc = "not found" if not r["found"] else f"{r['disc']}" + (
             "" if r["right_disc"] else " (wrong)")
         dirn = "-" if not r["found"] else f"{r['direction_deg']:.1f} deg"
-        lines.append(f"| {r['seed']} | {r['config']} | {_fmt(r['tau_error'])} | {disc} | "
+        lines.append(f"| {r['seed']} | {r['config']} | {_fmt(r['tau_error'])} "
+                     f"({_fmt(r['tau_bias'])}) | {disc} | "
                      f"{_fmt(r['force_error'])} | {dirn} | {_fmt(r['false_ratio'])} | {t} |")
     return "\n".join(lines)
 

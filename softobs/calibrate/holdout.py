@@ -66,7 +66,8 @@ def evaluate(rcfg, ocfg, contact_log, free_log, force, disc: int, *, skip: float
     Returns
     -------
     dict
-        ``contact_rms`` (N m), ``tau_error`` (fraction), ``found`` (bool), ``disc``,
+        ``contact_rms`` (N m), ``tau_error`` (fraction), ``tau_bias`` (|mean error| over
+        the steady part / contact RMS: the error without the noise), ``found`` (bool), ``disc``,
         ``force_error`` (fraction), ``direction_deg``, ``false_tau`` (N m),
         ``false_ratio`` (fraction), ``q_rmse`` (rad, on the contact log when it has
         ``true_q_*``; NaN otherwise).
@@ -81,7 +82,9 @@ def evaluate(rcfg, ocfg, contact_log, free_log, force, disc: int, *, skip: float
     tau = _truth_tau(contact_log, coords)
     steady = steady_mask(contact_log.time, tau)
     c_rms = _rms(tau[steady])
-    out = {"contact_rms": c_rms, "tau_error": _rms(est.tau[steady] - tau[steady]) / c_rms}
+    err = est.tau[steady] - tau[steady]
+    out = {"contact_rms": c_rms, "tau_error": _rms(err) / c_rms,
+           "tau_bias": float(np.linalg.norm(err.mean(axis=0))) / c_rms}
     ana = analyse(model, est, ocfg)
     on = np.linalg.norm(tau, axis=1) > 0
     t_on, t_off = contact_log.time[on][0], contact_log.time[on][-1]
