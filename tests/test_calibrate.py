@@ -221,3 +221,38 @@ def test_calibration_file_errors_name_the_place(tmp_path):
     assert cal.logs[0].path == str(tmp_path / "sub" / "a.csv")
     assert cal.logs[0].loads[0].disc == 3 and cal.prior["springs"] == 0.2
     assert cal.parameters == ("springs", "joint_stiffness", "rest", "damping", "markers")
+
+
+def test_cli_writes_a_config_every_command_accepts(tmp_path, nominal):
+    cfg = load_robot_config(shipped("configs", "robot.yaml"))
+    space = ParameterSpace(cfg, STATIC, DEFAULT_PRIOR)
+    m = space.model
+    levels = [0.0, 1.2, 2.4, 3.5]
+    t = np.arange(0, 2.0 * len(levels), 1 / 240)
+    k = np.minimum((t // 2.0).astype(int), len(levels) - 1)
+    qs, q = [], m.rest
+    for P in levels:
+        q = equilibrium(space, np.zeros(space.size), P * PSI, (), q)
+        qs.append(q)
+    Y = np.array([m.markers(qs[i]) for i in k])
+    Y += 5e-5 * np.random.default_rng(1).standard_normal(Y.shape)
+    cols = {"time": t, "pressure": np.array(levels)[k]}
+    for i, name in enumerate(m.marker_names):
+        for a, axis in enumerate("xyz"):
+            cols[f"{name}_{axis}"] = Y[:, 3 * i + a]
+    pd.DataFrame(cols).to_csv(tmp_path / "sweep.csv", index=False)
+    res = _run(tmp_path, "calibration:\n  logs:\n    - log: sweep.csv\n"
+               "  parameters: [joint_stiffness, rest, markers]\n")
+    assert res.exit_code == 0, res.output
+    out = parse_robot_config((tmp_path / "out" / "cal.yaml").read_text())
+    assert np.abs(np.array(out.rest) - cfg.rest).max() < 0.01
+    assert out.springs[0] == cfg.springs[0]            # not listed: nominal
+    import json
+
+    rep = json.loads((tmp_path / "out" / "calibration.json").read_text())
+    for p in rep["parameters"]:                        # the truth is the nominal robot
+        assert abs(p["estimate"] - p["nominal"]) < 4.0 * p["sd"] + 1e-12, p
+    assert rep["fit"]["holds"] == len(levels)
+    names = {p["name"] for p in rep["parameters"]}
+    assert {"kq beta1", "rest psi3", "m7 z"} <= names
+    assert all({"nominal", "estimate", "sd"} <= set(p) for p in rep["parameters"])
