@@ -77,7 +77,7 @@ class Calibration:
 
 def _read(cal: CalibrationConfig, rcfg: RobotConfig):
     logs = []
-    for i, spec in enumerate(cal.logs):
+    for spec in cal.logs:
         for j, load in enumerate(spec.loads):
             if load.disc > rcfg.n_discs:
                 raise DataError(f"{spec.where}.loads[{j}].disc: the robot ({rcfg.source}) has "
@@ -92,7 +92,6 @@ def _read(cal: CalibrationConfig, rcfg: RobotConfig):
             raise DataError(f"{spec.where}: {exc} (is it a log of the robot "
                             f"{rcfg.name} in {rcfg.source}?)") from None
         logs.append(log)
-        del i
     return logs
 
 
