@@ -530,7 +530,7 @@ def calibrate(cal_file, robot, output, report_dir, quiet):
 
 
 def calib_summary(calib) -> str:
-    """A few lines on a calibration: residuals, parameters moved, identifiability."""
+    """Summarise a calibration in a few lines: residuals, parameters moved, identifiability."""
     rep = calib.report
     lines = [f"{'log':<28} {'holds':>5} {'marker rms before':>18} {'after':>8}"]
     for lg in rep["logs"]:

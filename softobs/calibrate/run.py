@@ -27,6 +27,7 @@ from softobs.calibrate.parameters import LOG_GROUPS, ParameterSpace, robot_yaml
 from softobs.config.parse import RobotConfig
 from softobs.errors import DataError, SoftobsError
 from softobs.io.readers import read_any
+from softobs.io.registration import register_log
 
 __all__ = ["Calibration", "calibrate", "write_calibration"]
 
@@ -75,7 +76,8 @@ class Calibration:
     seconds: float
 
 
-def _read(cal: CalibrationConfig, rcfg: RobotConfig):
+def _read(cal: CalibrationConfig, rcfg: RobotConfig, model):
+    """Read every log of ``cal``, registered to the root-disc frame by its base markers."""
     logs = []
     for spec in cal.logs:
         for j, load in enumerate(spec.loads):
@@ -88,6 +90,8 @@ def _read(cal: CalibrationConfig, rcfg: RobotConfig):
             log = read_any(spec.path, rcfg.marker_names, fmt=spec.fmt,
                            pressure_path=spec.pressure_path, pressure_unit=spec.pressure_unit,
                            marker_unit=spec.marker_unit)
+            log, _ = register_log(log, model.marker_disc, model.marker_local,
+                                  spec.marker_unit or "m")
         except SoftobsError as exc:
             raise DataError(f"{spec.where}: {exc} (is it a log of the robot "
                             f"{rcfg.name} in {rcfg.source}?)") from None
@@ -143,8 +147,8 @@ def calibrate(cal: CalibrationConfig, rcfg: RobotConfig, ocfg=None, *, say=None,
     """
     tell = say or (lambda _m: None)
     tic = time.perf_counter()
-    logs = _read(cal, rcfg)
     space = ParameterSpace(rcfg, cal.parameters, cal.prior)
+    logs = _read(cal, rcfg, space.model)
     holds, warnings = [], []
     for i, (spec, log) in enumerate(zip(cal.logs, logs, strict=True)):
         found = find_holds(log, space.model, spec.loads, i)
