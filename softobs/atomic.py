@@ -17,7 +17,9 @@ import contextlib
 import gzip
 import hashlib
 import io
+import json
 import os
+import re
 import secrets
 import shutil
 import types
@@ -25,9 +27,13 @@ import types
 import pandas as pd
 
 from softobs.errors import DataError
+from softobs.interrupts import deferred as deferred_signals
 
 __all__ = [
     "ResultsFolder",
+    "clean_stale",
+    "safe_name",
+    "softobs_wrote",
     "atomic_write_bytes",
     "atomic_write_text",
     "csv_bytes",
@@ -50,6 +56,151 @@ def _fsync_dir(directory: str) -> None:
         pass
     finally:
         os.close(fd)
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9._+-]+")
+
+
+def safe_name(text: object, fallback: str = "output") -> str:
+    """A name from data made safe as one path component.
+
+    No separators, no ``..``, no leading dot, no control characters, at most 100
+    characters: ``'../../x'`` -> ``'x'``, ``'/etc/passwd'`` -> ``'etc_passwd'``.
+
+    Parameters
+    ----------
+    text : object
+        A scenario, robot, log or marker name.
+    fallback : str, optional
+        The name used when nothing usable is left.
+
+    Returns
+    -------
+    str
+        Letters, digits and ``._+-``; never empty, ``.`` or ``..``.
+    """
+    name = _UNSAFE.sub("_", str(text)).strip("._-")
+    name = re.sub(r"\.{2,}", ".", name)[:100].strip("._-")
+    return name or fallback
+
+
+def _read_small_json(path: str, limit: int = 1 << 22) -> object:
+    """A small JSON file's value, or None when it is missing, large, deep or not JSON."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(limit + 1)
+        if len(data) > limit:
+            return None
+        text = data.decode("utf-8")
+        depth = 0
+        for ch in re.sub(r'"(?:[^"\\]|\\.)*"', "", text):
+            if ch in "[{":
+                depth += 1
+                if depth > 64:
+                    return None
+            elif ch in "]}":
+                depth -= 1
+        return json.loads(text)
+    except (OSError, ValueError, RecursionError):
+        return None
+
+
+#: the file types of a report folder (softobs report)
+_REPORT_SUFFIXES = (".png", ".pdf", ".gif", ".html", ".csv", ".svg")
+
+
+def softobs_wrote(path: str | os.PathLike[str]) -> bool:
+    """Whether `path` is a folder softobs itself wrote, which ``--force`` may replace.
+
+    A results folder: its ``manifest.json`` is a JSON object with ``softobs_version``
+    and ``files`` and every entry of the folder is one of those files or a folder
+    softobs wrote (its ``report/``). A report folder: its ``index.html`` says it was made
+    by softobs and it holds only figures, tables and pages. Anything else (the current
+    folder, a folder with the user's files in it) is not.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A folder.
+
+    Returns
+    -------
+    bool
+    """
+    path = os.fspath(path)
+    if not os.path.isdir(path) or os.path.islink(path):
+        return False
+    try:
+        entries = os.listdir(path)
+    except OSError:
+        return False
+    manifest = _read_small_json(os.path.join(path, "manifest.json"))
+    if isinstance(manifest, dict) and "softobs_version" in manifest \
+            and isinstance(manifest.get("files"), list):
+        listed = {str(f).split("/")[0] for f in manifest["files"]}
+        return all(e in listed or softobs_wrote(os.path.join(path, e)) for e in entries)
+    index = os.path.join(path, "index.html")
+    try:
+        with open(index, "rb") as fh:
+            page = fh.read(1 << 22)
+    except OSError:
+        return False
+    return b"report made by softobs" in page and all(
+        e.endswith(_REPORT_SUFFIXES) and os.path.isfile(os.path.join(path, e))
+        for e in entries)
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return False          # our own leftover from an earlier process with this pid
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True
+    return True
+
+
+def clean_stale(path: str | os.PathLike[str]) -> list[str]:
+    """Tidy what interrupted runs of dead processes left next to `path`.
+
+    A staging folder ``.<name>.tmp-<pid>`` is deleted; a previous results folder
+    ``.<name>.old-<pid>`` is moved back to `path` if `path` is missing (the run died
+    between the two renames of its swap), else deleted. Folders of live processes are
+    left alone.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A results folder (it need not exist).
+
+    Returns
+    -------
+    list of str
+        What was done, one line each (for a note to the user).
+    """
+    path = os.path.abspath(os.fspath(path))
+    parent, name = os.path.split(path)
+    done: list[str] = []
+    try:
+        entries = os.listdir(parent)
+    except OSError:
+        return done
+    pat = re.compile(r"\." + re.escape(name) + r"\.(tmp|old)-(\d+)\Z")
+    for e in sorted(entries):
+        m = pat.match(e)
+        if not m or _pid_alive(int(m.group(2))):
+            continue
+        full = os.path.join(parent, e)
+        with contextlib.suppress(OSError):
+            if m.group(1) == "old" and not os.path.lexists(path):
+                os.rename(full, path)
+                done.append(f"restored {path} from an interrupted run's {e}")
+            elif os.path.isdir(full) and not os.path.islink(full):
+                shutil.rmtree(full)
+                done.append(f"removed {e} left by an interrupted run")
+    return done
 
 
 def _open_temp(directory: str, name: str) -> tuple[int, str]:
@@ -85,18 +236,29 @@ def atomic_write_stream(path: str | os.PathLike[str], write) -> None:
         os.makedirs(directory, exist_ok=True)
     except (FileExistsError, NotADirectoryError):
         raise DataError(f"{path}: a parent of it is a file, not a folder") from None
-    fd, tmp = _open_temp(directory, os.path.basename(path))
+    try:
+        fd, tmp = _open_temp(directory, os.path.basename(path))
+    except OSError as exc:
+        raise _write_error(path, exc) from None
     try:
         with os.fdopen(fd, "wb") as fh:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
+        with deferred_signals():
+            os.replace(tmp, path)
+    except BaseException as exc:
         with contextlib.suppress(OSError):
             os.remove(tmp)
+        if isinstance(exc, OSError) and exc.filename in (None, tmp, path):
+            raise _write_error(path, exc) from None
         raise
     _fsync_dir(directory)
+
+
+def _write_error(path: str, exc: OSError) -> DataError:
+    """A failed write reported under the user's name for the file, not the temp file's."""
+    return DataError(f"{path}: cannot write the file: {exc.strerror or exc}")
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
@@ -286,8 +448,9 @@ class ResultsFolder:
     path : str or os.PathLike
         The results folder. Missing parent directories are created.
     force : bool, optional
-        Allow replacing an existing, non-empty folder. Without it such a folder is an
-        error raised on entering the block, before any work is done. With it the old
+        Allow replacing an existing, non-empty folder that softobs wrote
+        (:func:`softobs_wrote`); any other folder is always refused. Without it a
+        non-empty folder is an error raised on entering the block, before any work. With it the old
         folder is replaced only at the very end (renamed away, the new one renamed in,
         the old one deleted). An existing empty folder is replaced without `force`.
 
@@ -300,6 +463,9 @@ class ResultsFolder:
     files : list of str
         Names (relative, ``/``-separated) of the files written so far, in the order
         first written; for the manifest.
+    notes : list of str
+        What was tidied on entering (stale staging folders of dead runs removed, an
+        interrupted swap undone; see :func:`clean_stale`).
 
     Raises
     ------
@@ -310,6 +476,8 @@ class ResultsFolder:
 
     def __init__(self, path: str | os.PathLike[str], force: bool = False) -> None:
         self._given = os.fspath(path)
+        if not self._given.strip():
+            raise DataError("the results folder name is empty; give a folder name with -o")
         self.path = os.path.abspath(self._given)
         self.force = bool(force)
         parent, name = os.path.split(self.path)
@@ -318,6 +486,7 @@ class ResultsFolder:
         self.staging = os.path.join(parent, f".{name}.tmp-{os.getpid()}")
         self._files: list[str] = []
         self._state = "new"  # new -> open -> done
+        self.notes: list[str] = []
 
     # -- checks ------------------------------------------------------------------------
     def _target_state(self) -> str:
@@ -337,12 +506,30 @@ class ResultsFolder:
             f"{self._given}: results folder exists; pass --force to overwrite or choose another -o"
         )
 
+    def _check_replaceable(self) -> None:
+        """Refuse to replace a folder softobs did not write, or the current folder."""
+        cwd = os.path.abspath(os.getcwd())
+        if cwd == self.path or cwd.startswith(self.path.rstrip(os.sep) + os.sep):
+            raise DataError(
+                f"{self._given}: is the current folder or one of its parents; --force "
+                "replaces only a folder softobs wrote: choose another -o"
+            )
+        if not softobs_wrote(self.path):
+            raise DataError(
+                f"{self._given}: exists and was not written by softobs (no softobs "
+                "manifest.json, or it holds other files); --force replaces only softobs's "
+                "own results: choose another -o or move the folder away"
+            )
+
     # -- context manager ---------------------------------------------------------------
     def __enter__(self) -> ResultsFolder:
         if self._state != "new":
             raise RuntimeError("a ResultsFolder can be entered only once")
-        if self._target_state() == "full" and not self.force:
-            raise self._refuse()
+        self.notes = clean_stale(self.path)
+        if self._target_state() == "full":
+            if not self.force:
+                raise self._refuse()
+            self._check_replaceable()
         try:
             os.makedirs(self._parent, exist_ok=True)
             if os.path.lexists(self.staging):  # left over by an earlier run with our pid
@@ -365,19 +552,27 @@ class ResultsFolder:
             return
         self._state = "done"
         if exc_type is not None:
-            shutil.rmtree(self.staging, ignore_errors=True)
+            with deferred_signals():   # a second Ctrl-C does not stop the clean-up
+                shutil.rmtree(self.staging, ignore_errors=True)
             return
         try:
             self._commit()
         except BaseException:
-            shutil.rmtree(self.staging, ignore_errors=True)
+            with deferred_signals():
+                shutil.rmtree(self.staging, ignore_errors=True)
             raise
 
     def _commit(self) -> None:
+        with deferred_signals():      # the swap is never cut in half by a signal
+            self._swap()
+
+    def _swap(self) -> None:
         state = self._target_state()
-        if state == "full" and not self.force:
-            # Someone filled the folder while we worked: do not clobber it.
-            raise self._refuse()
+        if state == "full":
+            if not self.force:
+                # Someone filled the folder while we worked: do not clobber it.
+                raise self._refuse()
+            self._check_replaceable()
         try:
             if state == "missing":
                 os.rename(self.staging, self.path)

@@ -26,12 +26,33 @@ DEFAULT_OBSERVER = "configs/observer.yaml"
 DEFAULT_TABLES = "build/tables.npz"
 
 
+class _Command(click.Command):
+    """A command whose output paths are checked before it runs (issue 13)."""
+
+    def invoke(self, ctx):
+        for key in ("output", "plot_path"):
+            value = ctx.params.get(key)
+            if isinstance(value, str) and not value.strip():
+                opt = "-o/--output" if key == "output" else "--plot"
+                raise click.BadParameter("an empty name is not a path; give a file or "
+                                         "folder name", ctx=ctx, param_hint=f"'{opt}'")
+        return super().invoke(ctx)
+
+
 class _Group(click.Group):
     """Turns every SoftobsError raised by a command into a ClickException."""
 
+    command_class = _Command
+
     def invoke(self, ctx):
+        from softobs import interrupts
+
         try:
-            return super().invoke(ctx)
+            with interrupts.handled():
+                return super().invoke(ctx)
+        except KeyboardInterrupt as exc:       # Ctrl-C, kill, hang-up: clean-up has run
+            click.echo("Aborted!", err=True)
+            ctx.exit(interrupts.exit_status(exc))
         except SoftobsError as exc:
             raise click.ClickException(str(exc)) from None
         except OSError as exc:          # unwritable output folder, disk full, ...

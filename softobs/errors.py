@@ -21,3 +21,7 @@ class DataError(SoftobsError):
 
 class ComputationError(SoftobsError):
     """A computation failed: an unconverged solve, a singular matrix, a divergence."""
+
+
+class LimitError(DataError):
+    """An input would cost more than a resource limit allows (softobs.limits)."""

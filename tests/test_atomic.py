@@ -75,8 +75,11 @@ def test_failed_write_removes_temp_and_keeps_old(tmp_path, monkeypatch, exc):
         raise exc
 
     monkeypatch.setattr(atomic.os, "replace", boom)
-    with pytest.raises(type(exc)):
+    # a failed write is reported under the user's file name, never the temp file's
+    with pytest.raises(DataError if isinstance(exc, OSError) else type(exc)) as info:
         atomic_write_bytes(p, b"new")
+    if isinstance(exc, OSError):
+        assert str(p) in str(info.value) and ".tmp" not in str(info.value)
     assert p.read_bytes() == b"old"
     assert _listing(tmp_path) == ["keep.txt"]
 
@@ -149,7 +152,7 @@ def test_write_csv_is_atomic(tmp_path, monkeypatch):
         raise OSError("no")
 
     monkeypatch.setattr(atomic.os, "replace", boom)
-    with pytest.raises(OSError):
+    with pytest.raises(DataError, match="e.csv: cannot write"):
         write_csv(p, _frame())
     assert p.read_text() == "old"
     assert _listing(tmp_path) == ["e.csv"]
@@ -219,10 +222,17 @@ def test_results_folder_empty_existing_ok(tmp_path):
     assert _listing(out) == ["a.txt"]
 
 
-def test_results_folder_force_replaces(tmp_path):
-    out = tmp_path / "res"
+def _previous(out):
+    """A results folder softobs wrote: old.txt and its manifest."""
     out.mkdir()
     (out / "old.txt").write_text("old")
+    (out / "manifest.json").write_text('{"softobs_version": "0", "files": ["old.txt", '
+                                       '"manifest.json"]}')
+
+
+def test_results_folder_force_replaces(tmp_path):
+    out = tmp_path / "res"
+    _previous(out)
     with ResultsFolder(out, force=True) as rf:
         rf.write_text("new.txt", "new")
         # the old results stay in place until the very end
@@ -234,13 +244,12 @@ def test_results_folder_force_replaces(tmp_path):
 @pytest.mark.parametrize("exc", [RuntimeError("solver failed"), KeyboardInterrupt()])
 def test_results_folder_exception_keeps_previous(tmp_path, exc):
     out = tmp_path / "res"
-    out.mkdir()
-    (out / "old.txt").write_text("old")
+    _previous(out)
     with pytest.raises(type(exc)):
         with ResultsFolder(out, force=True) as rf:
             rf.write_text("new.txt", "half")
             raise exc
-    assert _listing(out) == ["old.txt"]
+    assert _listing(out) == ["manifest.json", "old.txt"]
     assert (out / "old.txt").read_text() == "old"
     assert not os.path.exists(rf.staging)
     assert _listing(tmp_path) == ["res"]
@@ -257,8 +266,7 @@ def test_results_folder_exception_without_previous(tmp_path):
 
 def test_results_folder_failed_swap_restores_old(tmp_path, monkeypatch):
     out = tmp_path / "res"
-    out.mkdir()
-    (out / "old.txt").write_text("old")
+    _previous(out)
     real = os.rename
     calls = []
 
@@ -272,7 +280,7 @@ def test_results_folder_failed_swap_restores_old(tmp_path, monkeypatch):
     with pytest.raises(DataError, match="cannot move the new results into place"):
         with ResultsFolder(out, force=True) as rf:
             rf.write_text("new.txt", "new")
-    assert _listing(out) == ["old.txt"]
+    assert _listing(out) == ["manifest.json", "old.txt"]
     assert _listing(tmp_path) == ["res"]
 
 

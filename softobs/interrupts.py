@@ -1,0 +1,176 @@
+"""Ctrl-C, ``kill`` and a closed terminal end a run cleanly, wherever they arrive.
+
+Python's default SIGINT handler raises KeyboardInterrupt at once, wherever the main
+thread is, also in the Python code numba runs *inside* a compiled kernel's call (it
+unpickles the objects a kernel needs through Python); the kernel cannot unwind a Python
+exception and the process crashes (segmentation fault, or a ``SystemError`` traceback).
+SIGTERM and SIGHUP kill the process outright, so no clean-up runs and staging folders
+are left behind.
+
+Inside :func:`handled` the three signals raise a KeyboardInterrupt subclass
+(:class:`Interrupt`, :class:`Terminate`, :class:`Hangup`) only where that is safe: when
+the interrupted code is inside numba (a kernel's callback, a compilation) the delivery
+is retried every :data:`RETRY_S` s with SIGALRM until it is ordinary Python again. Every
+``finally`` and ``except BaseException`` clean-up then runs as for an ordinary Ctrl-C.
+
+:func:`deferred` holds the signals back for a short critical step (the renames of a
+results folder's swap), so that step is never cut in half.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import signal
+import threading
+
+__all__ = ["Hangup", "Interrupt", "Terminate", "deferred", "exit_status", "handled"]
+
+
+class Interrupt(KeyboardInterrupt):
+    """SIGINT (Ctrl-C) arrived; exit status 130."""
+
+    signum = int(signal.SIGINT)
+
+
+class Terminate(KeyboardInterrupt):
+    """SIGTERM arrived (``kill``); exit status 143."""
+
+    signum = int(getattr(signal, "SIGTERM", 15))
+
+
+class Hangup(KeyboardInterrupt):
+    """SIGHUP arrived (the terminal closed); exit status 129."""
+
+    signum = int(getattr(signal, "SIGHUP", 1))
+
+
+_EXCEPTIONS = {cls.signum: cls for cls in (Interrupt, Terminate, Hangup)}
+
+#: the signals that end a run
+STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP")
+                     if hasattr(signal, n))
+
+
+def exit_status(exc: BaseException) -> int:
+    """The shell's exit status for an interrupt: 128 + the signal number (130 for Ctrl-C).
+
+    Parameters
+    ----------
+    exc : BaseException
+        A KeyboardInterrupt, possibly one of this module's subclasses.
+
+    Returns
+    -------
+    int
+    """
+    return 128 + int(getattr(exc, "signum", signal.SIGINT))
+
+
+#: modules whose Python code runs inside a compiled call (numba unpickles the objects
+#: a kernel needs through Python): an exception raised there crashes the process
+_COMPILED = ("numba", "llvmlite")
+
+#: how long to wait before trying again to deliver a held-back signal, s
+RETRY_S = 0.05
+
+
+def _inside_compiled(frame) -> bool:
+    """Whether the interrupted Python code runs inside numba's machinery."""
+    while frame is not None:
+        name = frame.f_globals.get("__name__", "") or ""
+        if name.split(".")[0] in _COMPILED:
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _raise_later(signum: int, frame) -> None:
+    """Signal handler: raise the signal's exception now, or as soon as it is safe.
+
+    Inside numba (a kernel's callback into Python, a compilation) raising would crash
+    the process, so the delivery is retried every RETRY_S s (SIGALRM) until the
+    interrupted code is ordinary Python again.
+    """
+    cls = _EXCEPTIONS.get(int(signum), Interrupt)
+    if not _inside_compiled(frame) or not hasattr(signal, "setitimer"):
+        raise cls
+    signal.signal(signal.SIGALRM, functools.partial(_retry, int(signum)))
+    signal.setitimer(signal.ITIMER_REAL, RETRY_S)
+
+
+def _retry(signum: int, _alarm: int, frame) -> None:
+    """SIGALRM handler of a held-back signal: deliver it (or wait once more)."""
+    _raise_later(signum, frame)
+
+
+@contextlib.contextmanager
+def handled():
+    """Route SIGINT, SIGTERM and SIGHUP to a clean KeyboardInterrupt inside the block.
+
+    For a command-line run, from the main thread (elsewhere the block runs unchanged);
+    the previous handlers are restored at the end. A signal that is ignored (a
+    background job's SIGINT, ``nohup``'s SIGHUP) stays ignored.
+
+    Yields
+    ------
+    None
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {}
+    alarm = getattr(signal, "SIGALRM", None)
+    try:
+        if alarm is not None:
+            old[alarm] = signal.getsignal(alarm)
+        for s in STOP_SIGNALS:
+            with contextlib.suppress(ValueError, OSError):
+                if signal.getsignal(s) != signal.SIG_IGN:
+                    old[s] = signal.signal(s, _raise_later)
+        yield
+    finally:
+        held = None
+        if alarm is not None:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            pending = signal.getsignal(alarm)
+            if isinstance(pending, functools.partial) and pending.func is _retry:
+                held = pending.args[0]       # a signal still held back: deliver it now
+        for s, h in old.items():
+            signal.signal(s, h)
+        if held is not None:
+            raise _EXCEPTIONS.get(held, Interrupt)
+
+
+@contextlib.contextmanager
+def deferred():
+    """Hold SIGINT, SIGTERM and SIGHUP back for the duration of the block.
+
+    Python runs signal handlers in the main thread only, so swapping the handlers for a
+    recorder there makes the block atomic with respect to Ctrl-C and ``kill``: a signal
+    that arrives inside is delivered (its previous handler called) when the block ends.
+    In other threads the block runs unchanged.
+
+    Yields
+    ------
+    None
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    old = {}
+    try:
+        for s in STOP_SIGNALS:
+            old[s] = signal.signal(s, lambda signum, _frame: got.append(signum))
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if got:
+            signum = got[0]
+            handler = old[signum]
+            if callable(handler):
+                handler(signum, None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(signum)
