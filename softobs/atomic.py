@@ -58,14 +58,15 @@ def _fsync_dir(directory: str) -> None:
         os.close(fd)
 
 
-_UNSAFE = re.compile(r"[^A-Za-z0-9._+-]+")
+_UNSAFE = re.compile(r"[\x00-\x1f\x7f/\\]+")
 
 
 def safe_name(text: object, fallback: str = "output") -> str:
     """A name from data made safe as one path component.
 
-    No separators, no ``..``, no leading dot, no control characters, at most 100
-    characters: ``'../../x'`` -> ``'x'``, ``'/etc/passwd'`` -> ``'etc_passwd'``.
+    Separators and control characters become ``_``, runs of dots one dot, leading and
+    trailing dots and blanks go, at most 100 characters: ``'../../x'`` -> ``'_x'``,
+    ``'/etc/passwd'`` -> ``'_etc_passwd'``; ``'run v1'`` stays ``'run v1'``.
 
     Parameters
     ----------
@@ -77,11 +78,11 @@ def safe_name(text: object, fallback: str = "output") -> str:
     Returns
     -------
     str
-        Letters, digits and ``._+-``; never empty, ``.`` or ``..``.
+        Never empty, never ``.`` or ``..``, never with a separator.
     """
-    name = _UNSAFE.sub("_", str(text)).strip("._-")
-    name = re.sub(r"\.{2,}", ".", name)[:100].strip("._-")
-    return name or fallback
+    name = re.sub(r"\.{2,}", ".", _UNSAFE.sub("_", str(text)))
+    name = name.strip(". ")[:100].strip(". ")
+    return name if name.strip("_") else fallback
 
 
 def _read_small_json(path: str, limit: int = 1 << 22) -> object:

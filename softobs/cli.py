@@ -300,7 +300,10 @@ def simulate(scenario, robot, observer, tables_path, output, quiet):
     else:
         _, model = _load_robot(robot)
         tables = None
-    output = output or f"build/logs/{scen.name}.csv.gz"
+    if output is None:          # a name from data never leaves build/logs (issue 13)
+        from softobs.atomic import safe_name
+
+        output = os.path.join("build", "logs", f"{safe_name(scen.name, 'scenario')}.csv.gz")
     tic = time.perf_counter()
     with _Progress(f"simulate {scen.name}", scen.duration, quiet) as bar:
         df = run_scenario(scen, model, tables, progress=bar.update)
@@ -405,17 +408,21 @@ def log_stem(path: str) -> str:
         if name.lower().endswith(suffix):
             name = name[: -len(suffix)]
             break
-    return name.lstrip(".") or "log"
+    from softobs.atomic import safe_name
+
+    return safe_name(name.lstrip("."), "log")
 
 
 def result_folders(logs, output) -> list[str]:
     """One results folder per log; clashing names take their parent folder's name."""
+    from softobs.atomic import safe_name
+
     if output is not None and len(logs) == 1:
         return [output]
     base = output if output is not None else os.path.join("build", "estimate")
     plain = [log_stem(p) for p in logs]
     clash = {s for s in plain if plain.count(s) > 1}
-    stems = [f"{Path(p).resolve().parent.name or 'root'}_{s}" if s in clash else s
+    stems = [f"{safe_name(Path(p).resolve().parent.name, 'root')}_{s}" if s in clash else s
              for p, s in zip(logs, plain, strict=True)]
     if len(set(stems)) != len(stems):
         dup = sorted({s for s in stems if stems.count(s) > 1})
