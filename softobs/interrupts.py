@@ -21,10 +21,11 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import os
 import signal
 import threading
 
-__all__ = ["Hangup", "Interrupt", "Terminate", "deferred", "exit_status", "handled"]
+__all__ = ["Hangup", "Interrupt", "Terminate", "deferred", "exit_at_once", "exit_status", "handled"]
 
 
 class Interrupt(KeyboardInterrupt):
@@ -102,6 +103,28 @@ def _raise_later(signum: int, frame) -> None:
 def _retry(signum: int, _alarm: int, frame) -> None:
     """SIGALRM handler of a held-back signal: deliver it (or wait once more)."""
     _raise_later(signum, frame)
+
+
+def _exit_now(signum: int, _frame) -> None:
+    """Signal handler before a command runs: nothing to clean up, exit at once."""
+    try:
+        os.write(2, b"Aborted!\n")
+    finally:
+        os._exit(128 + int(signum))
+
+
+def exit_at_once() -> None:
+    """Make SIGINT, SIGTERM and SIGHUP end the process at once with ``Aborted!``.
+
+    For the start of the ``softobs`` command (the imports), when nothing is written yet;
+    :func:`handled` takes over while a command runs. Ignored signals stay ignored.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for s in STOP_SIGNALS:
+        with contextlib.suppress(ValueError, OSError):
+            if signal.getsignal(s) != signal.SIG_IGN:
+                signal.signal(s, _exit_now)
 
 
 @contextlib.contextmanager

@@ -1,0 +1,235 @@
+"""Ctrl-C, SIGTERM and SIGHUP during a real ``softobs estimate`` (issue 13).
+
+Each run is a separate process interrupted by a real signal: at seeded random moments,
+and at three chosen moments (inside the compiled measurement kernel, while a results
+file is being written, at the final rename). Every time: no crash (no negative exit
+status, no traceback), the exit status is 128 + the signal (or 0 if the run finished
+first), the previous results are intact or replaced by complete new ones, and no
+staging, ``.old-`` or temporary file is left. 20 interrupts in all.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from softobs.atomic import ResultsFolder, clean_stale
+from softobs.cli import main
+from tests.conftest import CONFIGS
+
+SCENARIO = """
+scenario:
+  name: sig
+  truth: lpv
+  duration: 4.0
+  rate: 240.0
+  pressure: {type: smooth, times: [0.0, 2.0, 4.0], values: [1.8, 3.3, 2.0]}
+  noise: {markers: 1.0e-4}
+"""
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+FILES = ["contacts.csv", "estimates.csv", "manifest.json", "markers.csv", "summary.json"]
+
+# A real softobs process, optionally slowed at one point so a signal can be aimed there;
+# it prints the stage's name on stderr when it gets there.
+SHIM = r"""
+import os, sys, time
+sys.argv[0] = "softobs"
+import softobs  # from here on softobs handles the signals
+stage = os.environ.get("SIGTEST_STAGE", "")
+
+def mark():
+    sys.stderr.write("STAGE " + stage + "\n"); sys.stderr.flush()
+
+if stage == "start":
+    mark()
+
+if stage == "computing":
+    import softobs.observe.observer as obs
+    real = obs.measure_nonlinear
+    def slowed(*a, **k):
+        mark()
+        return real(*a, **k)
+    obs.measure_nonlinear = slowed
+elif stage == "writing":
+    import softobs.atomic as atomic
+    real = atomic.write_csv_frames
+    def slowed(path, frames, **k):
+        mark(); time.sleep(1.0)
+        return real(path, frames, **k)
+    atomic.write_csv_frames = slowed
+elif stage == "renaming":
+    import softobs.atomic as atomic
+    real = atomic.os.rename
+    class _Os:
+        def __getattr__(self, name):
+            return getattr(os, name)
+        def rename(self, src, dst):
+            if ".tmp-" in os.path.basename(src):
+                mark(); time.sleep(1.0)
+            return real(src, dst)
+    atomic.os = _Os()
+from softobs.cli import main
+main(sys.argv[1:])
+"""
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory, model, robot_cfg, observer_cfg):
+    from softobs.model.tables import compute_tables
+
+    d = tmp_path_factory.mktemp("signals")
+    compute_tables(model, observer_cfg.operating_points_pa, robot_yaml=robot_cfg.text,
+                   observer_yaml=observer_cfg.text).save(d / "t.npz")
+    (d / "sig.yaml").write_text(SCENARIO)
+    r = CliRunner().invoke(main, ["simulate", str(d / "sig.yaml"), "--tables", str(d / "t.npz"),
+                                  "-o", str(d / "log.csv"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    args = ["estimate", str(d / "log.csv"), "--tables", str(d / "t.npz"), "--robot",
+            str(CONFIGS / "robot.yaml"), "--observer", str(CONFIGS / "observer.yaml"),
+            "-o", str(d / "out"), "--quiet", "--force"]
+    tic = time.perf_counter()
+    rc, err = _run(args, None, None, "")      # the previous results, and a reference time
+    assert rc == 0, err
+    return d, args, time.perf_counter() - tic, (d / "out" / "estimates.csv").read_bytes()
+
+
+def _run(args, sig, delay, stage="start"):
+    """Run softobs in a process; send `sig` after `delay` s (after the stage is reached)."""
+    env = dict(os.environ, SIGTEST_STAGE=stage)
+    p = subprocess.Popen([sys.executable, "-c", SHIM, *args], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, env=env, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    head = ""
+    if stage:
+        head = p.stderr.readline()              # wait until the stage is reached
+        assert head == f"STAGE {stage}\n", head
+    if sig is not None:
+        time.sleep(delay)
+        p.send_signal(sig)
+    out, err = p.communicate(timeout=120)
+    return p.returncode, head + out + err
+
+
+def _check(setup, rc, err, sig):
+    d, _, _, reference = setup
+    assert "Traceback" not in err and "Fatal Python error" not in err, err
+    # 0: finished first; -sig: the signal came while the interpreter was shutting down
+    # after a complete run (Python then restores the default action)
+    assert rc in (0, 128 + int(sig), -int(sig)), (rc, err)
+    if rc > 0:
+        assert err.strip().splitlines()[-1] == "Aborted!", err
+    # the previous results or complete new ones (the same bytes: same inputs)
+    assert sorted(os.listdir(d / "out")) == FILES
+    assert (d / "out" / "estimates.csv").read_bytes() == reference
+    left = [n for n in os.listdir(d) if n.startswith(".") or n.endswith(".tmp")]
+    left += [n for n in os.listdir(d / "out") if n.startswith(".")]
+    assert not left, left
+
+
+def test_interrupts_at_random_moments(setup):
+    _, args, t_ref, _ = setup
+    rng = np.random.default_rng(13)
+    delays = rng.uniform(0.0, 0.9 * t_ref, size=12)
+    for k, delay in enumerate(delays):
+        sig = SIGNALS[k % 3]
+        rc, err = _run(args, sig, float(delay))
+        _check(setup, rc, err, sig)
+
+
+@pytest.mark.parametrize("stage, sig, delay", [
+    ("computing", signal.SIGINT, 0.05), ("computing", signal.SIGINT, 0.3),
+    ("computing", signal.SIGTERM, 0.1), ("computing", signal.SIGHUP, 0.2),
+    ("writing", signal.SIGINT, 0.2), ("writing", signal.SIGTERM, 0.2),
+    ("renaming", signal.SIGINT, 0.2), ("renaming", signal.SIGHUP, 0.2),
+])
+def test_interrupt_at_a_chosen_moment(setup, stage, sig, delay):
+    _, args, _, _ = setup
+    rc, err = _run(args, sig, delay, stage)
+    _check(setup, rc, err, sig)
+    if stage == "renaming":
+        # held back until the swap is complete, then delivered: new results, status 128+sig
+        assert rc == 128 + int(sig)
+    else:
+        assert rc == 128 + int(sig)
+
+
+def _dead_pid():
+    """A process id that is surely not running (a finished child's)."""
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def _results(path, text="old"):
+    path.mkdir()
+    (path / "a.txt").write_text(text)
+    (path / "manifest.json").write_text('{"softobs_version": "0", "files": ["a.txt", '
+                                        '"manifest.json"]}')
+
+
+def test_stale_staging_of_dead_runs_is_cleaned(tmp_path):
+    out = tmp_path / "res"
+    _results(out)
+    pid = _dead_pid()
+    (tmp_path / f".res.tmp-{pid}").mkdir()
+    (tmp_path / f".res.tmp-{pid}" / "half.csv").write_text("x")
+    (tmp_path / f".res.old-{pid}").mkdir()
+    (tmp_path / f".res.tmp-{os.getppid()}").mkdir()     # a live process's: left alone
+    with ResultsFolder(out, force=True) as rf:
+        rf.write_text("a.txt", "new")
+    assert len(rf.notes) == 2
+    assert sorted(os.listdir(tmp_path)) == [f".res.tmp-{os.getppid()}", "res"]
+    assert (out / "a.txt").read_text() == "new"
+
+
+def test_results_left_only_in_old_are_restored(tmp_path):
+    """A run killed between the two renames of its swap: the next run puts them back."""
+    out = tmp_path / "res"
+    old = tmp_path / f".res.old-{_dead_pid()}"
+    _results(old, "previous")
+    notes = clean_stale(out)
+    assert notes and "restored" in notes[0]
+    assert (out / "a.txt").read_text() == "previous" and not old.exists()
+
+
+def test_signal_in_a_critical_step_is_held_back():
+    from softobs import interrupts
+
+    with interrupts.handled():
+        with pytest.raises(interrupts.Terminate):
+            with interrupts.deferred():
+                os.kill(os.getpid(), signal.SIGTERM)
+                for _ in range(1000):       # the handler would run here: held back
+                    pass
+                done = True
+        assert done
+
+
+def test_handlers_are_restored_after_a_command():
+    before = [signal.getsignal(s) for s in SIGNALS]
+    r = CliRunner().invoke(main, ["info"])
+    assert r.exit_code == 0
+    assert [signal.getsignal(s) for s in SIGNALS] == before
+
+
+def test_interrupt_in_python_code_aborts_with_130(tmp_path, monkeypatch):
+    import softobs.cli as cli
+
+    def interrupted(*a, **k):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(1.0)
+        raise AssertionError("not interrupted")
+
+    monkeypatch.setattr(cli, "_load_robot", interrupted)
+    r = CliRunner().invoke(main, ["info"])
+    assert r.exit_code == 130 and r.output.strip().endswith("Aborted!"), r.output
+    assert not list(Path(tmp_path).iterdir())
