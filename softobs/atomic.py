@@ -26,6 +26,7 @@ import types
 
 import pandas as pd
 
+from softobs import limits
 from softobs.errors import DataError
 from softobs.interrupts import deferred as deferred_signals
 
@@ -93,14 +94,8 @@ def _read_small_json(path: str, limit: int = 1 << 22) -> object:
         if len(data) > limit:
             return None
         text = data.decode("utf-8")
-        depth = 0
-        for ch in re.sub(r'"(?:[^"\\]|\\.)*"', "", text):
-            if ch in "[{":
-                depth += 1
-                if depth > 64:
-                    return None
-            elif ch in "]}":
-                depth -= 1
+        if limits.json_depth(text) > 64:
+            return None
         return json.loads(text)
     except (OSError, ValueError, RecursionError):
         return None

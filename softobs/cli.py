@@ -136,15 +136,16 @@ def _flat(d, prefix=""):
 
 def config_diff(text_a: str, text_b: str) -> list[str]:
     """Key paths whose values differ between two YAML texts."""
-    import yaml
+    from softobs.config.schema import parse_yaml  # bounded: no alias bombs
 
-    a, b = _flat(yaml.safe_load(text_a) or {}), _flat(yaml.safe_load(text_b) or {})
+    a = _flat(parse_yaml(text_a, "the tables' robot_yaml") or {})
+    b = _flat(parse_yaml(text_b, "the robot config") or {})
     return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
 
 
 def _tables_for(model, rcfg, ocfg, bar):
     """compute_tables with the configs' names in any failure message."""
-    from softobs.errors import ComputationError
+    from softobs.errors import ComputationError, LimitError
     from softobs.model.tables import compute_tables
 
     try:
@@ -155,6 +156,8 @@ def _tables_for(model, rcfg, ocfg, bar):
     except ComputationError as exc:
         raise ComputationError(f"{ocfg.source} (observer.operating_points) with "
                                f"{rcfg.source}: {exc}") from None
+    except LimitError as exc:
+        raise LimitError(f"{ocfg.source}: {exc}") from None
 
 
 def resolve_tables(ctx, robot, observer, tables_path, quiet):

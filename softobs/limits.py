@@ -66,7 +66,7 @@ LIMITS: dict[str, Limit] = {
                      "samples of a log or a simulated scenario (duration x rate)"),
     "steps": Limit("SOFTOBS_MAX_STEPS", 200_000_000, "steps", 1.0,
                    "observer integration steps of one run (samples x substeps)"),
-    "grid": Limit("SOFTOBS_MAX_GRID", 100_000, "steps", 1.0,
+    "grid": Limit("SOFTOBS_MAX_GRID", 10_000, "steps", 1.0,
                   "continuation steps of precompute (highest pressure / pressure_step)"),
     "table_bytes": Limit("SOFTOBS_MAX_TABLE_MB", 256, "MiB", 2.0 ** 20,
                          "bytes of one array in a tables file, uncompressed"),
@@ -110,7 +110,7 @@ def message(name: str, subject: str, amount: float | None = None) -> str:
     lim = LIMITS[name]
     cap = value(name) / lim.scale
     size = "" if amount is None else f" ({amount / lim.scale:.4g} {lim.unit})"
-    return (f"{subject}{size}: exceeds the limit of {cap:g} {lim.unit} on {lim.what}; "
+    return (f"{subject}{size}: exceeds the limit of {cap:.10g} {lim.unit} on {lim.what}; "
             f"set the environment variable {lim.env} higher to allow it")
 
 

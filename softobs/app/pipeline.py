@@ -99,6 +99,7 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
                    pressure_path=read.pressure_path, pressure_unit=read.pressure_unit,
                    marker_unit=read.marker_unit, hold_pressure=read.hold_pressure)
     checks.check_marker_scale(log, tables, read.marker_unit or "m")
+    checks.check_cost(log, ocfg.substeps)
     tell("read")
     est = estimate(method, model, tables, ocfg, log)
     contacts = analyse(model, est, ocfg)

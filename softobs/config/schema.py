@@ -74,7 +74,8 @@ from typing import Any
 
 import yaml
 
-from softobs.errors import ConfigError
+from softobs import limits
+from softobs.errors import ConfigError, LimitError
 
 __all__ = [
     "REQUIRED",
@@ -272,6 +273,91 @@ def _line_col(text: str, position: int) -> tuple[int, int]:
     return line, column
 
 
+def _children(node: yaml.Node) -> list:
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    return []
+
+
+def check_expansion(root: yaml.Node, source: str) -> int:
+    """Count the nodes of a composed YAML document with its aliases expanded.
+
+    An alias refers to a node without copying it, so a few lines can describe a
+    document of billions of nodes (a "billion laughs" bomb) that any code walking the
+    loaded value expands. The count is done on the node graph, iteratively, shared
+    nodes counted once per use, and stops at the limit (``SOFTOBS_MAX_YAML_NODES``).
+
+    Parameters
+    ----------
+    root : yaml.Node
+        The composed document.
+    source : str
+        Name of the file for messages.
+
+    Returns
+    -------
+    int
+        The expanded node count (at most the limit).
+
+    Raises
+    ------
+    LimitError
+        When the expanded document has more nodes than the limit.
+    """
+    cap = limits.value("yaml_nodes")
+    size: dict[int, int] = {}
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    active: set[int] = set()           # nodes whose children are being counted
+    while stack:
+        node, done = stack.pop()
+        key = id(node)
+        if done:
+            active.discard(key)
+            size[key] = 1 + sum(size[id(c)] for c in _children(node))
+            if size[key] > cap:
+                raise LimitError(limits.message("yaml_nodes", f"{source}: YAML aliases"))
+            continue
+        if key in size:
+            continue
+        active.add(key)
+        stack.append((node, True))
+        for c in _children(node):
+            if id(c) in active:
+                line = c.start_mark.line + 1 if c.start_mark else "?"
+                raise _error(f"{source}: line {line}: YAML syntax error: an alias refers to "
+                             "a node that contains it (a recursive structure)")
+            if id(c) not in size:
+                stack.append((c, False))
+    return size[id(root)]
+
+
+def check_yaml_text(text: str, source: str) -> None:
+    """Refuse a YAML text too large, or whose aliases expand too far, before loading it.
+
+    YAML syntax errors propagate as ``yaml.YAMLError`` (for a caller with its own
+    messages); see :func:`check_expansion`.
+
+    Parameters
+    ----------
+    text : str
+        The YAML text.
+    source : str
+        Name of the file for messages.
+    """
+    if len(text) > limits.value("config_bytes"):
+        raise LimitError(limits.message("config_bytes", f"{source}: the YAML text",
+                                        len(text)))
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+    finally:
+        loader.dispose()
+    if node is not None:
+        check_expansion(node, source)
+
+
 def parse_yaml(text: str, source: str = "<string>") -> Any:
     """Parse YAML text, turning every failure into a :class:`ConfigError`.
 
@@ -293,8 +379,19 @@ def parse_yaml(text: str, source: str = "<string>") -> Any:
         ``<source>: line L, column C: YAML syntax error: <problem>`` (1-based line and
         column of the problem).
     """
+    if len(text) > limits.value("config_bytes"):
+        raise LimitError(limits.message("config_bytes", f"{source}: the YAML text",
+                                        len(text)))
     try:
-        return yaml.load(text, Loader=_Loader)  # _Loader is a SafeLoader
+        loader = _Loader(text)  # a SafeLoader
+        try:
+            node = loader.get_single_node()
+            if node is None:
+                return None
+            check_expansion(node, source)
+            return loader.construct_document(node)
+        finally:
+            loader.dispose()
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         problem = exc.problem or exc.context or "invalid YAML"
@@ -335,8 +432,14 @@ def read_text(path: str | PathLike[str]) -> str:
         ``<path>: cannot read: ...`` or ``<path>: line L: not valid UTF-8 text``.
     """
     name = str(path)
+    cap = int(limits.value("config_bytes"))
     try:
-        data = Path(path).read_bytes()
+        if Path(path).is_char_device() or Path(path).is_block_device():
+            raise _error(f"{name}: is a device, not a file")
+        with open(path, "rb") as fh:
+            data = fh.read(cap + 1)
+        if len(data) > cap:
+            raise LimitError(limits.message("config_bytes", f"{name}: the file"))
     except FileNotFoundError:
         raise _error(f"{name}: no such file") from None
     except IsADirectoryError:

@@ -95,3 +95,27 @@ def check_marker_scale(log, tables, marker_unit: str) -> None:
                     f"distance from the root {np.median(y):.3g} m, the robot's {ref:.3g} m) "
                     f"with --marker-unit {marker_unit}; the columns look like {best}: use "
                     f"--marker-unit {best}")
+
+
+def check_cost(log, substeps: int) -> None:
+    """Refuse a run whose cost exceeds the limits, before it starts (softobs.limits).
+
+    Parameters
+    ----------
+    log : softobs.io.logs.Log
+        The log as read, T samples.
+    substeps : int
+        The observer's integration substeps per sample.
+
+    Raises
+    ------
+    LimitError
+        More than ``SOFTOBS_MAX_SAMPLES`` samples, or more than ``SOFTOBS_MAX_STEPS``
+        integration steps (T x substeps).
+    """
+    from softobs import limits
+
+    T = int(log.time.shape[0])
+    limits.check("samples", T, f"{log.path}: {T} samples")
+    limits.check("steps", float(T) * float(substeps),
+                 f"{log.path}: {T} samples x observer.discretization.substeps {substeps}")

@@ -28,6 +28,7 @@ import io
 import math
 import os
 import re
+import stat
 import zlib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -35,7 +36,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from softobs.errors import DataError
+from softobs import limits
+from softobs.errors import DataError, LimitError
 
 __all__ = [
     "LENGTH_UNITS",
@@ -222,11 +224,39 @@ def _short(value: object) -> str:
     return repr(s)
 
 
+def _read_capped(fh, cap: int, subject: str) -> bytes:
+    """At most `cap` bytes from a binary handle; LimitError if there are more."""
+    buf = bytearray()
+    while True:
+        chunk = fh.read(min(1 << 24, cap + 1 - len(buf)))
+        if not chunk:
+            return bytes(buf)
+        buf += chunk
+        if len(buf) > cap:
+            raise LimitError(limits.message("input_bytes", subject))
+
+
+def _check_regular(path: str) -> None:
+    """Refuse a device (``/dev/zero``, a disk): it is not a log and may never end."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return                      # open() reports it
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        raise DataError(f"{path}: is a device, not a file; give a CSV file")
+
+
 def read_log_text(path: str) -> str:
-    """The file's text: gunzipped if gzip, decoded, newlines normalized to ``'\\n'``."""
+    """The file's text: gunzipped if gzip, decoded, newlines normalized to ``'\\n'``.
+
+    The bytes read and those decompressed are capped (``softobs.limits``,
+    ``SOFTOBS_MAX_INPUT_MB``): a gzip bomb or an endless stream stops with an error.
+    """
+    cap = int(limits.value("input_bytes"))
+    _check_regular(path)
     try:
         with open(path, "rb") as fh:
-            raw = fh.read()
+            raw = _read_capped(fh, cap, f"{path}: the file")
     except FileNotFoundError:
         raise DataError(
             f"{path}: file not found (looked for {os.path.abspath(path)}); check the path"
@@ -238,7 +268,8 @@ def read_log_text(path: str) -> str:
 
     if raw[:2] == b"\x1f\x8b":
         try:
-            raw = gzip.decompress(raw)
+            with gzip.GzipFile(fileobj=io.BytesIO(raw), mode="rb") as gz:
+                raw = _read_capped(gz, cap, f"{path}: the decompressed text")
         except (OSError, EOFError, zlib.error) as exc:
             raise DataError(
                 f"{path}: gzip-compressed but corrupt or truncated ({exc}); "

@@ -51,7 +51,9 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from softobs.errors import DataError
+from softobs import limits
+from softobs.config.schema import check_yaml_text
+from softobs.errors import DataError, LimitError
 from softobs.io.logs import (
     LENGTH_UNITS,
     PRESSURE_UNITS,
@@ -241,9 +243,13 @@ def load_marker_map(
         prefix = ""
     else:
         src = os.fspath(marker_map)
-        raw = _open_bytes(src)
+        raw = _open_bytes(src, int(limits.value("config_bytes")) + 1)
+        if len(raw) > limits.value("config_bytes"):
+            raise LimitError(limits.message("config_bytes", f"{src}: the marker map"))
         try:
-            doc = yaml.safe_load(raw.decode("utf-8-sig"))
+            text = raw.decode("utf-8-sig")
+            check_yaml_text(text, src)            # bounded: no alias bombs
+            doc = yaml.safe_load(text)
         except UnicodeDecodeError:
             raise DataError(f"{src}: is not UTF-8 text; save the marker map as UTF-8 YAML"
                             ) from None

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from softobs import limits
 from softobs.errors import ComputationError
 from softobs.model.dynamics import Model
 from softobs.units import PSI  # noqa: E402,F401  (Pa per psi)
@@ -71,6 +72,37 @@ def solve_equilibrium(model: Model, pressure: float, q0, *, tol: float = 1e-10,
         f"(observer.precompute.max_iterations)")
 
 
+def check_grid(pressures, step: float) -> int:
+    """The number of continuation steps up to ``pressures`` (Pa), refused beyond the limit.
+
+    Checked before any solve: a tiny ``precompute.pressure_step`` would otherwise ask
+    for billions of solves (and an array of that many pressures).
+
+    Parameters
+    ----------
+    pressures : (K,) operating pressures, Pa, increasing
+    step : the largest continuation step, Pa
+
+    Returns
+    -------
+    int
+        The number of steps.
+
+    Raises
+    ------
+    LimitError
+        More steps than ``SOFTOBS_MAX_GRID`` allows.
+    """
+    if not step > 0 or not np.isfinite(step):
+        raise ComputationError(f"the precompute pressure_step must be a positive number, "
+                               f"got {step:g} Pa")
+    top = float(np.max(pressures))
+    steps = float(len(pressures)) + top / step
+    limits.check("grid", steps, f"precompute.pressure_step {step / PSI:.3g} psi up to "
+                                f"{top / PSI:.4g} psi")
+    return int(steps)
+
+
 def continuation(model: Model, pressures, *, step: float = 0.05 * PSI, tol: float = 1e-10,
                  max_iter: int = 50, q_start=None, progress=None) -> list[Equilibrium]:
     """Equilibria at increasing ``pressures`` (Pa) by continuation from the rest pose.
@@ -94,6 +126,7 @@ def continuation(model: Model, pressures, *, step: float = 0.05 * PSI, tol: floa
     if np.any(pressures < 0) or np.any(np.diff(pressures) <= 0):
         raise ComputationError("operating points must be >= 0 and strictly increasing, got "
                                + ", ".join(f"{p / PSI:.4g}" for p in pressures) + " psi")
+    check_grid(pressures, step)
     q = model.rest if q_start is None else np.asarray(q_start, dtype=float)
     eq = solve_equilibrium(model, 0.0, q, tol=tol, max_iter=max_iter)
     out = []

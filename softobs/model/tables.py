@@ -10,15 +10,16 @@ deterministically (fixed zip time stamps, sorted keys).
 from __future__ import annotations
 
 import io
+import math
 import os
 import zipfile
 from dataclasses import dataclass, fields
 
 import numpy as np
 
-from softobs import __version__
+from softobs import __version__, limits
 from softobs.atomic import atomic_write_bytes
-from softobs.errors import ComputationError, DataError
+from softobs.errors import ComputationError, DataError, LimitError
 from softobs.model.dynamics import Model, rim_point
 from softobs.model.statics import PSI, continuation
 
@@ -95,20 +96,15 @@ class OperatingTables:
 
     @classmethod
     def load(cls, path) -> OperatingTables:
-        """Read tables written by :meth:`save`; DataError for anything else."""
-        if os.path.isfile(path) and not zipfile.is_zipfile(path):
-            raise DataError(f"{path}: not a softobs tables file (not an .npz archive); make "
-                            f"one with 'softobs precompute -o {path}'")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-        except FileNotFoundError:
-            raise DataError(f"{path}: tables file not found; make one with "
-                            f"'softobs precompute -o {path}'") from None
-        except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError ...
-            raise DataError(f"{path}: not a softobs tables file ({exc}); make one with "
-                            f"'softobs precompute'") from None
+        """Read tables written by :meth:`save`; DataError for anything else.
+
+        Only the known arrays are read, each bounded in size before it is loaded
+        (``SOFTOBS_MAX_TABLE_MB``; a text member by ``SOFTOBS_MAX_CONFIG_MB``), and the
+        tables are checked before use (:func:`validate_tables`): dtypes, shapes, finite
+        values, positive-definite M, a C1 of full rank.
+        """
         names = [f.name for f in fields(cls)]
+        data = _read_npz(path, names)
         missing = [k for k in names if k not in data]
         if missing:
             raise DataError(f"{path}: tables file lacks {', '.join(missing)}; it was written "
@@ -116,7 +112,24 @@ class OperatingTables:
         kw = {}
         for k in names:
             v = data[k]
-            kw[k] = str(v[()]) if v.dtype.kind == "U" and v.ndim == 0 else v
+            if k in _TEXT_KEYS:
+                if v.dtype.kind != "U" or v.ndim != 0:
+                    raise DataError(f"{path}: key '{k}' is not a text (dtype {v.dtype}, shape "
+                                    f"{v.shape}); {_RERUN}")
+                v = str(v[()])
+            elif k in _NAME_KEYS:
+                if v.dtype.kind != "U" or v.ndim != 1:
+                    raise DataError(f"{path}: key '{k}' is not a list of names (dtype "
+                                    f"{v.dtype}, shape {v.shape}); {_RERUN}")
+            elif v.dtype.kind not in "fiu" or v.dtype.kind == "b":
+                raise DataError(f"{path}: key '{k}' holds {v.dtype} values, expected numbers; "
+                                f"{_RERUN}")
+            else:
+                v = v.astype(float)
+            kw[k] = v
+        if kw["q"].ndim != 2:
+            raise DataError(f"{path}: key 'q' has shape {kw['q'].shape}, expected (K, n); "
+                            f"{_RERUN}")
         t = cls(**kw)
         Kp, n = t.q.shape
         expected = {"pressures": (Kp,), "M": (Kp, n, n), "K": (Kp, n, n), "D": (Kp, n, n),
@@ -126,6 +139,7 @@ class OperatingTables:
             if getattr(t, k).shape != shape:
                 raise DataError(f"{path}: key '{k}' has shape {getattr(t, k).shape}, "
                                 f"expected {shape}")
+        validate_tables(t, str(path))
         return t
 
     def summary_rows(self) -> list[dict]:
@@ -136,6 +150,106 @@ class OperatingTables:
                      cond_C1=self.cond_C1[j], smin_C1=self.smin_C1[j],
                      f_min=self.f_min[j], f_max=self.f_max[j])
                 for j in range(self.n_points)]
+
+
+_TEXT_KEYS = ("robot_yaml", "observer_yaml", "softobs_version")
+_NAME_KEYS = ("coords", "marker_names")
+_RERUN = "the file is damaged or not softobs's; rerun 'softobs precompute'"
+#: the arrays whose every value must be finite
+_FINITE_KEYS = ("pressures", "q", "M", "dLdq", "Q", "b", "K", "D", "C1", "y")
+
+
+def _read_npz(path, names) -> dict[str, np.ndarray]:
+    """The members `names` of an ``.npz`` (no pickles), each bounded before it is read."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise DataError(f"{path}: tables file not found; make one with "
+                        f"'softobs precompute -o {path}'")
+    if not os.path.isfile(path) or not zipfile.is_zipfile(path):
+        raise DataError(f"{path}: not a softobs tables file (not an .npz archive); make "
+                        f"one with 'softobs precompute -o {path}'")
+    cap_array = limits.value("table_bytes")
+    cap_text = limits.value("config_bytes")
+    out = {}
+    try:
+        with zipfile.ZipFile(path) as zf:
+            members = {i.filename: i for i in zf.infolist()}
+            for k in names:
+                info = members.get(k + ".npy")
+                if info is None:
+                    continue
+                cap, lim = (cap_text, "config_bytes") if k in _TEXT_KEYS else \
+                    (cap_array, "table_bytes")
+                if info.file_size > cap + 1024:          # + the .npy header
+                    raise LimitError(limits.message(lim, f"{path}: member '{k}'",
+                                                    info.file_size))
+                with zf.open(info) as fh:
+                    version = np.lib.format.read_magic(fh)
+                    read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) \
+                        else np.lib.format.read_array_header_2_0
+                    shape, _, dtype = read_header(fh)
+                    if dtype.hasobject:
+                        raise DataError(f"{path}: key '{k}' holds Python objects (pickles "
+                                        f"are never loaded); {_RERUN}")
+                    nbytes = math.prod(shape) * dtype.itemsize
+                    if nbytes > cap:
+                        raise LimitError(limits.message(lim, f"{path}: member '{k}'", nbytes))
+                with zf.open(info) as fh:
+                    out[k] = np.lib.format.read_array(fh, allow_pickle=False)
+    except (DataError, LimitError):
+        raise
+    except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError, EOFError ...
+        raise DataError(f"{path}: not a softobs tables file ({exc}); make one with "
+                        f"'softobs precompute'") from None
+    return out
+
+
+def validate_tables(t: OperatingTables, path: str) -> None:
+    """Refuse tables a run cannot use; the message names the key and the point.
+
+    Parameters
+    ----------
+    t : OperatingTables
+        Tables as read (shapes already checked).
+    path : str
+        The file, for messages.
+
+    Raises
+    ------
+    DataError
+        Pressures not strictly increasing, a NaN or infinite value in the matrices, an
+        M not symmetric positive definite, a C1 of deficient rank.
+    """
+    def at(j):
+        return f"operating point {j + 1} ({t.pressures[j] / PSI:.4g} psi)"
+
+    for k in _FINITE_KEYS:
+        a = getattr(t, k)
+        bad = ~np.isfinite(a)
+        if bad.any():
+            j = int(np.argwhere(bad)[0][0]) if a.ndim > 1 else int(np.argmax(bad))
+            where = at(j) if a.ndim > 1 and np.isfinite(t.pressures[j]) else \
+                f"operating point {j + 1}"
+            raise DataError(f"{path}: key '{k}' has {int(bad.sum())} NaN or infinite "
+                            f"value(s), first at {where}; {_RERUN}")
+    if t.n_points < 1 or not np.all(np.diff(t.pressures) > 0):
+        raise DataError(f"{path}: key 'pressures' is not strictly increasing "
+                        f"({t.pressures[:6].tolist()}); {_RERUN}")
+    for j in range(t.n_points):
+        M = t.M[j]
+        scale = max(float(np.max(np.abs(M))), 1e-300)
+        if not np.allclose(M, M.T, rtol=1e-8, atol=1e-12 * scale):
+            raise DataError(f"{path}: key 'M' is not symmetric at {at(j)}; {_RERUN}")
+        w = np.linalg.eigvalsh(M)
+        if not w[0] > 0:
+            raise DataError(f"{path}: key 'M' is not positive definite at {at(j)} (smallest "
+                            f"eigenvalue {w[0]:.3g}); {_RERUN}")
+        s = np.linalg.svd(t.C1[j], compute_uv=False)
+        if s.size < t.n or not s[-1] > s[0] / MAX_COND_C1:
+            smin = s[-1] if s.size == t.n else 0.0
+            raise DataError(f"{path}: key 'C1' (the marker Jacobian) is rank-deficient at "
+                            f"{at(j)} (smallest singular value {smin:.3g}, largest "
+                            f"{s[0]:.3g}): the tables are damaged, not the markers; {_RERUN}")
 
 
 def damping_matrix(model: Model, q) -> np.ndarray:

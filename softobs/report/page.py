@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from softobs import __version__
+from softobs import __version__, limits
 from softobs.atomic import ResultsFolder, csv_bytes, sha256_file
-from softobs.errors import ConfigError, DataError
+from softobs.errors import ConfigError, DataError, LimitError
 
 __all__ = [
     "CONVERGENCE_FRACTION",
@@ -133,9 +133,15 @@ def _rerun(results_dir: str) -> str:
     return f"rerun 'softobs estimate LOG -o {results_dir} --force'"
 
 
+def _check_size(path: str, name: str) -> None:
+    """Refuse a results file larger than the input limit before reading it."""
+    limits.check(name, os.path.getsize(path), f"{path}: the file")
+
+
 def _read_csv(path: str, results_dir: str, required=()) -> pd.DataFrame:
     if not os.path.isfile(path):
         raise DataError(f"{path}: missing from the results folder; {_rerun(results_dir)}")
+    _check_size(path, "input_bytes")
     try:
         df = pd.read_csv(path)
     except pd.errors.EmptyDataError:
@@ -154,10 +160,15 @@ def _read_csv(path: str, results_dir: str, required=()) -> pd.DataFrame:
 def _read_json(path: str, results_dir: str) -> dict:
     if not os.path.isfile(path):
         raise DataError(f"{path}: missing from the results folder; {_rerun(results_dir)}")
+    _check_size(path, "config_bytes")
     try:
         with open(path, encoding="utf-8") as fh:
-            data = json.load(fh)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            text = fh.read()
+        depth = limits.json_depth(text)         # json.load recurses: bound it first
+        if depth > limits.value("json_depth"):
+            raise LimitError(limits.message("json_depth", f"{path}: the JSON nesting", depth))
+        data = json.loads(text)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise DataError(f"{path}: cannot be read as JSON ({exc}); {_rerun(results_dir)}") \
             from None
     if not isinstance(data, dict):

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from softobs import limits
 from softobs.config.parse import pressure_to_pa
 from softobs.config.schema import Section, load_document, parse_document, to_float, to_floats
 from softobs.errors import ConfigError
@@ -237,7 +238,35 @@ def parse_scenario(text: str, source: str = "<string>", base=None) -> Scenario:
                                        "takes generalized torques under lpv.contact")
     if truth == "nonlinear" and sec.get_section("lpv").data:
         raise sec.at("lpv").error("lpv settings need truth: lpv")
+    check_cost(scen)
     return scen
+
+
+def check_cost(scen: Scenario) -> int:
+    """The number of samples the scenario asks for, refused beyond the limit.
+
+    Checked when the scenario is read, before any work: ``duration x rate`` samples of
+    markers, truth and pressure (``SOFTOBS_MAX_SAMPLES``).
+
+    Parameters
+    ----------
+    scen : Scenario
+        The parsed scenario.
+
+    Returns
+    -------
+    int
+        Its number of samples.
+
+    Raises
+    ------
+    LimitError
+        Too many samples.
+    """
+    n = scen.duration * scen.rate + 1.0
+    limits.check("samples", n, f"{scen.source}: scenario.duration {scen.duration:g} s x "
+                               f"scenario.rate {scen.rate:g} Hz")
+    return int(n)
 
 
 def load_scenario(path) -> Scenario:
