@@ -32,6 +32,7 @@ from softobs.interrupts import deferred as deferred_signals
 
 __all__ = [
     "ResultsFolder",
+    "check_writable",
     "clean_stale",
     "safe_name",
     "softobs_wrote",
@@ -197,6 +198,42 @@ def clean_stale(path: str | os.PathLike[str]) -> list[str]:
                 shutil.rmtree(full)
                 done.append(f"removed {e} left by an interrupted run")
     return done
+
+
+def check_writable(path: str | os.PathLike[str], what: str = "output") -> None:
+    """Refuse, before any work, an output path that cannot be written.
+
+    Creates and removes a temporary file in the nearest existing folder of `path` (so a
+    read-only place such as ``/proc`` is found out first); nothing is left behind.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to be written later.
+    what : str, optional
+        The option, for the message (``'--plot'``).
+
+    Raises
+    ------
+    DataError
+        `path` is a folder, or its folder cannot be written.
+    """
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        raise DataError(f"{path}: is a folder; give a file name ({what})")
+    here = os.path.dirname(os.path.abspath(path))
+    while not os.path.isdir(here):
+        if os.path.lexists(here):
+            raise DataError(f"{path}: a parent of it is a file, not a folder ({what})")
+        here = os.path.dirname(here)
+    try:
+        fd, tmp = _open_temp(here, os.path.basename(path) or "probe")
+    except OSError as exc:
+        raise DataError(f"{path}: cannot write there ({what}): {exc.strerror or exc}"
+                        ) from None
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.remove(tmp)
 
 
 def _open_temp(directory: str, name: str) -> tuple[int, str]:

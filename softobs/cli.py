@@ -205,6 +205,15 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
     return rcfg, ocfg, model, tables, note
 
 
+def _check_outputs(*paths) -> None:
+    """Refuse unwritable output files (pairs of path, option) before the work starts."""
+    from softobs.atomic import check_writable
+
+    for path, what in paths:
+        if path:
+            check_writable(path, what)
+
+
 # --------------------------------------------------------------------------- info
 @main.command()
 @click.option("--robot", default=DEFAULT_ROBOT, show_default=True, help="Robot config (YAML).")
@@ -255,6 +264,7 @@ def precompute(robot, observer, output, plot_path, quiet):
     rcfg, model = _load_robot(robot)
     ocfg = load_observer_config(resolve(observer))
     ocfg.check_against(rcfg)
+    _check_outputs((output, "-o"), (plot_path, "--plot"))   # before any work (issue 13)
     tic = time.perf_counter()
     with _Progress("precompute", len(ocfg.operating_points_pa), quiet) as bar:
         tables = _tables_for(model, rcfg, ocfg, bar)
@@ -307,6 +317,7 @@ def simulate(scenario, robot, observer, tables_path, output, quiet):
         from softobs.atomic import safe_name
 
         output = os.path.join("build", "logs", f"{safe_name(scen.name, 'scenario')}.csv.gz")
+    _check_outputs((output, "-o"))
     tic = time.perf_counter()
     with _Progress(f"simulate {scen.name}", scen.duration, quiet) as bar:
         df = run_scenario(scen, model, tables, progress=bar.update)
@@ -386,19 +397,30 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
                 else:
                     bar.say(msg, quiet)
 
-            summary = run_log(
-                path, out, rcfg=rcfg, ocfg=ocfg, model=model, tables=tables, read=read,
-                method=method, tables_path=tables_path, force=force,
-                command=shlex.join(["softobs", *sys.argv[1:]]),
-                configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
-                         "overrides": over}, tables_note=note,
-                per_sample_forces=per_sample_forces, progress=progress).summary
+            try:
+                summary = run_log(
+                    path, out, rcfg=rcfg, ocfg=ocfg, model=model, tables=tables, read=read,
+                    method=method, tables_path=tables_path, force=force,
+                    command=shlex.join(["softobs", *sys.argv[1:]]),
+                    configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
+                             "overrides": over}, tables_note=note,
+                    per_sample_forces=per_sample_forces, progress=progress).summary
+            except SoftobsError as exc:
+                raise _after_earlier(exc, outs[:n_done]) from None
             line = (f"{path} -> {out}: {summary['samples']} samples, marker residual RMS "
                     f"{summary['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm after the first "
                     f"second, {summary['contacts']} contact(s), {time.perf_counter() - tic:.2f} s")
             if "tau" in summary.get("errors_vs_truth", {}):
                 line += f", tau RMSE {summary['errors_vs_truth']['tau']['rmse']:.2e} N m"
             bar.say(line, quiet)
+
+
+def _after_earlier(exc: SoftobsError, written) -> SoftobsError:
+    """The error of a later log, saying that the earlier logs' results were kept."""
+    if not written:
+        return exc
+    return type(exc)(f"{exc} (stopped here; the results of the earlier log(s) are written "
+                     f"and kept: {', '.join(written)})")
 
 
 LOG_SUFFIXES = (".csv.gz", ".csv", ".c3d", ".gz")

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 from softobs.contact.analysis import analyse
 from softobs.io import checks
+from softobs.io.outliers import reject_outliers
 from softobs.io.readers import read_any
 from softobs.io.results import write_results
 from softobs.observe.observer import run_observer
@@ -100,11 +101,13 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
                    marker_unit=read.marker_unit, hold_pressure=read.hold_pressure)
     checks.check_marker_scale(log, tables, read.marker_unit or "m")
     checks.check_cost(log, ocfg.substeps)
+    log, outlier_warning = reject_outliers(log)     # a single absurd cell: dropped, counted
     tell("read")
     est = estimate(method, model, tables, ocfg, log)
     contacts = analyse(model, est, ocfg)
     tell("estimated")
-    warnings = [*log.warnings, *checks.pressure_warnings(log, tables),
+    warnings = [*log.warnings, *([outlier_warning] if outlier_warning else []),
+                *checks.pressure_warnings(log, tables),
                 *checks.gap_warnings(log), *checks.estimate_warnings(log, est)]
     for w in warnings:
         tell(f"Warning: {w}")

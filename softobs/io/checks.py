@@ -87,6 +87,7 @@ def check_marker_scale(log, tables, marker_unit: str) -> None:
     ref = float(np.median(np.linalg.norm(tables.y.reshape(tables.n_points, -1, 3), axis=2)))
     ratio = float(np.median(y)) / ref
     if 1 / 20 < ratio < 20:
+        check_each_marker_scale(log, tables, marker_unit)
         return
     to_m = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
     raw = ratio / to_m[marker_unit]            # the ratio if the numbers were metres
@@ -119,3 +120,36 @@ def check_cost(log, substeps: int) -> None:
     limits.check("samples", T, f"{log.path}: {T} samples")
     limits.check("steps", float(T) * float(substeps),
                  f"{log.path}: {T} samples x observer.discretization.substeps {substeps}")
+
+
+def check_each_marker_scale(log, tables, marker_unit: str) -> None:
+    """DataError naming a marker whose numbers are in another unit than the others.
+
+    Each marker's median distance from the root against the robot's own for that marker
+    (its positions at the operating points); a ratio of 20 or more either way, with the
+    other markers in scale, is one column group exported in mm (or cm) among metres.
+    """
+    from softobs.errors import DataError
+
+    names = list(log.marker_names)
+    own = np.linalg.norm(tables.y.reshape(tables.n_points, -1, 3), axis=2)   # (K, n_m)
+    listed = [str(m) for m in tables.marker_names]
+    to_m = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
+    for i, m in enumerate(names):
+        if m not in listed:
+            continue
+        d = np.linalg.norm(log.markers[:, i], axis=1)
+        d = d[np.isfinite(d)]
+        ref = float(np.median(own[:, listed.index(m)]))
+        if d.size == 0 or ref <= 0:
+            continue
+        ratio = float(np.median(d)) / ref
+        if 1 / 20 < ratio < 20:
+            continue
+        raw = ratio / to_m[marker_unit]
+        best = min(to_m, key=lambda u: abs(np.log(raw * to_m[u])))
+        raise DataError(f"{log.path}: marker {m} is {ratio:.3g} times its distance from the "
+                        f"root on this robot (median {np.median(d):.3g} m, expected about "
+                        f"{ref:.3g} m) while the other markers fit: its columns {m}_x, {m}_y, "
+                        f"{m}_z look like {best}, the rest like {marker_unit}; convert them "
+                        f"to one unit")

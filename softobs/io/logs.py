@@ -517,8 +517,24 @@ def _check_time(table: _Csv, t: np.ndarray) -> None:
             f"{table.path}: {table.where(r)}, column 'time': empty or NaN; every sample needs "
             "a time in s. Fill it in or delete the line"
         )
+    big = np.abs(t) > MAX_ABS_TIME_S
+    if big.any():
+        r = int(np.argmax(big))
+        raise DataError(
+            f"{table.path}: {table.where(r)}, column 'time': {t[r]:.6g} s is not a plausible "
+            f"time (|t| > {MAX_ABS_TIME_S:g} s); times are in seconds. Fix the cell or the "
+            "time unit"
+        )
     with np.errstate(invalid="ignore", over="ignore"):
         d = np.diff(t)
+    tiny = (d > 0) & (d < MIN_TIME_STEP_S)
+    if tiny.any():
+        r = int(np.argmax(tiny)) + 1
+        raise DataError(
+            f"{table.path}: {table.where(r)}, column 'time': {d[r - 1]:.3g} s after "
+            f"{table.where(r - 1)}; time steps below {MIN_TIME_STEP_S:g} s are not a "
+            "sampling rate (times are in seconds). Fix the time column or its unit"
+        )
     bad = ~(d > 0)
     if bad.any():
         r = int(np.argmax(bad)) + 1
@@ -535,6 +551,32 @@ def _check_time(table: _Csv, t: np.ndarray) -> None:
         )
 
 
+#: the largest plausible gauge pressure (Pa, about 14500 psi): beyond it a cell is an error
+MAX_PRESSURE_PA = 1.0e8
+#: the smallest time step (s) read as a sampling interval, and the largest |time| (s)
+MIN_TIME_STEP_S = 1.0e-9
+MAX_ABS_TIME_S = 1.0e15
+#: the largest |marker coordinate| in the file's unit: beyond it a cell is an error (an
+#: implausible but smaller value is a measurement outlier, see softobs.io.outliers)
+MAX_ABS_MARKER = 1.0e9
+
+
+def _check_marker_cells(table: _Csv, cols: Mapping[str, np.ndarray], names, unit: str
+                        ) -> None:
+    """Refuse a marker cell so large that it cannot be a position (e.g. 1e308)."""
+    for m in names:
+        for ax in "xyz":
+            c = f"{m}_{ax}"
+            big = np.abs(cols[c]) > MAX_ABS_MARKER
+            if big.any():
+                r = int(np.argmax(big))
+                raise DataError(
+                    f"{table.path}: {table.where(r)}, column {c!r}: {cols[c][r]:.6g} {unit} is "
+                    f"not a plausible marker coordinate (|value| > {MAX_ABS_MARKER:g}). Correct "
+                    "the cell, or leave it empty for a missing sample"
+                )
+
+
 #: negative gauge readings down to this (Pa, 0.05 psi) are sensor noise around zero:
 #: clipped to 0 with a warning; anything lower is an error
 NEGATIVE_PRESSURE_TOLERANCE_PA = 0.05 * PSI_TO_PA
@@ -549,6 +591,14 @@ def _check_pressure(table: _Csv, p: np.ndarray, unit: str, warnings: list | None
         raise DataError(
             f"{table.path}: {table.where(r)}, column 'pressure': empty or NaN; every sample "
             f"needs a pressure ({unit}). Fill it in (e.g. interpolate) or delete the line"
+        )
+    big = p > MAX_PRESSURE_PA / pressure_factor(unit)
+    if big.any():
+        r = int(np.argmax(big))
+        raise DataError(
+            f"{table.path}: {table.where(r)}, column 'pressure': {p[r]:.6g} {unit} is not a "
+            f"plausible chamber pressure (above {MAX_PRESSURE_PA / pressure_factor(unit):.6g} "
+            f"{unit}). Check the cell and --pressure-unit"
         )
     tol = NEGATIVE_PRESSURE_TOLERANCE_PA / pressure_factor(unit)
     neg = p < -tol
@@ -723,6 +773,7 @@ def read_log(
     else:
         pressure_pa = _check_pressure(table, cols["pressure"], p_unit, warnings) * p_factor
 
+    _check_marker_cells(table, cols, names, l_unit)
     markers = np.empty((n, len(names), 3))
     for k, m in enumerate(names):
         for a, ax in enumerate("xyz"):

@@ -1,0 +1,90 @@
+"""Marker outliers: a single absurd cell is dropped for that sample, counted and reported.
+
+A pre-step on the marker array, before any estimation (the measurement itself is not
+touched): a marker position is an outlier at a sample when it is far from the median of
+its neighbours in time, many noise floors away and more than :data:`FLOOR_M`. A soft
+robot's markers move smoothly at the tracker's rate, so the median of five consecutive
+samples follows them (exactly on a straight stretch) while a spike of one or two samples
+stands out. The outlier is treated as a missing marker at that sample.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+__all__ = ["FLOOR_M", "NOISE_FLOORS", "WINDOW", "find_outliers", "reject_outliers"]
+
+#: samples of the running median (odd); spikes up to (WINDOW - 1) / 2 samples long are found
+WINDOW = 5
+#: an outlier is this many noise floors (robust sigma of the residual) off the median ...
+NOISE_FLOORS = 25.0
+#: ... and at least this far off, m
+FLOOR_M = 0.02
+
+
+def find_outliers(markers: np.ndarray) -> np.ndarray:
+    """Outlying marker samples.
+
+    Parameters
+    ----------
+    markers : numpy.ndarray
+        Shape (T, n_markers, 3), m, NaN where missing.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (T, n_markers), bool: True where the marker is an outlier.
+    """
+    T, nm, _ = markers.shape
+    out = np.zeros((T, nm), dtype=bool)
+    if T < WINDOW:
+        return out
+    h = WINDOW // 2
+    for k in range(nm):
+        x = markers[:, k, :]
+        ok = ~np.isnan(x[:, 0])
+        if ok.sum() < WINDOW:
+            continue
+        xs = x[ok]                                   # the marker's valid samples in order
+        pad = np.pad(xs, ((h, h), (0, 0)), mode="edge")
+        win = np.lib.stride_tricks.sliding_window_view(pad, WINDOW, axis=0)  # (n, 3, W)
+        dist = np.linalg.norm(xs - np.median(win, axis=2), axis=1)
+        sigma = 1.4826 * np.median(dist) + 1e-12
+        bad = dist > max(NOISE_FLOORS * sigma, FLOOR_M)
+        out[np.flatnonzero(ok)[bad], k] = True
+    return out
+
+
+def reject_outliers(log):
+    """The log with its marker outliers made missing, and a warning about them.
+
+    Parameters
+    ----------
+    log : softobs.io.logs.Log
+        A log as read.
+
+    Returns
+    -------
+    log : softobs.io.logs.Log
+        The same log if nothing was found, else a copy whose outlying markers are NaN
+        at those samples.
+    warning : str or None
+        ``'<path>: 3 marker sample(s) rejected as outliers ...'``, or None.
+    """
+    bad = find_outliers(log.markers)
+    if not bad.any():
+        return log, None
+    markers = np.array(log.markers, dtype=float)
+    markers[bad] = np.nan
+    markers.flags.writeable = False
+    per = {m: int(bad[:, i].sum()) for i, m in enumerate(log.marker_names) if bad[:, i].any()}
+    r, i = np.argwhere(bad)[0]
+    err = float(np.linalg.norm(log.markers[r, i]))
+    warning = (f"{log.path}: {int(bad.sum())} marker sample(s) rejected as outliers "
+               f"(far from their neighbours in time: "
+               f"{', '.join(f'{m} {n}x' for m, n in per.items())}; first "
+               f"{log.marker_names[i]} at t = {log.time[r]:.4g} s, {err:.3g} m from the "
+               f"root); they are treated as missing")
+    return dataclasses.replace(log, markers=markers), warning
