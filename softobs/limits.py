@@ -109,7 +109,7 @@ def message(name: str, subject: str, amount: float | None = None) -> str:
     """The text of a limit error: the subject, the limit, and how to raise it."""
     lim = LIMITS[name]
     cap = value(name) / lim.scale
-    size = "" if amount is None else f" ({amount / lim.scale:.4g} {lim.unit})"
+    size = "" if amount is None else f" ({amount / lim.scale:.6g} {lim.unit})"
     return (f"{subject}{size}: exceeds the limit of {cap:.10g} {lim.unit} on {lim.what}; "
             f"set the environment variable {lim.env} higher to allow it")
 

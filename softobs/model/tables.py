@@ -249,7 +249,8 @@ def validate_tables(t: OperatingTables, path: str) -> None:
             smin = s[-1] if s.size == t.n else 0.0
             raise DataError(f"{path}: key 'C1' (the marker Jacobian) is rank-deficient at "
                             f"{at(j)} (smallest singular value {smin:.3g}, largest "
-                            f"{s[0]:.3g}): the tables are damaged, not the markers; {_RERUN}")
+                            f"{s[0]:.3g}): the tables are damaged, not the markers; rerun "
+                            f"'softobs precompute'")
 
 
 def damping_matrix(model: Model, q) -> np.ndarray:
