@@ -665,26 +665,39 @@ class ResultsFolder:
     def write_bytes(self, name: str, data: bytes) -> str:
         """Write `data` to `name` in the folder; return the staged path."""
         full = self._staged(name)
-        atomic_write_bytes(full, data)
+        with self._as_given():
+            atomic_write_bytes(full, data)
         return full
 
     def write_text(self, name: str, text: str) -> str:
         """Write UTF-8 `text` to `name` in the folder; return the staged path."""
         full = self._staged(name)
-        atomic_write_text(full, text)
+        with self._as_given():
+            atomic_write_text(full, text)
         return full
 
     def write_csv_frames(self, name: str, frames, *, float_format: str = "%.9g") -> str:
         """Write row blocks as one CSV; see :func:`write_csv_frames`."""
         full = self._staged(name)
-        write_csv_frames(full, frames, float_format=float_format)
+        with self._as_given():
+            write_csv_frames(full, frames, float_format=float_format)
         return full
 
     def write_csv(self, name: str, df: pd.DataFrame, *, float_format: str = "%.9g") -> str:
         """Write `df` (shape (T, n_columns)) as deterministic CSV; see :func:`write_csv`."""
         full = self._staged(name)
-        write_csv(full, df, float_format=float_format)
+        with self._as_given():
+            write_csv(full, df, float_format=float_format)
         return full
+
+    @contextlib.contextmanager
+    def _as_given(self):
+        """A failed write names the file in the user's folder, not in the staging one."""
+        try:
+            yield
+        except DataError as exc:
+            raise DataError(str(exc).replace(self.staging, self._given.rstrip("/\\"))
+                            ) from None
 
     @property
     def files(self) -> list[str]:

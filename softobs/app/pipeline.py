@@ -99,6 +99,7 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     log = read_any(path, rcfg.marker_names, fmt=read.fmt, marker_map=read.marker_map,
                    pressure_path=read.pressure_path, pressure_unit=read.pressure_unit,
                    marker_unit=read.marker_unit, hold_pressure=read.hold_pressure)
+    checks.check_plausible(log)
     checks.check_marker_scale(log, tables, read.marker_unit or "m")
     checks.check_cost(log, ocfg.substeps)
     log, outlier_warning = reject_outliers(log)     # a single absurd cell: dropped, counted

@@ -153,3 +153,30 @@ def check_each_marker_scale(log, tables, marker_unit: str) -> None:
                         f"{ref:.3g} m) while the other markers fit: its columns {m}_x, {m}_y, "
                         f"{m}_z look like {best}, the rest like {marker_unit}; convert them "
                         f"to one unit")
+
+
+def check_plausible(log) -> None:
+    """DataError for values no tracker or sensor gives, whatever the log's format.
+
+    The softobs CSV reader reports these with their line and column; this backstop
+    covers the tracker exports: a marker coordinate beyond 1e9 m, a pressure beyond
+    1e8 Pa, a time step below 1 ns.
+    """
+    from softobs.errors import DataError
+
+    big = np.abs(np.nan_to_num(log.markers)) > 1e9
+    if big.any():
+        r, i, _ = np.argwhere(big)[0]
+        raise DataError(f"{log.path}: marker {log.marker_names[i]} at t = {log.time[r]:.6g} s "
+                        f"(sample {r + 1}): {np.abs(log.markers[r, i]).max():.3g} m is not a "
+                        "plausible position; correct the export")
+    if np.any(log.pressure > 1e8):
+        r = int(np.argmax(log.pressure > 1e8))
+        raise DataError(f"{log.path}: pressure {log.pressure[r]:.3g} Pa at t = "
+                        f"{log.time[r]:.6g} s (sample {r + 1}) is not a plausible chamber "
+                        "pressure; check the pressure column and its unit")
+    d = np.diff(log.time)
+    if d.size and float(d.min()) < 1e-9:
+        r = int(np.argmin(d)) + 1
+        raise DataError(f"{log.path}: time step {d[r - 1]:.3g} s at sample {r + 1} is below "
+                        "1 ns; times must be in seconds")

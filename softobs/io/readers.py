@@ -683,6 +683,7 @@ def _read_c3d(path: str) -> _Export:
             f"{path}: not a C3D file (byte 2 of a C3D file is 0x50, 'P'); check the file, "
             "or --format"
         )
+    limits.check("input_bytes", os.path.getsize(path), f"{path}: the file")
     caught: list[_warnings.WarningMessage] = []
     try:
         with open(path, "rb") as fh, _warnings.catch_warnings(record=True) as caught:

@@ -121,6 +121,10 @@ def _profile(sec: Section, unit: str, base: Path):
                     sec.get_float("frequency", positive=True), sec.get_float("phase", 0.0))
     if kind == "csv":
         path = base / sec.get_str("file", nonempty=True)
+        if path.is_char_device() or path.is_block_device():
+            raise sec.at("file").error(f"{path}: is a device, not a file")
+        if path.is_file():
+            limits.check("input_bytes", path.stat().st_size, f"{path}: the file")
         try:
             df = pd.read_csv(path)
             times = df["time"].to_numpy(float)
@@ -266,6 +270,9 @@ def check_cost(scen: Scenario) -> int:
     n = scen.duration * scen.rate + 1.0
     limits.check("samples", n, f"{scen.source}: scenario.duration {scen.duration:g} s x "
                                f"scenario.rate {scen.rate:g} Hz")
+    limits.check("samples", scen.effects.dropout_rate * scen.duration,
+                 f"{scen.source}: scenario.dropouts.rate {scen.effects.dropout_rate:g} /s x "
+                 f"scenario.duration {scen.duration:g} s (marker gaps)")
     return int(n)
 
 
