@@ -191,6 +191,9 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
                             f"({', '.join(f'{p / PSI:g}' for p in tables.pressures)} psi)"
                             f" differ from observer.operating_points in {ocfg.source}; "
                             f"rerun 'softobs precompute'")
+        from softobs.model.tables import check_tables_match
+
+        check_tables_match(tables, model, tables_path)
         note = f"read from {tables_path}"
     else:
         from softobs.config.parse import load_observer_config

@@ -80,6 +80,11 @@ def _tables(**changes):
     return setup
 
 
+def _blank_lines(d):
+    (d / "blank.csv").write_bytes(b"time,pressure\n" + b"\n" * 6_000_000)
+    return str(d / "blank.csv")
+
+
 def _copy_log(d, g):
     shutil.copyfile(g / "log.csv", d / "log.csv")
     return "log.csv"
@@ -182,6 +187,10 @@ CASES = [
     ("time stamps 1e-300 apart", _time_steps, 1, ["bad.csv", "line 3", "time"]),
     ("report of a manifest nested 200000 deep", _nested_manifest, 1,
      ["manifest.json", "SOFTOBS_MAX_JSON_DEPTH"]),
+    ("tables of other markers", _tables(marker_names=lambda t: np.array(
+        [f"x{i}" for i in range(len(t.marker_names))])), 1, ["bad.npz", "markers"]),
+    ("log of 6 million blank lines", lambda d, g, t: _est(_blank_lines(d), g), 1,
+     ["blank.csv", "lines", "SOFTOBS_MAX_SAMPLES"]),
     # --- silent nonsense before
     ("one marker in mm among metres", _marker_in_mm, 1, ["bad.csv", "marker m4", "mm"]),
     ("tables with NaN in M", _tables(M=lambda t: np.where(np.eye(t.n) > 0, np.nan, t.M)), 1,

@@ -281,6 +281,8 @@ def read_log_text(path: str) -> str:
             "rename it to .csv or compress it with gzip"
         )
 
+    # every line becomes a string: bound their number before splitting (blank-line bombs)
+    limits.check("samples", raw.count(b"\n"), f"{path}: the lines of the file")
     if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
         raise DataError(f"{path}: the file is UTF-16 text; save it as UTF-8 (or ASCII) CSV")
     if b"\x00" in raw:

@@ -204,6 +204,26 @@ def _read_npz(path, names) -> dict[str, np.ndarray]:
     return out
 
 
+def check_tables_match(t: OperatingTables, model: Model, path: str) -> None:
+    """DataError when the tables' coordinates or markers are not the model's.
+
+    Parameters
+    ----------
+    t : OperatingTables
+        Tables as read.
+    model : Model
+        The robot they are used with.
+    path : str
+        The tables file, for messages.
+    """
+    coords = [str(c) for c in t.coords]
+    markers = [str(m) for m in t.marker_names]
+    if coords != list(model.coord_names) or markers != list(model.marker_names):
+        raise DataError(f"{path}: the tables' coordinates ({', '.join(coords[:4])}, ...) and "
+                        f"markers ({', '.join(markers[:8])}) are not those of robot "
+                        f"{model.name!r}; rerun 'softobs precompute' for this robot")
+
+
 def validate_tables(t: OperatingTables, path: str) -> None:
     """Refuse tables a run cannot use; the message names the key and the point.
 

@@ -227,8 +227,10 @@ def _log_path(res: Results) -> tuple[str | None, str | None]:
     their first key need not be the log.
     """
     inputs = res.manifest.get("inputs") or {}
+    if not isinstance(inputs, dict):           # a hand-edited or hostile manifest
+        inputs = {}
     log = res.summary.get("log") or next(iter(inputs), None)
-    if not log:
+    if not log or not isinstance(log, str):
         return None, None
     want = inputs.get(log)
     if want is None:
