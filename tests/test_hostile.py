@@ -114,6 +114,14 @@ def _report_over_user_folder(d, g, t):
     return ["report", str(g / "res"), "-o", "rep", "--force"]
 
 
+def _results_edit(name, text):
+    def setup(d, g, t):
+        shutil.copytree(g / "res", d / "res")
+        (d / "res" / name).write_text(text)
+        return ["report", "res", "-o", str(d / "res" / "rep")]
+    return setup
+
+
 def _nested_manifest(d, g, t):
     shutil.copytree(g / "res", d / "res")
     (d / "res" / "manifest.json").write_text("[" * 200_000 + "]" * 200_000)
@@ -191,6 +199,14 @@ CASES = [
         [f"x{i}" for i in range(len(t.marker_names))])), 1, ["bad.npz", "markers"]),
     ("log of 6 million blank lines", lambda d, g, t: _est(_blank_lines(d), g), 1,
      ["blank.csv", "lines", "SOFTOBS_MAX_SAMPLES"]),
+    ("tables q of 1e300", _tables(q=lambda t: t.q * 0 + 1e300), 1, ["bad.npz", "'q'"]),
+    ("report of a manifest with inputs: 5", _results_edit("manifest.json",
+                                                          '{"inputs": 5, "configs": 7}'), 1,
+     ["manifest.json", "inputs"]),
+    ("report of junk contacts", _results_edit("contacts.csv", "start,end\nabc,1e308\n"), 1,
+     ["contacts.csv", "non-numeric"]),
+    ("scenario pressure 1e300", _scenario(**{"pressure": "{type: constant, value: 1.0e300}"}),
+     1, ["s.yaml", "scenario.pressure"]),
     # --- silent nonsense before
     ("one marker in mm among metres", _marker_in_mm, 1, ["bad.csv", "marker m4", "mm"]),
     ("tables with NaN in M", _tables(M=lambda t: np.where(np.eye(t.n) > 0, np.nan, t.M)), 1,

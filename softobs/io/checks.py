@@ -148,6 +148,11 @@ def check_each_marker_scale(log, tables, marker_unit: str) -> None:
             continue
         raw = ratio / to_m[marker_unit]
         best = min(to_m, key=lambda u: abs(np.log(raw * to_m[u])))
+        if not 1 / 20 < raw * to_m[best] < 20:
+            raise DataError(f"{log.path}: marker {m} is {ratio:.3g} times its distance from "
+                            f"the root on this robot (median {np.median(d):.3g} m, expected "
+                            f"about {ref:.3g} m) in any unit: its columns {m}_x, {m}_y, "
+                            f"{m}_z are not positions of this marker; check them")
         raise DataError(f"{log.path}: marker {m} is {ratio:.3g} times its distance from the "
                         f"root on this robot (median {np.median(d):.3g} m, expected about "
                         f"{ref:.3g} m) while the other markers fit: its columns {m}_x, {m}_y, "

@@ -159,6 +159,11 @@ _RERUN = "the file is damaged or not softobs's; rerun 'softobs precompute'"
 _FINITE_KEYS = ("pressures", "q", "M", "dLdq", "Q", "b", "K", "D", "C1", "y")
 
 
+#: arrays of angles (rad) and positions (m): beyond MAX_ABS_POSITION they are damage
+_POSITION_KEYS = ("q", "y", "tip")
+MAX_ABS_POSITION = 1.0e3
+
+
 def _read_npz(path, names) -> dict[str, np.ndarray]:
     """The members `names` of an ``.npz`` (no pickles), each bounded before it is read."""
     path = os.fspath(path)
@@ -252,6 +257,11 @@ def validate_tables(t: OperatingTables, path: str) -> None:
                 f"operating point {j + 1}"
             raise DataError(f"{path}: key '{k}' has {int(bad.sum())} NaN or infinite "
                             f"value(s), first at {where}; {_RERUN}")
+    for k in _POSITION_KEYS:                   # angles in rad, positions in m
+        worst = float(np.max(np.abs(getattr(t, k)))) if getattr(t, k).size else 0.0
+        if worst > MAX_ABS_POSITION:
+            raise DataError(f"{path}: key '{k}' has a value of {worst:.3g}, not an angle "
+                            f"(rad) or a position (m) of a robot; {_RERUN}")
     if t.n_points < 1 or not np.all(np.diff(t.pressures) > 0):
         raise DataError(f"{path}: key 'pressures' is not strictly increasing "
                         f"({t.pressures[:6].tolist()}); {_RERUN}")

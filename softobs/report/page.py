@@ -176,6 +176,34 @@ def _read_json(path: str, results_dir: str) -> dict:
     return data
 
 
+#: the JSON types of the keys the report reads (a hand-edited or hostile file is refused)
+_MANIFEST_TYPES = {"inputs": dict, "configs": dict, "files": list, "softobs_version": str,
+                   "command": str, "created": str}
+_SUMMARY_TYPES = {"settings": dict, "log": str, "scheme": str, "tables": str,
+                  "warnings": list}
+_JSON_NAMES = {dict: "an object", list: "an array", str: "a string"}
+
+
+def _check_types(data: dict, path: str, results_dir: str, spec: dict) -> None:
+    """DataError when a key the report reads has another JSON type than softobs writes."""
+    for key, typ in spec.items():
+        if key in data and data[key] is not None and not isinstance(data[key], typ):
+            raise DataError(f"{path}: key '{key}' is {type(data[key]).__name__}, expected "
+                            f"{_JSON_NAMES[typ]}; {_rerun(results_dir)}")
+    settings = data.get("settings")
+    if isinstance(settings, dict):
+        ops = settings.get("operating_points_pa")
+        if ops is not None and not (isinstance(ops, list) and all(
+                isinstance(p, (int, float)) and not isinstance(p, bool) for p in ops)):
+            raise DataError(f"{path}: key 'settings.operating_points_pa' is not a list of "
+                            f"numbers; {_rerun(results_dir)}")
+        gains = settings.get("gains")
+        if gains is not None and not (isinstance(gains, list) and
+                                      all(isinstance(g, dict) for g in gains)):
+            raise DataError(f"{path}: key 'settings.gains' is not a list of objects; "
+                            f"{_rerun(results_dir)}")
+
+
 def load_results(results_dir: str | os.PathLike[str]) -> Results:
     """Read and check a results folder.
 
@@ -214,8 +242,16 @@ def load_results(results_dir: str | os.PathLike[str]) -> Results:
                         f"{len(est)}; the folder is inconsistent, {_rerun(d)}")
     ct_path = j(d, "contacts.csv")
     ct = _read_csv(ct_path, d, ("start", "end"))
+    numeric = [c for c in ("start", "end", "peak_tau") if c in ct.columns]
+    try:
+        ct = ct.astype({c: float for c in numeric})
+    except (TypeError, ValueError):
+        raise DataError(f"{ct_path}: non-numeric cells in {', '.join(numeric)}; "
+                        f"{_rerun(d)}") from None
     summary = _read_json(j(d, "summary.json"), d)
     manifest = _read_json(j(d, "manifest.json"), d)
+    _check_types(summary, j(d, "summary.json"), d, _SUMMARY_TYPES)
+    _check_types(manifest, j(d, "manifest.json"), d, _MANIFEST_TYPES)
     return Results(path=d, estimates=est, markers=mk, contacts=ct, summary=summary,
                    manifest=manifest, coords=coords, marker_names=names)
 

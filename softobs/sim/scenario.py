@@ -246,6 +246,10 @@ def parse_scenario(text: str, source: str = "<string>", base=None) -> Scenario:
     return scen
 
 
+#: the largest plausible pressure of a scenario, Pa (as the log reader's)
+MAX_PRESSURE_PA = 1.0e8
+
+
 def check_cost(scen: Scenario) -> int:
     """The number of samples the scenario asks for, refused beyond the limit.
 
@@ -270,6 +274,13 @@ def check_cost(scen: Scenario) -> int:
     n = scen.duration * scen.rate + 1.0
     limits.check("samples", n, f"{scen.source}: scenario.duration {scen.duration:g} s x "
                                f"scenario.rate {scen.rate:g} Hz")
+    t = np.linspace(0.0, scen.duration, int(min(n, 10_001)))
+    with np.errstate(all="ignore"):
+        p = np.asarray(scen.pressure(t), dtype=float)
+    if not np.all(np.abs(p) <= MAX_PRESSURE_PA):
+        raise ConfigError(f"{scen.source}: scenario.pressure reaches {np.nanmax(np.abs(p)):.3g} "
+                          f"Pa, not a chamber pressure (at most {MAX_PRESSURE_PA:g} Pa); check "
+                          f"the values and scenario.pressure_unit")
     limits.check("samples", scen.effects.dropout_rate * scen.duration,
                  f"{scen.source}: scenario.dropouts.rate {scen.effects.dropout_rate:g} /s x "
                  f"scenario.duration {scen.duration:g} s (marker gaps)")
