@@ -554,6 +554,27 @@ class ResultsFolder:
                 "own results: choose another -o or move the folder away"
             )
 
+    def check(self) -> ResultsFolder:
+        """Raise now what entering the block would raise; nothing is created or removed.
+
+        For a command to refuse an output before any work.
+
+        Returns
+        -------
+        ResultsFolder
+            self.
+
+        Raises
+        ------
+        DataError
+            As on entering (see the class).
+        """
+        if self._target_state() == "full":
+            if not self.force:
+                raise self._refuse()
+            self._check_replaceable()
+        return self
+
     # -- context manager ---------------------------------------------------------------
     def __enter__(self) -> ResultsFolder:
         if self._state != "new":

@@ -208,6 +208,15 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
     return rcfg, ocfg, model, tables, note
 
 
+def _check_folders(paths, force: bool) -> None:
+    """Refuse, before any work, results folders that exist (without --force) or that
+    softobs did not write (with it)."""
+    from softobs.atomic import ResultsFolder
+
+    for path in paths:
+        ResultsFolder(path, force=force).check()
+
+
 def _check_outputs(*paths) -> None:
     """Refuse unwritable output files (pairs of path, option) before the work starts."""
     from softobs.atomic import check_writable
@@ -374,6 +383,7 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
     if pressure_path and len(logs) > 1:
         raise click.UsageError("--pressure goes with a single log")
     outs = result_folders(logs, output)        # before any work: name clashes are usage
+    _check_folders(outs, force)
     ctx = click.get_current_context()
     rcfg, ocfg, model, tables, note = resolve_tables(ctx, robot, observer, tables_path, quiet)
     over = {k: v for k, v in (("model", model_name), ("measurement", measurement)) if v}

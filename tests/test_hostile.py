@@ -102,6 +102,10 @@ def _user_folder(d, g, t):
     return _est(_copy_log(d, g), g, "--force", out="mine")
 
 
+def _user_folder_args():
+    return ["--tables", "nope.npz", "-o", "mine", "--force"]
+
+
 def _results_plus_user_file(d, g, t):
     shutil.copytree(g / "res", d / "res")
     (d / "res" / "notes.txt").write_text("mine")
@@ -172,6 +176,9 @@ CASES = [
     ("estimate -o the log's folder --force", _log_folder, 1,
      ["data", "not written by softobs"]),
     ("estimate -o a folder of the user's --force", _user_folder, 1,
+     ["mine", "not written by softobs"]),
+    ("the user's folder is refused before any work",
+     lambda d, g, t: [*_user_folder(d, g, t)[:1], "nope.csv", *_user_folder_args()], 1,
      ["mine", "not written by softobs"]),
     ("estimate -o results with a user file --force", _results_plus_user_file, 1,
      ["res", "not written by softobs"]),

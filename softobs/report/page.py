@@ -937,6 +937,7 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
     if not force and os.path.isdir(out_abs) and os.listdir(out_abs):
         raise DataError(f"{os.fspath(out_dir)}: report folder exists; pass --force to "
                         "replace it or choose another -o")
+    ResultsFolder(out_dir, force=force).check()   # --force: only a folder softobs wrote
     model = _load_model(res, robot)
     truth = load_truth(res)
     t = res.time
