@@ -26,12 +26,33 @@ DEFAULT_OBSERVER = "configs/observer.yaml"
 DEFAULT_TABLES = "build/tables.npz"
 
 
+class _Command(click.Command):
+    """A command whose output paths are checked before it runs (issue 13)."""
+
+    def invoke(self, ctx):
+        for key in ("output", "plot_path"):
+            value = ctx.params.get(key)
+            if isinstance(value, str) and not value.strip():
+                opt = "-o/--output" if key == "output" else "--plot"
+                raise click.BadParameter("an empty name is not a path; give a file or "
+                                         "folder name", ctx=ctx, param_hint=f"'{opt}'")
+        return super().invoke(ctx)
+
+
 class _Group(click.Group):
     """Turns every SoftobsError raised by a command into a ClickException."""
 
+    command_class = _Command
+
     def invoke(self, ctx):
+        from softobs import interrupts
+
         try:
-            return super().invoke(ctx)
+            with interrupts.handled():
+                return super().invoke(ctx)
+        except KeyboardInterrupt as exc:       # Ctrl-C, kill, hang-up: clean-up has run
+            click.echo("Aborted!", err=True)
+            ctx.exit(interrupts.exit_status(exc))
         except SoftobsError as exc:
             raise click.ClickException(str(exc)) from None
         except OSError as exc:          # unwritable output folder, disk full, ...
@@ -115,15 +136,16 @@ def _flat(d, prefix=""):
 
 def config_diff(text_a: str, text_b: str) -> list[str]:
     """Key paths whose values differ between two YAML texts."""
-    import yaml
+    from softobs.config.schema import parse_yaml  # bounded: no alias bombs
 
-    a, b = _flat(yaml.safe_load(text_a) or {}), _flat(yaml.safe_load(text_b) or {})
+    a = _flat(parse_yaml(text_a, "the tables' robot_yaml") or {})
+    b = _flat(parse_yaml(text_b, "the robot config") or {})
     return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
 
 
 def _tables_for(model, rcfg, ocfg, bar):
     """compute_tables with the configs' names in any failure message."""
-    from softobs.errors import ComputationError
+    from softobs.errors import ComputationError, LimitError
     from softobs.model.tables import compute_tables
 
     try:
@@ -134,6 +156,8 @@ def _tables_for(model, rcfg, ocfg, bar):
     except ComputationError as exc:
         raise ComputationError(f"{ocfg.source} (observer.operating_points) with "
                                f"{rcfg.source}: {exc}") from None
+    except LimitError as exc:
+        raise LimitError(f"{ocfg.source}: {exc}") from None
 
 
 def resolve_tables(ctx, robot, observer, tables_path, quiet):
@@ -167,6 +191,9 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
                             f"({', '.join(f'{p / PSI:g}' for p in tables.pressures)} psi)"
                             f" differ from observer.operating_points in {ocfg.source}; "
                             f"rerun 'softobs precompute'")
+        from softobs.model.tables import check_tables_match
+
+        check_tables_match(tables, model, tables_path)
         note = f"read from {tables_path}"
     else:
         from softobs.config.parse import load_observer_config
@@ -179,6 +206,26 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
         _say(f"tables: {note}", quiet)
     ocfg.check_against(rcfg)
     return rcfg, ocfg, model, tables, note
+
+
+def _check_folders(paths, force: bool) -> None:
+    """Refuse existing results folders before any work.
+
+    Without --force any existing folder is refused; with it, one softobs did not write.
+    """
+    from softobs.atomic import ResultsFolder
+
+    for path in paths:
+        ResultsFolder(path, force=force).check()
+
+
+def _check_outputs(*paths) -> None:
+    """Refuse unwritable output files (pairs of path, option) before the work starts."""
+    from softobs.atomic import check_writable
+
+    for path, what in paths:
+        if path:
+            check_writable(path, what)
 
 
 # --------------------------------------------------------------------------- info
@@ -231,6 +278,7 @@ def precompute(robot, observer, output, plot_path, quiet):
     rcfg, model = _load_robot(robot)
     ocfg = load_observer_config(resolve(observer))
     ocfg.check_against(rcfg)
+    _check_outputs((output, "-o"), (plot_path, "--plot"))   # before any work (issue 13)
     tic = time.perf_counter()
     with _Progress("precompute", len(ocfg.operating_points_pa), quiet) as bar:
         tables = _tables_for(model, rcfg, ocfg, bar)
@@ -279,7 +327,11 @@ def simulate(scenario, robot, observer, tables_path, output, quiet):
     else:
         _, model = _load_robot(robot)
         tables = None
-    output = output or f"build/logs/{scen.name}.csv.gz"
+    if output is None:          # a name from data never leaves build/logs (issue 13)
+        from softobs.atomic import safe_name
+
+        output = os.path.join("build", "logs", f"{safe_name(scen.name, 'scenario')}.csv.gz")
+    _check_outputs((output, "-o"))
     tic = time.perf_counter()
     with _Progress(f"simulate {scen.name}", scen.duration, quiet) as bar:
         df = run_scenario(scen, model, tables, progress=bar.update)
@@ -338,6 +390,7 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
     if pressure_path and len(logs) > 1:
         raise click.UsageError("--pressure goes with a single log")
     outs = result_folders(logs, output)        # before any work: name clashes are usage
+    _check_folders(outs, force)
     ctx = click.get_current_context()
     rcfg, ocfg, model, tables, note = resolve_tables(ctx, robot, observer, tables_path, quiet)
     over = {k: v for k, v in (("model", model_name), ("measurement", measurement)) if v}
@@ -364,14 +417,17 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
                 else:
                     bar.say(msg, quiet)
 
-            summary = run_log(
-                path, out, rcfg=rcfg, ocfg=ocfg, model=model, tables=tables, read=read,
-                method=method, tables_path=tables_path, force=force,
-                command=shlex.join(["softobs", *sys.argv[1:]]),
-                configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
-                         "overrides": over}, tables_note=note,
-                per_sample_forces=per_sample_forces, progress=progress,
-                markers_frame=markers_frame, force_residual=force_residual).summary
+            try:
+                summary = run_log(
+                    path, out, rcfg=rcfg, ocfg=ocfg, model=model, tables=tables, read=read,
+                    method=method, tables_path=tables_path, force=force,
+                    command=shlex.join(["softobs", *sys.argv[1:]]),
+                    configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
+                             "overrides": over}, tables_note=note,
+                    per_sample_forces=per_sample_forces, progress=progress,
+                    markers_frame=markers_frame, force_residual=force_residual).summary
+            except SoftobsError as exc:
+                raise _after_earlier(exc, outs[:n_done]) from None
             line = (f"{path} -> {out}: {summary['samples']} samples, marker residual RMS "
                     f"{summary['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm after the first "
                     f"second, {summary['contacts']} contact(s), {time.perf_counter() - tic:.2f} s")
@@ -384,6 +440,14 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
             bar.say(line, quiet)
 
 
+def _after_earlier(exc: SoftobsError, written) -> SoftobsError:
+    """Make the error of a later log say that the earlier logs' results were kept."""
+    if not written:
+        return exc
+    return type(exc)(f"{exc} (stopped here; the results of the earlier log(s) are written "
+                     f"and kept: {', '.join(written)})")
+
+
 LOG_SUFFIXES = (".csv.gz", ".csv", ".c3d", ".gz")
 
 
@@ -394,17 +458,21 @@ def log_stem(path: str) -> str:
         if name.lower().endswith(suffix):
             name = name[: -len(suffix)]
             break
-    return name.lstrip(".") or "log"
+    from softobs.atomic import safe_name
+
+    return safe_name(name.lstrip("."), "log")
 
 
 def result_folders(logs, output) -> list[str]:
     """One results folder per log; clashing names take their parent folder's name."""
+    from softobs.atomic import safe_name
+
     if output is not None and len(logs) == 1:
         return [output]
     base = output if output is not None else os.path.join("build", "estimate")
     plain = [log_stem(p) for p in logs]
     clash = {s for s in plain if plain.count(s) > 1}
-    stems = [f"{Path(p).resolve().parent.name or 'root'}_{s}" if s in clash else s
+    stems = [f"{safe_name(Path(p).resolve().parent.name, 'root')}_{s}" if s in clash else s
              for p, s in zip(logs, plain, strict=True)]
     if len(set(stems)) != len(stems):
         dup = sorted({s for s in stems if stems.count(s) > 1})

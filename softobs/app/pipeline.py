@@ -23,6 +23,7 @@ import numpy as np
 
 from softobs.contact.analysis import analyse
 from softobs.io import checks, registration
+from softobs.io.outliers import reject_outliers
 from softobs.io.readers import read_any
 from softobs.io.results import write_results
 from softobs.observe.observer import run_observer
@@ -75,6 +76,10 @@ def read_root(path, rcfg, model, tables, read: ReadOptions = ReadOptions()):
     log = read_any(path, rcfg.marker_names, fmt=read.fmt, marker_map=read.marker_map,
                    pressure_path=read.pressure_path, pressure_unit=read.pressure_unit,
                    marker_unit=read.marker_unit, hold_pressure=read.hold_pressure)
+    checks.check_plausible(log)
+    log, outlier_warning = reject_outliers(log)     # a single absurd cell: dropped, counted
+    if outlier_warning:
+        log = dataclasses.replace(log, warnings=(*log.warnings, outlier_warning))
     checks.check_marker_scale(log, tables, read.marker_unit or "m")
     return registration.register_log(log, model.marker_disc, model.marker_local,
                                       read.marker_unit or "m")
@@ -159,13 +164,15 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     """
     tell = progress or (lambda _msg: None)
     log, reg = read_root(path, rcfg, model, tables, read)
+    checks.check_cost(log, ocfg.substeps)
     tell("read")
     est = estimate(method, model, tables, ocfg, without_base(log, model.marker_disc))
     check = check_residual(log, est, model, tables, reg=reg,
                            marker_unit=read.marker_unit or "m", force=force_residual)
     contacts = analyse(model, est, ocfg)
     tell("estimated")
-    warnings = [*log.warnings, *checks.pressure_warnings(log, tables),
+    warnings = [*log.warnings,
+                *checks.pressure_warnings(log, tables),
                 *checks.gap_warnings(log), *checks.estimate_warnings(log, est)]
     extra = {"marker_check": check}
     if check.get("forced"):

@@ -28,6 +28,7 @@ import io
 import math
 import os
 import re
+import stat
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -35,8 +36,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from softobs.errors import DataError
-from softobs.io.text import check_time, read_bytes, to_float
+from softobs import limits
+from softobs.errors import DataError, LimitError
+from softobs.io.text import check_time, to_float
 from softobs.units import LENGTH_UNITS, PRESSURE_UNITS, PSI
 
 __all__ = [
@@ -216,13 +218,52 @@ def _short(value: object) -> str:
     return repr(s)
 
 
+def _read_capped(fh, cap: int, subject: str) -> bytes:
+    """At most `cap` bytes from a binary handle; LimitError if there are more."""
+    buf = bytearray()
+    while True:
+        chunk = fh.read(min(1 << 24, cap + 1 - len(buf)))
+        if not chunk:
+            return bytes(buf)
+        buf += chunk
+        if len(buf) > cap:
+            raise LimitError(limits.message("input_bytes", subject))
+
+
+def _check_regular(path: str) -> None:
+    """Refuse a device (``/dev/zero``, a disk): it is not a log and may never end."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return                      # open() reports it
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        raise DataError(f"{path}: is a device, not a file; give a CSV file")
+
+
 def read_log_text(path: str) -> str:
-    r"""Return the file's text: gunzipped if gzip, decoded, newlines normalized to ``'\n'``."""
-    raw = read_bytes(path)
+    r"""Return the file's text: gunzipped if gzip, decoded, newlines normalized to ``'\n'``.
+
+    The bytes read and those decompressed are capped (``softobs.limits``,
+    ``SOFTOBS_MAX_INPUT_MB``): a gzip bomb or an endless stream stops with an error.
+    """
+    cap = int(limits.value("input_bytes"))
+    _check_regular(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = _read_capped(fh, cap, f"{path}: the file")
+    except FileNotFoundError:
+        raise DataError(
+            f"{path}: file not found (looked for {os.path.abspath(path)}); check the path"
+        ) from None
+    except IsADirectoryError:
+        raise DataError(f"{path}: is a folder, not a CSV log; give the log file") from None
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
 
     if raw[:2] == b"\x1f\x8b":
         try:
-            raw = gzip.decompress(raw)
+            with gzip.GzipFile(fileobj=io.BytesIO(raw), mode="rb") as gz:
+                raw = _read_capped(gz, cap, f"{path}: the decompressed text")
         except (OSError, EOFError, zlib.error) as exc:
             raise DataError(
                 f"{path}: gzip-compressed but corrupt or truncated ({exc}); "
@@ -234,6 +275,8 @@ def read_log_text(path: str) -> str:
             "rename it to .csv or compress it with gzip"
         )
 
+    # every line becomes a string: bound their number before splitting (blank-line bombs)
+    limits.check("samples", raw.count(b"\n"), f"{path}: the lines of the file")
     if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
         raise DataError(f"{path}: the file is UTF-16 text; save it as UTF-8 (or ASCII) CSV")
     if b"\x00" in raw:
@@ -417,6 +460,29 @@ class _Csv:
 # ---------------------------------------------------------------------------------------
 # Checks shared by the log and the pressure file
 # ---------------------------------------------------------------------------------------
+#: the largest plausible gauge pressure (Pa, about 14500 psi): beyond it a cell is an error
+MAX_PRESSURE_PA = 1.0e8
+#: the largest |marker coordinate| in the file's unit: beyond it a cell is an error (an
+#: implausible but smaller value is a measurement outlier, see softobs.io.outliers)
+MAX_ABS_MARKER = 1.0e9
+
+
+def _check_marker_cells(table: _Csv, cols: Mapping[str, np.ndarray], names, unit: str
+                        ) -> None:
+    """Refuse a marker cell so large that it cannot be a position (e.g. 1e308)."""
+    for m in names:
+        for ax in "xyz":
+            c = f"{m}_{ax}"
+            big = np.abs(cols[c]) > MAX_ABS_MARKER
+            if big.any():
+                r = int(np.argmax(big))
+                raise DataError(
+                    f"{table.path}: {table.where(r)}, column {c!r}: {cols[c][r]:.6g} {unit} is "
+                    f"not a plausible marker coordinate (|value| > {MAX_ABS_MARKER:g}). Correct "
+                    "the cell, or leave it empty for a missing sample"
+                )
+
+
 #: negative gauge readings down to this (Pa, 0.05 psi) are sensor noise around zero:
 #: clipped to 0 with a warning; anything lower is an error
 NEGATIVE_PRESSURE_TOLERANCE_PA = 0.05 * PSI
@@ -431,6 +497,14 @@ def _check_pressure(table: _Csv, p: np.ndarray, unit: str, warnings: list | None
         raise DataError(
             f"{table.path}: {table.where(r)}, column 'pressure': empty or NaN; every sample "
             f"needs a pressure ({unit}). Fill it in (e.g. interpolate) or delete the line"
+        )
+    big = p > MAX_PRESSURE_PA / pressure_factor(unit)
+    if big.any():
+        r = int(np.argmax(big))
+        raise DataError(
+            f"{table.path}: {table.where(r)}, column 'pressure': {p[r]:.6g} {unit} is not a "
+            f"plausible chamber pressure (above {MAX_PRESSURE_PA / pressure_factor(unit):.6g} "
+            f"{unit}). Check the cell and --pressure-unit"
         )
     tol = NEGATIVE_PRESSURE_TOLERANCE_PA / pressure_factor(unit)
     neg = p < -tol
@@ -604,6 +678,7 @@ def read_log(
     else:
         pressure_pa = _check_pressure(table, cols["pressure"], p_unit, warnings) * p_factor
 
+    _check_marker_cells(table, cols, names, l_unit)
     markers = np.empty((n, len(names), 3))
     for k, m in enumerate(names):
         for a, ax in enumerate("xyz"):

@@ -53,9 +53,14 @@ def read_bytes(path: str, n: int | None = None) -> bytes:
         raise DataError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
 
 
+#: the largest plausible |time| (s), and the smallest time step read as a sampling interval
+MAX_ABS_TIME_S = 1.0e15
+MIN_TIME_STEP_S = 1.0e-9
+
+
 def check_time(source: str, t: np.ndarray, where: Callable[[int], str], column: str = "",
                ) -> None:
-    """Refuse a time column with fewer than 2 samples, a non-finite or a non-increasing time.
+    """Refuse a time column of fewer than 2 samples, or a non-finite, absurd or unordered time.
 
     Parameters
     ----------
@@ -87,8 +92,23 @@ def check_time(source: str, t: np.ndarray, where: Callable[[int], str], column: 
             f"{source}: {place(r)}: {what}, not finite; every sample needs a time in s. "
             "Fill it in or delete the line"
         )
+    big = np.abs(t) > MAX_ABS_TIME_S
+    if big.any():
+        r = int(np.argmax(big))
+        raise DataError(
+            f"{source}: {place(r)}: {t[r]:.6g} s is not a plausible time "
+            f"(|t| > {MAX_ABS_TIME_S:g} s); times are in seconds. Fix the cell or the time unit"
+        )
     with np.errstate(invalid="ignore", over="ignore"):
         d = np.diff(t)
+    tiny = (d > 0) & (d < MIN_TIME_STEP_S)
+    if tiny.any():
+        r = int(np.argmax(tiny)) + 1
+        raise DataError(
+            f"{source}: {place(r)}: {d[r - 1]:.3g} s after {where(r - 1)}; time steps below "
+            f"{MIN_TIME_STEP_S:g} s are not a sampling rate (times are in seconds). Fix the "
+            "time column or its unit"
+        )
     bad = ~(d > 0)
     if bad.any():
         r = int(np.argmax(bad)) + 1

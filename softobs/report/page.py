@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from softobs import __version__
+from softobs import __version__, limits
 from softobs.atomic import ResultsFolder, csv_bytes, sha256_file
-from softobs.errors import ConfigError, DataError
+from softobs.errors import ConfigError, DataError, LimitError
 from softobs.units import PSI
 
 __all__ = [
@@ -137,9 +137,15 @@ def _rerun(results_dir: str) -> str:
     return f"rerun 'softobs estimate LOG -o {results_dir} --force'"
 
 
+def _check_size(path: str, name: str) -> None:
+    """Refuse a results file larger than the input limit before reading it."""
+    limits.check(name, os.path.getsize(path), f"{path}: the file")
+
+
 def _read_csv(path: str, results_dir: str, required=()) -> pd.DataFrame:
     if not os.path.isfile(path):
         raise DataError(f"{path}: missing from the results folder; {_rerun(results_dir)}")
+    _check_size(path, "input_bytes")
     try:
         df = pd.read_csv(path)
     except pd.errors.EmptyDataError:
@@ -158,15 +164,48 @@ def _read_csv(path: str, results_dir: str, required=()) -> pd.DataFrame:
 def _read_json(path: str, results_dir: str) -> dict:
     if not os.path.isfile(path):
         raise DataError(f"{path}: missing from the results folder; {_rerun(results_dir)}")
+    _check_size(path, "config_bytes")
     try:
         with open(path, encoding="utf-8") as fh:
-            data = json.load(fh)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            text = fh.read()
+        depth = limits.json_depth(text)         # json.load recurses: bound it first
+        if depth > limits.value("json_depth"):
+            raise LimitError(limits.message("json_depth", f"{path}: the JSON nesting", depth))
+        data = json.loads(text)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise DataError(f"{path}: cannot be read as JSON ({exc}); {_rerun(results_dir)}") \
             from None
     if not isinstance(data, dict):
         raise DataError(f"{path}: expected a JSON object; {_rerun(results_dir)}")
     return data
+
+
+#: the JSON types of the keys the report reads (a hand-edited or hostile file is refused)
+_MANIFEST_TYPES = {"inputs": dict, "configs": dict, "files": list, "softobs_version": str,
+                   "command": str, "created": str}
+_SUMMARY_TYPES = {"settings": dict, "log": str, "scheme": str, "tables": str,
+                  "warnings": list}
+_JSON_NAMES = {dict: "an object", list: "an array", str: "a string"}
+
+
+def _check_types(data: dict, path: str, results_dir: str, spec: dict) -> None:
+    """DataError when a key the report reads has another JSON type than softobs writes."""
+    for key, typ in spec.items():
+        if key in data and data[key] is not None and not isinstance(data[key], typ):
+            raise DataError(f"{path}: key '{key}' is {type(data[key]).__name__}, expected "
+                            f"{_JSON_NAMES[typ]}; {_rerun(results_dir)}")
+    settings = data.get("settings")
+    if isinstance(settings, dict):
+        ops = settings.get("operating_points_pa")
+        if ops is not None and not (isinstance(ops, list) and all(
+                isinstance(p, (int, float)) and not isinstance(p, bool) for p in ops)):
+            raise DataError(f"{path}: key 'settings.operating_points_pa' is not a list of "
+                            f"numbers; {_rerun(results_dir)}")
+        gains = settings.get("gains")
+        if gains is not None and not (isinstance(gains, list) and
+                                      all(isinstance(g, dict) for g in gains)):
+            raise DataError(f"{path}: key 'settings.gains' is not a list of objects; "
+                            f"{_rerun(results_dir)}")
 
 
 def load_results(results_dir: str | os.PathLike[str]) -> Results:
@@ -207,8 +246,16 @@ def load_results(results_dir: str | os.PathLike[str]) -> Results:
                         f"{len(est)}; the folder is inconsistent, {_rerun(d)}")
     ct_path = j(d, "contacts.csv")
     ct = _read_csv(ct_path, d, ("start", "end"))
+    numeric = [c for c in ("start", "end", "peak_tau") if c in ct.columns]
+    try:
+        ct = ct.astype({c: float for c in numeric})
+    except (TypeError, ValueError):
+        raise DataError(f"{ct_path}: non-numeric cells in {', '.join(numeric)}; "
+                        f"{_rerun(d)}") from None
     summary = _read_json(j(d, "summary.json"), d)
     manifest = _read_json(j(d, "manifest.json"), d)
+    _check_types(summary, j(d, "summary.json"), d, _SUMMARY_TYPES)
+    _check_types(manifest, j(d, "manifest.json"), d, _MANIFEST_TYPES)
     return Results(path=d, estimates=est, markers=mk, contacts=ct, summary=summary,
                    manifest=manifest, coords=coords, marker_names=names)
 
@@ -220,8 +267,10 @@ def _log_path(res: Results) -> tuple[str | None, str | None]:
     their first key need not be the log.
     """
     inputs = res.manifest.get("inputs") or {}
+    if not isinstance(inputs, dict):           # a hand-edited or hostile manifest
+        inputs = {}
     log = res.summary.get("log") or next(iter(inputs), None)
-    if not log:
+    if not log or not isinstance(log, str):
         return None, None
     want = inputs.get(log)
     if want is None:
@@ -900,6 +949,7 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
     if not force and os.path.isdir(out_abs) and os.listdir(out_abs):
         raise DataError(f"{os.fspath(out_dir)}: report folder exists; pass --force to "
                         "replace it or choose another -o")
+    ResultsFolder(out_dir, force=force).check()   # --force: only a folder softobs wrote
     model = _load_model(res, robot)
     truth = load_truth(res)
     t = res.time

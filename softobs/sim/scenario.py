@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from softobs import limits
 from softobs.config.parse import pressure_to_pa
 from softobs.config.schema import Section, load_document, parse_document, to_float, to_floats
 from softobs.errors import ConfigError
@@ -124,6 +125,10 @@ def _profile(sec: Section, unit: str, base: Path):
                     sec.get_float("frequency", positive=True), sec.get_float("phase", 0.0))
     if kind == "csv":
         path = base / sec.get_str("file", nonempty=True)
+        if path.is_char_device() or path.is_block_device():
+            raise sec.at("file").error(f"{path}: is a device, not a file")
+        if path.is_file():
+            limits.check("input_bytes", path.stat().st_size, f"{path}: the file")
         try:
             df = pd.read_csv(path)
             times = df["time"].to_numpy(float)
@@ -259,7 +264,49 @@ def parse_scenario(text: str, source: str = "<string>", base=None) -> Scenario:
                                        "takes generalized torques under lpv.contact")
     if truth == "nonlinear" and sec.get_section("lpv").data:
         raise sec.at("lpv").error("lpv settings need truth: lpv")
+    check_cost(scen)
     return scen
+
+
+#: the largest plausible pressure of a scenario, Pa (as the log reader's)
+MAX_PRESSURE_PA = 1.0e8
+
+
+def check_cost(scen: Scenario) -> int:
+    """Count the samples the scenario asks for, refused beyond the limit.
+
+    Checked when the scenario is read, before any work: ``duration x rate`` samples of
+    markers, truth and pressure (``SOFTOBS_MAX_SAMPLES``).
+
+    Parameters
+    ----------
+    scen : Scenario
+        The parsed scenario.
+
+    Returns
+    -------
+    int
+        Its number of samples.
+
+    Raises
+    ------
+    LimitError
+        Too many samples.
+    """
+    n = scen.duration * scen.rate + 1.0
+    limits.check("samples", n, f"{scen.source}: scenario.duration {scen.duration:g} s x "
+                               f"scenario.rate {scen.rate:g} Hz")
+    t = np.linspace(0.0, scen.duration, int(min(n, 10_001)))
+    with np.errstate(all="ignore"):
+        p = np.asarray(scen.pressure(t), dtype=float)
+    if not np.all(np.abs(p) <= MAX_PRESSURE_PA):
+        raise ConfigError(f"{scen.source}: scenario.pressure reaches {np.nanmax(np.abs(p)):.3g} "
+                          f"Pa, not a chamber pressure (at most {MAX_PRESSURE_PA:g} Pa); check "
+                          f"the values and scenario.pressure_unit")
+    limits.check("samples", scen.effects.dropout_rate * scen.duration,
+                 f"{scen.source}: scenario.dropouts.rate {scen.effects.dropout_rate:g} /s x "
+                 f"scenario.duration {scen.duration:g} s (marker gaps)")
+    return int(n)
 
 
 def load_scenario(path) -> Scenario:

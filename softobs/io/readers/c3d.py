@@ -9,10 +9,12 @@ frame). A point whose residual is negative is missing at that frame.
 from __future__ import annotations
 
 import math
+import os
 import warnings as _warnings
 
 import numpy as np
 
+from softobs import limits
 from softobs.errors import DataError
 from softobs.io.readers.common import Export, canonical_unit, list_items
 from softobs.io.readers.detect import looks_c3d
@@ -59,6 +61,7 @@ def read_c3d(path: str) -> Export:
             f"{path}: not a C3D file (byte 2 of a C3D file is 0x50, 'P'); check the file, "
             "or --format"
         )
+    limits.check("input_bytes", os.path.getsize(path), f"{path}: the file")
     caught: list[_warnings.WarningMessage] = []
     try:
         with open(path, "rb") as fh, _warnings.catch_warnings(record=True) as caught:

@@ -14,7 +14,9 @@ from collections.abc import Mapping, Sequence
 
 import yaml
 
-from softobs.errors import DataError
+from softobs import limits
+from softobs.config.schema import check_yaml_text
+from softobs.errors import DataError, LimitError
 from softobs.io.readers.common import Export, list_items, strip_subject
 from softobs.io.text import read_bytes
 
@@ -56,9 +58,13 @@ def load_marker_map(
         prefix = ""
     else:
         src = os.fspath(marker_map)
-        raw = read_bytes(src)
+        raw = read_bytes(src, int(limits.value("config_bytes")) + 1)
+        if len(raw) > limits.value("config_bytes"):
+            raise LimitError(limits.message("config_bytes", f"{src}: the marker map"))
         try:
-            doc = yaml.safe_load(raw.decode("utf-8-sig"))
+            text = raw.decode("utf-8-sig")
+            check_yaml_text(text, src)            # bounded: no alias bombs
+            doc = yaml.safe_load(text)
         except UnicodeDecodeError:
             raise DataError(f"{src}: is not UTF-8 text; save the marker map as UTF-8 YAML"
                             ) from None
