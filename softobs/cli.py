@@ -26,8 +26,30 @@ DEFAULT_OBSERVER = "configs/observer.yaml"
 DEFAULT_TABLES = "build/tables.npz"
 
 
+#: ``softobs --help`` lists the commands in the order of the workflow
+WORKFLOW = ("info", "precompute", "simulate", "estimate", "report", "calibrate", "tune",
+            "benchmark")
+
+
 class _Group(click.Group):
     """Turns every SoftobsError raised by a command into a ClickException."""
+
+    def list_commands(self, ctx):
+        names = list(self.commands)
+        return [n for n in WORKFLOW if n in names] + sorted(n for n in names
+                                                           if n not in WORKFLOW)
+
+    def format_commands(self, ctx, formatter):
+        """The commands with their whole one-line summaries (click cuts them at 45)."""
+        rows = []
+        for name in self.list_commands(ctx):
+            cmd = self.get_command(ctx, name)
+            if cmd is None or cmd.hidden:
+                continue
+            rows.append((name, cmd.get_short_help_str(limit=200)))
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
 
     def invoke(self, ctx):
         try:
@@ -42,6 +64,17 @@ class _Group(click.Group):
 def _say(msg: str, quiet: bool = False) -> None:
     if not quiet:
         click.echo(msg, err=True)
+
+
+def refuse_existing(path, force: bool, what: str = "output") -> None:
+    """The one overwrite rule: an existing output needs --force (then it is replaced
+    atomically, by the writer); an empty folder counts as absent."""
+    p = Path(path)
+    if force or not os.path.lexists(p):
+        return
+    if p.is_dir() and not any(p.iterdir()):
+        return
+    raise DataError(f"{path}: {what} exists; pass --force to replace it or choose another -o")
 
 
 class _Progress:
@@ -182,7 +215,9 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
 
 
 # --------------------------------------------------------------------------- info
-@main.command()
+@main.command(epilog="""\b
+Example:
+  softobs info --robot configs/robot.yaml""")
 @click.option("--robot", default=DEFAULT_ROBOT, show_default=True, help="Robot config (YAML).")
 def info(robot):
     """Print a summary of the robot: discs, springs, markers, rest pose, conditioning."""
@@ -216,17 +251,24 @@ def info(robot):
 
 
 # --------------------------------------------------------------------------- precompute
-@main.command()
+@main.command(epilog="""\b
+Example:
+  softobs precompute -o build/tables.npz --plot build/poses.png""")
 @click.option("--robot", default=DEFAULT_ROBOT, show_default=True, help="Robot config.")
 @click.option("--observer", default=DEFAULT_OBSERVER, show_default=True,
               help="Observer config (operating points).")
 @click.option("-o", "--output", default=DEFAULT_TABLES, show_default=True,
               help="Tables file (.npz).")
 @click.option("--plot", "plot_path", default=None, help="Also draw the poses to this PNG.")
+@click.option("--force", is_flag=True, help="Replace an existing tables file.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def precompute(robot, observer, output, plot_path, quiet):
+def precompute(robot, observer, output, plot_path, force, quiet):
     """Equilibria and matrices at every operating pressure (the switched LPV system)."""
     from softobs.config.parse import load_observer_config
+
+    refuse_existing(output, force, "tables file")
+    if plot_path:
+        refuse_existing(plot_path, force, "plot")
 
     rcfg, model = _load_robot(robot)
     ocfg = load_observer_config(resolve(observer))
@@ -257,7 +299,9 @@ def precompute(robot, observer, output, plot_path, quiet):
 
 
 # --------------------------------------------------------------------------- simulate
-@main.command()
+@main.command(epilog="""\b
+Example:
+  softobs simulate configs/scenarios/contact.yaml -o build/logs/contact.csv.gz""")
 @click.argument("scenario", type=click.Path(dir_okay=False))
 @click.option("--robot", default=DEFAULT_ROBOT, show_default=True, help="Robot config.")
 @click.option("--observer", default=DEFAULT_OBSERVER, show_default=True,
@@ -266,13 +310,15 @@ def precompute(robot, observer, output, plot_path, quiet):
               help="Operating-point tables for an LPV truth (else computed in memory).")
 @click.option("-o", "--output", default=None,
               help="Log file (.csv or .csv.gz); default build/logs/<scenario>.csv.gz.")
+@click.option("--force", is_flag=True, help="Replace an existing log file.")
 @click.option("--quiet", is_flag=True, help="No progress bar or messages.")
-def simulate(scenario, robot, observer, tables_path, output, quiet):
+def simulate(scenario, robot, observer, tables_path, output, force, quiet):
     """Simulate a scenario and write a log with ground-truth columns."""
     from softobs.atomic import write_csv
     from softobs.sim.scenario import load_scenario, run_scenario
 
     scen = load_scenario(resolve(scenario))
+    refuse_existing(output or f"build/logs/{scen.name}.csv.gz", force, "log file")
     ctx = click.get_current_context()
     if scen.truth == "lpv":
         _, _, model, tables, _ = resolve_tables(ctx, robot, observer, tables_path, quiet)
@@ -289,7 +335,10 @@ def simulate(scenario, robot, observer, tables_path, output, quiet):
 
 
 # --------------------------------------------------------------------------- estimate
-@main.command()
+@main.command(epilog="""\b
+Examples:
+  softobs estimate data/contact.csv.gz --tables build/tables.npz
+  softobs estimate run1.csv run2.csv -o build/estimate --compress""")
 @click.argument("logs", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--pressure", "pressure_path", default=None,
               help="Separate pressure file (time, pressure), interpolated onto the log.")
@@ -322,10 +371,15 @@ def simulate(scenario, robot, observer, tables_path, output, quiet):
 @click.option("--force", is_flag=True, help="Replace an existing results folder.")
 @click.option("--forces", "per_sample_forces", is_flag=True,
               help="Add the identified contact force per sample to estimates.csv.")
-@click.option("--quiet", is_flag=True, help="No progress bar or messages.")
+@click.option("--compress", is_flag=True,
+              help="Write the tables gzip-compressed (estimates.csv.gz, ...).")
+@click.option("--parquet", is_flag=True,
+              help="Write the tables as parquet (needs pyarrow: softobs[parquet]).")
+@click.option("--quiet", is_flag=True,
+              help="No progress bar or messages (warnings are still shown).")
 def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, model_name,
              measurement, method, pressure_unit, marker_unit, fmt, marker_map, output, force,
-             per_sample_forces, quiet):
+             per_sample_forces, compress, parquet, quiet):
     """Run the observer over marker logs and write one results folder per log."""
     from softobs.app.pipeline import ReadOptions, run_log
     from softobs.observe.observer import check_settings
@@ -333,6 +387,14 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
     if pressure_path and len(logs) > 1:
         raise click.UsageError("--pressure goes with a single log")
     outs = result_folders(logs, output)        # before any work: name clashes are usage
+    if compress and parquet:
+        raise click.UsageError("--compress and --parquet exclude each other")
+    table_format = "parquet" if parquet else "csv.gz" if compress else "csv"
+    for out in outs:
+        refuse_existing(out, force, "results folder")
+        if force and os.path.isdir(os.path.join(out, "report")):
+            _say(f"Warning: {out}/report (made from the old results) is replaced with them; "
+                 f"rerun 'softobs report {out}'")
     ctx = click.get_current_context()
     rcfg, ocfg, model, tables, note = resolve_tables(ctx, robot, observer, tables_path, quiet)
     over = {k: v for k, v in (("model", model_name), ("measurement", measurement)) if v}
@@ -356,22 +418,48 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
             def progress(msg, n_done=n_done):
                 if msg in stages:
                     bar.update(3 * n_done + stages[msg])
-                else:
-                    bar.say(msg, quiet)
+                else:                         # warnings are shown even with --quiet
+                    bar.say(msg, quiet and not msg.startswith("Warning"))
 
-            summary = run_log(
+            run = run_log(
                 path, out, rcfg=rcfg, ocfg=ocfg, model=model, tables=tables, read=read,
                 method=method, tables_path=tables_path, force=force,
                 command=shlex.join(["softobs", *sys.argv[1:]]),
                 configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
                          "overrides": over}, tables_note=note,
-                per_sample_forces=per_sample_forces, progress=progress).summary
-            line = (f"{path} -> {out}: {summary['samples']} samples, marker residual RMS "
-                    f"{summary['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm after the first "
-                    f"second, {summary['contacts']} contact(s), {time.perf_counter() - tic:.2f} s")
-            if "tau" in summary.get("errors_vs_truth", {}):
-                line += f", tau RMSE {summary['errors_vs_truth']['tau']['rmse']:.2e} N m"
-            bar.say(line, quiet)
+                per_sample_forces=per_sample_forces, progress=progress,
+                table_format=table_format)
+            bar.say("\n".join(estimate_lines(path, out, run, time.perf_counter() - tic,
+                                              model.coord_names)), quiet)
+
+
+def estimate_lines(path, out, run, seconds: float, coords=None) -> list[str]:
+    """What ``estimate`` prints for one log: a line, then one per contact (disc, point,
+    |f|, interval); the numbers after the start-up skip, which is named."""
+    s = run.summary
+    skip = s.get("startup_skip_s", 1.0)
+    line = (f"{path} -> {out}: {s['samples']} samples, marker residual RMS "
+            f"{s['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm")
+    tau = s.get("errors_vs_truth", {}).get("tau", {}).get(f"rmse_after_{skip:g}s")
+    if tau is not None:
+        line += f", tau RMSE {tau:.2e} N m"
+    line += (f" (both after the first {skip:g} s), {s['contacts']} contact(s), "
+             f"{seconds:.2f} s")
+    lines = [line]
+    ident = list(run.contacts.identified)
+    for k, iv in enumerate(run.contacts.intervals):
+        span = f"{iv.start:.2f}-{iv.end:.2f} s"
+        if k < len(ident):
+            c = ident[k]
+            x, y, z = (1e3 * float(v) for v in c.point_world)
+            lines.append(f"  contact {k + 1}: disc {c.disc}, {c.label} (x, y, z = {x:.1f}, "
+                         f"{y:.1f}, {z:.1f} mm), |f| {c.magnitude:.3g} N "
+                         f"+/- {c.magnitude_std:.2g}, {span}")
+        else:
+            where = coords[iv.coord] if coords else f"coordinate {iv.coord + 1}"
+            lines.append(f"  contact {k + 1}: peak |tau| {iv.peak_tau:.3g} N m at {where}, "
+                         f"{span}")
+    return lines
 
 
 LOG_SUFFIXES = (".csv.gz", ".csv", ".c3d", ".gz")
@@ -404,7 +492,9 @@ def result_folders(logs, output) -> list[str]:
 
 
 # --------------------------------------------------------------------------- benchmark
-@main.command()
+@main.command(epilog="""\b
+Example:
+  softobs benchmark --quick --scenarios contact,ramp_free -o build/benchmark""")
 @click.option("--scenarios", default=None,
               help="Comma-separated: contact, ramp_free, experiment, case1-3, noise, dropout "
                    "(default: all).")
@@ -412,20 +502,26 @@ def result_folders(logs, output) -> list[str]:
 @click.option("-o", "--output", default="build/benchmark", show_default=True,
               help="Folder for RESULTS.md, methods.csv and the plots.")
 @click.option("--quick", is_flag=True, help="Short scenarios, no tuning grid (CI).")
+@click.option("--force", is_flag=True, help="Replace an existing output folder.")
 @click.option("--quiet", is_flag=True, help="No progress messages.")
-def benchmark(scenarios, methods, output, quick, quiet):
+def benchmark(scenarios, methods, output, quick, force, quiet):
     """Every estimator on the same model and data: accuracy, false torque, speed."""
     from softobs.app.benchmark import run_benchmark
+    from softobs.atomic import ResultsFolder
 
     def split(text):
         return [x.strip() for x in text.split(",") if x.strip()] if text else None
 
-    run_benchmark(split(scenarios), output, methods=split(methods), quick=quick,
-                  progress=None if quiet else (lambda msg: _say(msg)))
+    refuse_existing(output, force, "benchmark folder")
+    with ResultsFolder(output, force=force) as rf:     # replaced atomically at the end
+        run_benchmark(split(scenarios), rf.staging, methods=split(methods), quick=quick,
+                      progress=None if quiet else (lambda msg: _say(msg)))
     click.echo(os.path.join(output, "RESULTS.md"))
 
 
-@main.command()
+@main.command(epilog="""\b
+Example:
+  softobs tune data/ramp_free.csv.gz --tables build/tables.npz -o build/observer-tuned.yaml""")
 @click.argument("log", type=click.Path(dir_okay=False))
 @click.option("--tables", "tables_path", default=None, help="Operating-point tables (.npz).")
 @click.option("--robot", default=DEFAULT_ROBOT, show_default=True, help="Robot config.")
@@ -435,8 +531,9 @@ def benchmark(scenarios, methods, output, quick, quiet):
               show_default=True)
 @click.option("-o", "--output", default=None,
               help="Write the observer config with the chosen L and torque filter here.")
-@click.option("--quiet", is_flag=True)
-def tune(log, tables_path, robot, observer, pressure_unit, output, quiet):
+@click.option("--force", is_flag=True, help="Replace an existing -o file.")
+@click.option("--quiet", is_flag=True, help="No progress bar or messages.")
+def tune(log, tables_path, robot, observer, pressure_unit, output, force, quiet):
     """Pick L and the torque filter for a log from its noise floor (docs/benchmark.md)."""
     import json
     import re
@@ -446,6 +543,8 @@ def tune(log, tables_path, robot, observer, pressure_unit, output, quiet):
     from softobs.io.readers import read_any
     from softobs.observe.tune import tune as tune_log
 
+    if output:
+        refuse_existing(output, force, "config file")
     ctx = click.get_current_context()
     rcfg, ocfg, model, tables, _ = resolve_tables(ctx, robot, observer, tables_path, quiet)
     lg = read_any(log, rcfg.marker_names, pressure_unit=pressure_unit)
@@ -467,19 +566,26 @@ def tune(log, tables_path, robot, observer, pressure_unit, output, quiet):
 
 
 # --------------------------------------------------------------------------- report
-@main.command()
+@main.command(epilog="""\b
+Example:
+  softobs report build/estimate/contact
+  (then open build/estimate/contact/report/index.html in a browser)""")
 @click.argument("results_dir", type=click.Path(file_okay=False))
 @click.option("-o", "--output", default=None, help="Report folder; default DIR/report.")
 @click.option("--robot", default=None, help="Robot config for the 3-D poses "
               "(default: the one recorded in the results' manifest).")
 @click.option("--all-coords", is_flag=True, help="Plot every coordinate, not a selection.")
 @click.option("--force", is_flag=True, help="Replace an existing report folder.")
-def report(results_dir, output, robot, all_coords, force):
-    """Figures, tables and an HTML page for a results folder."""
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def report(results_dir, output, robot, all_coords, force, quiet):
+    """Figures, tables and an HTML page for a results folder, findings first."""
     from softobs.report.page import build_report
 
     out = output or os.path.join(results_dir, "report")
-    index = build_report(results_dir, out, robot=robot, all_coords=all_coords, force=force)
+    refuse_existing(out, force, "report folder")
+    with _Progress("report", 1.0, quiet) as bar:
+        index = build_report(results_dir, out, robot=robot, all_coords=all_coords,
+                             force=force, progress=bar.update)
     click.echo(index)
 
 

@@ -60,7 +60,8 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
             command: str = "",
             configs: dict | None = None, tables_note: str = "",
             per_sample_forces: bool = False,
-            progress: Callable[[str], None] | None = None) -> LogRun:
+            progress: Callable[[str], None] | None = None,
+            table_format: str = "csv") -> LogRun:
     """Read, estimate, analyse and write one log.
 
     Parameters
@@ -88,6 +89,8 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     progress : callable, optional
         Called with ``'read'``, ``'estimated'``, ``'written'`` and with ``'Warning: ...'``
         messages as the run goes.
+    table_format : str, optional
+        ``'csv'``, ``'csv.gz'`` (``--compress``) or ``'parquet'`` (``--parquet``).
 
     Returns
     -------
@@ -113,6 +116,7 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
                             contacts=contacts, warnings=warnings, inputs=inputs,
                             command=command, configs=configs, force=force,
                             tables_note=tables_note, method=method,
-                            per_sample_forces=per_sample_forces)
+                            per_sample_forces=per_sample_forces,
+                            pressure_unit=read.pressure_unit, table_format=table_format)
     tell("written")
     return LogRun(log, est, contacts, summary)

@@ -72,7 +72,7 @@ def comparison(out: Path, model, tables, cfg, logs) -> list[dict]:
     steady = (contact.time >= 2.5) & (contact.time < min(4.0, contact.time[-1]))
     ref = float(np.sqrt(np.mean(tt_c[steady] ** 2)))
     rows = []
-    fig, axes = plt.subplots(2, 1, figsize=(7.0, 5.2), sharex=False)
+    fig, axes = plt.subplots(2, 1, figsize=(7.0, 5.6), sharex=False, layout="constrained")
     show = int(np.argmax(np.abs(tt_c[steady]).mean(axis=0)))
     for name, lg in (("contact", contact), ("ramp_free", logs["ramp_free"])):
         tt = np.column_stack([lg.truth[f"true_tau_{c}"] for c in coords])
@@ -91,8 +91,9 @@ def comparison(out: Path, model, tables, cfg, logs) -> list[dict]:
                      else "ramp_free.yaml: pressure ramp, no contact", fontsize=10)
         ax.grid(alpha=0.3)
     axes[1].set_xlabel("time [s]")
-    axes[0].legend(loc="upper right", fontsize=8, ncol=4)
-    fig.tight_layout()
+    # one legend below the panels, off the data
+    h, lab = axes[0].get_legend_handles_labels()
+    fig.legend(h, lab, loc="outside lower center", fontsize=8, ncols=4, frameon=False)
     (out / "comparison").mkdir(parents=True, exist_ok=True)
     for ext in ("png", "pdf"):
         fig.savefig(out / "comparison" / f"models.{ext}", dpi=150)
@@ -166,7 +167,8 @@ def main(output, simulate, quick):
                       progress=functools.partial(_echo_warning, name))
         lg, summary = run.log, run.summary
         logs[name] = lg
-        index = build_report(str(res_dir), str(res_dir / "report"), force=True)
+        index = build_report(str(res_dir), str(res_dir / "report"), force=True,
+                             index_href="../../index.html")
         tau = summary.get("errors_vs_truth", {}).get("tau", {}).get("rmse")
         runs.append({"name": name, "config": cfg_name,
                      "report": str(Path(index).relative_to(out)),

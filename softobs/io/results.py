@@ -65,7 +65,8 @@ def markers_frame(est, log, rows=slice(None), err=None) -> pd.DataFrame:
 
 
 CONTACT_COLUMNS = ["start", "end", "peak_tau", "coord", "disc", "point", "fx", "fy", "fz",
-                   "force", "force_std", "confidence"]
+                   "force", "force_std", "confidence", "rim_deg", "point_x", "point_y",
+                   "point_z"]
 
 
 def contacts_frame(intervals, coords, identified=None) -> pd.DataFrame:
@@ -76,7 +77,13 @@ def contacts_frame(intervals, coords, identified=None) -> pd.DataFrame:
         row = {"start": iv.start, "end": iv.end, "peak_tau": iv.peak_tau,
                "coord": coords[iv.coord]}
         if identified is not None:
-            row.update(identified[k].row())
+            c = identified[k]
+            row.update(c.row())
+            # the point as world x, y, z (m) and its rim angle (deg), besides its label
+            pw = np.asarray(c.point_world, dtype=float)
+            row.update({"rim_deg": float("nan") if c.rim_deg is None else float(c.rim_deg),
+                        "point_x": float(pw[0]), "point_y": float(pw[1]),
+                        "point_z": float(pw[2])})
         rows.append(row)
     return pd.DataFrame(rows, columns=CONTACT_COLUMNS)
 
@@ -135,19 +142,79 @@ def _settings(cfg) -> dict:
             "operating_points_pa": list(cfg.operating_points_pa)}
 
 
+#: the start-up skip of every '_after_1s' number, s
+STARTUP_SKIP_S = 1.0
+#: how the three tables can be stored (``--compress``: csv.gz; ``--parquet``)
+TABLE_FORMATS = ("csv", "csv.gz", "parquet")
+
+
+def _named_floor(level: dict, coords) -> dict:
+    """The detection level with its noise floor as a dict coord -> N m (was a list)."""
+    nf = level.get("noise_floor")
+    if isinstance(nf, (list, tuple)) and len(nf) == len(coords):
+        level = {**level, "noise_floor": {c: float(v) for c, v in zip(coords, nf,
+                                                                        strict=True)}}
+    return level
+
+
+def _write_table(rf, stem: str, frames, fmt: str) -> tuple[str, list]:
+    """Write row blocks as ``stem.csv``, ``stem.csv.gz`` or ``stem.parquet``; returns the
+    file name and the column names. CSVs go through the folder's CSV writer (gzip:
+    level 6, mtime 0); parquet needs pyarrow (the ``softobs[parquet]`` extra)."""
+    frames = iter(frames)
+    first = next(frames)
+    cols = [str(c) for c in first.columns]
+
+    def again():
+        yield first
+        yield from frames
+
+    if fmt == "parquet":
+        from softobs.errors import ConfigError
+
+        try:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise ConfigError("--parquet needs pyarrow: pip install 'softobs[parquet]'") \
+                from None
+        name = f"{stem}.parquet"
+        writer = None
+        try:
+            for df in again():
+                tab = pa.Table.from_pandas(df, preserve_index=False)
+                if writer is None:
+                    writer = pq.ParquetWriter(rf.file_path(name), tab.schema)
+                writer.write_table(tab)
+        finally:
+            if writer is not None:
+                writer.close()
+        return name, cols
+    name = f"{stem}.{fmt}"
+    rf.write_csv_frames(name, again())
+    return name, cols
+
+
 def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(), inputs=(),
                   command="", configs=None, force=False, tables_note="", method="smo",
-                  per_sample_forces=False) -> dict:
-    """Write the five files of a results folder; returns the summary dict.
+                  per_sample_forces=False, pressure_unit="psi", table_format="csv") -> dict:
+    """Write the files of a results folder; returns the summary dict.
 
     ``contacts`` is what :func:`softobs.contact.analysis.analyse` found in ``est``; the
-    writer analyses nothing itself.
+    writer analyses nothing itself. ``pressure_unit`` is the unit the log was read in
+    (estimates.csv's ``pressure`` is written in it); ``table_format`` one of
+    :data:`TABLE_FORMATS`. Besides the tables, ``summary.json`` and ``manifest.json``,
+    ``columns.json`` gives the unit and meaning of every column and summary key.
     """
+    from softobs.io.columns import columns_json
+
+    if table_format not in TABLE_FORMATS:
+        raise ValueError(f"table_format must be one of {TABLE_FORMATS}, got {table_format!r}")
     coords = model.coord_names
     intervals, level, identified = contacts.intervals, contacts.level, contacts.identified
     missing = np.isnan(log.markers).any(axis=2)
     err = marker_errors(est, log)
-    late = est.time >= est.time[0] + 1.0
+    late = est.time >= est.time[0] + STARTUP_SKIP_S
     summary = {
         "softobs_version": __version__,
         "log": log.path,
@@ -166,7 +233,10 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
         "subsystem_samples": {str(j + 1): int((est.subsystem == j).sum())
                               for j in range(tables.n_points)},
         "contacts": len(intervals),
-        "contact_detection": level,
+        "contact_detection": _named_floor(level, coords),
+        "pressure_unit": pressure_unit,
+        "startup_skip_s": STARTUP_SKIP_S,
+        "table_format": table_format,
         "warnings": list(warnings),
         "warning_count": len(warnings),
         "timings": dict(est.timings),
@@ -177,12 +247,17 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
     with ResultsFolder(out_dir, force=force) as rf:
         T = est.time.shape[0]
         forces = sample_forces(est.time, identified) if per_sample_forces else None
-        rf.write_csv_frames("estimates.csv", (estimates_frame(est, coords, rows=b,
-                                                              forces=forces)
-                                              for b in _blocks(T)))
-        rf.write_csv_frames("markers.csv", (markers_frame(est, log, rows=b, err=err)
-                                            for b in _blocks(T)))
-        rf.write_csv("contacts.csv", contacts_frame(intervals, coords, identified))
+        tabs = dict((
+            _write_table(rf, "estimates", (estimates_frame(est, coords, pressure_unit,
+                                                           rows=b, forces=forces)
+                                           for b in _blocks(T)), table_format),
+            _write_table(rf, "markers", (markers_frame(est, log, rows=b, err=err)
+                                         for b in _blocks(T)), table_format),
+            _write_table(rf, "contacts", [contacts_frame(intervals, coords, identified)],
+                         table_format)))
+        rf.write_text("columns.json", json.dumps(
+            columns_json(tabs, summary, coords=coords, markers=log.marker_names,
+                         pressure_unit=pressure_unit), indent=2) + "\n")
         rf.write_text("summary.json", json.dumps(_finite(summary), indent=2, sort_keys=True,
                                                  allow_nan=False) + "\n")
         files = [*rf.files, "manifest.json"]

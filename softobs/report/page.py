@@ -69,9 +69,11 @@ N_MARKERS_SHOWN = 3
 N_POSES = 5
 #: Frames of the GIF (<= 60).
 GIF_FRAMES = 36
+#: The start-up skip when the summary does not record one (older results), s.
+STARTUP_SKIP_S = 1.0
 
-_FIGURES = ("fig3_angles", "fig4_momenta", "fig5_torques", "fig6_markers", "timeline",
-            "residuals", "pose3d")
+_FIGURES = ("summary", "fig3_angles", "fig4_momenta", "fig5_torques", "fig6_markers",
+            "timeline", "residuals", "pose3d", "coordinates")
 
 
 # --------------------------------------------------------------------------- reading
@@ -109,6 +111,25 @@ class Results:
         return [float(p) / PSI for p in ops]
 
     @property
+    def pressure_unit(self) -> str:
+        """The unit of the pressure column (summary ``pressure_unit``; psi before it)."""
+        return str(self.summary.get("pressure_unit") or "psi")
+
+    @property
+    def pressure_psi(self) -> np.ndarray:
+        """The pressure column in psi, (T,)."""
+        from softobs.units import PRESSURE_UNITS
+
+        scale = PRESSURE_UNITS.get(self.pressure_unit, PSI) / PSI
+        return self.estimates["pressure"].to_numpy(dtype=float) * scale
+
+    @property
+    def skip(self) -> float:
+        """The start-up skip of every headline number, s (summary ``startup_skip_s``)."""
+        v = self.summary.get("startup_skip_s")
+        return float(v) if isinstance(v, (int, float)) and v >= 0 else STARTUP_SKIP_S
+
+    @property
     def intervals(self) -> list:
         if self.contacts.empty:
             return []
@@ -133,11 +154,32 @@ def _rerun(results_dir: str) -> str:
     return f"rerun 'softobs estimate LOG -o {results_dir} --force'"
 
 
+#: the stored forms of a results table, in the order looked for (``--compress``, ``--parquet``)
+TABLE_SUFFIXES = (".csv", ".csv.gz", ".parquet")
+
+
+def table_file(results_dir: str, stem: str) -> str:
+    """The file of table `stem` ('estimates', ...) in a results folder: ``stem.csv``,
+    ``stem.csv.gz`` or ``stem.parquet`` (the first that exists; else ``stem.csv``)."""
+    for suffix in TABLE_SUFFIXES:
+        p = os.path.join(results_dir, stem + suffix)
+        if os.path.isfile(p):
+            return p
+    return os.path.join(results_dir, stem + ".csv")
+
+
 def _read_csv(path: str, results_dir: str, required=()) -> pd.DataFrame:
     if not os.path.isfile(path):
         raise DataError(f"{path}: missing from the results folder; {_rerun(results_dir)}")
     try:
-        df = pd.read_csv(path)
+        if path.endswith(".parquet"):
+            try:
+                df = pd.read_parquet(path)
+            except ImportError:
+                raise DataError(f"{path}: reading parquet needs pyarrow "
+                                "(pip install 'softobs[parquet]')") from None
+        else:
+            df = pd.read_csv(path)
     except pd.errors.EmptyDataError:
         raise DataError(f"{path}: the file is empty; {_rerun(results_dir)}") from None
     except (OSError, UnicodeDecodeError, pd.errors.ParserError, ValueError) as exc:
@@ -178,30 +220,32 @@ def load_results(results_dir: str | os.PathLike[str]) -> Results:
         what = "is not a folder" if os.path.exists(d) else "results folder not found"
         raise DataError(f"{d}: {what}; give the folder written by 'softobs estimate -o DIR'")
     j = os.path.join
-    est = _read_csv(j(d, "estimates.csv"), d, ("time", "pressure", "subsystem", "measured"))
+    est_path = table_file(d, "estimates")
+    est = _read_csv(est_path, d, ("time", "pressure", "subsystem", "measured"))
     coords = tuple(c[2:] for c in est.columns if c.startswith("q_"))
     need = [f"{k}_{c}" for k in QUANTITIES for c in coords]
     lacking = [c for c in need if c not in est.columns]
     if not coords or lacking:
-        raise DataError(f"{j(d, 'estimates.csv')}: missing column(s) "
+        raise DataError(f"{est_path}: missing column(s) "
                         f"{', '.join(lacking[:6]) or 'q_*'}; {_rerun(d)}")
     if len(est) < 2:
-        raise DataError(f"{j(d, 'estimates.csv')}: fewer than 2 samples; {_rerun(d)}")
+        raise DataError(f"{est_path}: fewer than 2 samples; {_rerun(d)}")
     try:
         est = est.astype(float)
     except (TypeError, ValueError):
-        raise DataError(f"{j(d, 'estimates.csv')}: non-numeric cells; {_rerun(d)}") from None
-    mk = _read_csv(j(d, "markers.csv"), d, ("time",))
+        raise DataError(f"{est_path}: non-numeric cells; {_rerun(d)}") from None
+    mk_path = table_file(d, "markers")
+    mk = _read_csv(mk_path, d, ("time",))
     names = tuple(c[:-4] for c in mk.columns if c.endswith("_err"))
     lacking = [f"{m}_{a}{s}" for m in names for a in "xyz" for s in ("", "_est")
                if f"{m}_{a}{s}" not in mk.columns]
     if lacking:
-        raise DataError(f"{j(d, 'markers.csv')}: missing column(s) {', '.join(lacking[:6])};"
+        raise DataError(f"{mk_path}: missing column(s) {', '.join(lacking[:6])};"
                         f" {_rerun(d)}")
     if len(mk) != len(est):
-        raise DataError(f"{j(d, 'markers.csv')}: {len(mk)} rows but estimates.csv has "
+        raise DataError(f"{mk_path}: {len(mk)} rows but estimates.csv has "
                         f"{len(est)}; the folder is inconsistent, {_rerun(d)}")
-    ct_path = j(d, "contacts.csv")
+    ct_path = table_file(d, "contacts")
     ct = _read_csv(ct_path, d, ("start", "end"))
     summary = _read_json(j(d, "summary.json"), d)
     manifest = _read_json(j(d, "manifest.json"), d)
@@ -431,10 +475,12 @@ def truth_events(time, truth: Truth, subsystem=None, threshold: float = 0.05) ->
     return sorted(set(ev))
 
 
-def error_table(time, est_blocks: dict, truth: Truth, coords, subsystem=None) -> pd.DataFrame:
+def error_table(time, est_blocks: dict, truth: Truth, coords, subsystem=None,
+                skip: float = STARTUP_SKIP_S) -> pd.DataFrame:
     """One row per quantity and coordinate, plus one ``all`` row per quantity.
 
-    Columns: ``quantity, coord, unit, rmse, max_error, initial_error, final_error,
+    Columns: ``quantity, coord, unit, rmse, rmse_after_skip`` (after the first `skip` s,
+    the start-up transient), ``max_error, initial_error, final_error,
     convergence_time_s, convergence, settle_time_s, disturbances, unsettled,
     overshoot, overshoot_pct`` (overshoot for tau only); see docs/report.md. The ``all``
     row uses the whole error matrix for RMSE and max and the RMS over the coordinates
@@ -444,6 +490,7 @@ def error_table(time, est_blocks: dict, truth: Truth, coords, subsystem=None) ->
     """
     rows = []
     t = np.asarray(time, dtype=float)
+    late = t >= t[0] + skip
     events = truth_events(t, truth, subsystem)
     for key, true in truth.blocks.items():
         unit = QUANTITIES[key][1]
@@ -458,7 +505,12 @@ def error_table(time, est_blocks: dict, truth: Truth, coords, subsystem=None) ->
         def row(coord, e, ov, ovp, rmse, mx, key=key, unit=unit):
             tc, status = convergence_time(t, e)
             ts, n_ev, bad = settle_time(t, e, events)
+            el = e[late]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                r_late = float(np.sqrt(np.nanmean(el * el))) if el.size else float("nan")
             return {"quantity": key, "coord": coord, "unit": unit, "rmse": rmse,
+                    "rmse_after_skip": r_late,
                     "max_error": mx, "initial_error": float(e[0]),
                     "final_error": error_floor(e), "convergence_time_s": tc,
                     "convergence": status, "settle_time_s": ts, "disturbances": n_ev,
@@ -482,8 +534,9 @@ def error_table(time, est_blocks: dict, truth: Truth, coords, subsystem=None) ->
     return pd.DataFrame(rows, columns=ERROR_COLUMNS)
 
 
-ERROR_COLUMNS = ["quantity", "coord", "unit", "rmse", "max_error", "initial_error",
-                 "final_error", "convergence_time_s", "convergence", "settle_time_s",
+ERROR_COLUMNS = ["quantity", "coord", "unit", "rmse", "rmse_after_skip", "max_error",
+                 "initial_error", "final_error", "convergence_time_s", "convergence",
+                 "settle_time_s",
                  "disturbances", "unsettled", "overshoot", "overshoot_pct"]
 
 
@@ -566,7 +619,7 @@ def contact_forces(model, res: Results, t, q, tau) -> list[dict]:
     if ct is None or "disc" not in ct.columns or "point" not in ct.columns:
         return []
     out = []
-    for _, row in ct.iterrows():
+    for k_row, (_, row) in enumerate(ct.iterrows()):
         if not np.isfinite(row.get("disc", np.nan)):
             continue
         k = int(row["disc"]) - 1
@@ -583,7 +636,8 @@ def contact_forces(model, res: Results, t, q, tau) -> list[dict]:
         mid = sel[sel.size // 2]
         x, _ = model.points(q[mid], [k], local[None, :])
         force = np.array([row["fx"], row["fy"], row["fz"]], dtype=float)
-        out.append({"point_world": x[0], "force": force, "per_sample": per, "time": t[sel],
+        out.append({"row": k_row, "disc": k + 1,
+                    "point_world": x[0], "force": force, "per_sample": per, "time": t[sel],
                     "label": f"disc {k + 1}, {row['point']}: |f| = {np.linalg.norm(force):.3g}"
                              f" N, confidence {row.get('confidence', float('nan')):.2f}"})
     return out
@@ -613,7 +667,7 @@ def report_files(*, truth: bool, gif: bool, forces: bool = False) -> list[str]:
     if truth:
         names += ["errors.png", "errors.pdf", "errors.csv"]
     if forces:
-        names += ["forces.png", "forces.pdf"]
+        names += ["forces.png", "forces.pdf", "deflection.png", "deflection.pdf"]
     if gif:
         names.append("animation.gif")
     return [*names, "index.html"]
@@ -621,15 +675,29 @@ def report_files(*, truth: bool, gif: bool, forces: bool = False) -> list[str]:
 
 # --------------------------------------------------------------------------- HTML
 _CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;
-max-width:1100px;padding:0 1em;color:#222;line-height:1.4}
-h1{font-size:1.5em;margin-bottom:.2em}h2{font-size:1.2em;border-bottom:1px solid #ccc;
-margin-top:1.8em}table{border-collapse:collapse;margin:.5em 0;font-size:.9em}
-th,td{border:1px solid #ccc;padding:2px 8px;text-align:left;vertical-align:top}
-th{background:#f2f2f2}td.n{text-align:right;font-variant-numeric:tabular-nums}
-figure{margin:1em 0}figure img{max-width:100%;border:1px solid #ddd}
-figcaption{font-size:.9em;color:#444}code,pre{font-size:.85em}
-pre{background:#f6f6f6;padding:.6em;overflow-x:auto}.note{color:#8a5300}
+*{box-sizing:border-box}
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:0 auto;
+max-width:1100px;padding:.6em 1em 2em;color:#222;line-height:1.4;overflow-wrap:anywhere}
+h1{font-size:1.45em;margin:.2em 0}h2{font-size:1.2em;border-bottom:1px solid #ccc;
+margin-top:1.6em}h3{font-size:1.02em;margin:1em 0 .3em}
+.top{display:flex;flex-wrap:wrap;gap:.4em 1.2em;align-items:baseline;font-size:.9em}
+nav.toc a{margin-right:.9em}
+.scroll{max-width:100%;overflow-x:auto}
+table{border-collapse:collapse;margin:.4em 0;font-size:.88em}
+th,td{border:1px solid #ccc;padding:2px 7px;text-align:left;vertical-align:top}
+th{background:#f2f2f2}td.n{text-align:right;font-variant-numeric:tabular-nums;
+white-space:nowrap}
+table.kv th{white-space:nowrap;font-weight:600}
+.findings{display:flex;flex-wrap:wrap;gap:.4em 1.5em;align-items:flex-start}
+.headline{font-size:.95em}.headline td{border:none;padding:1px 8px 1px 0}
+.headline th{border:none;background:none;padding:1px 10px 1px 0;font-weight:normal;
+color:#555;white-space:nowrap}
+figure{margin:.8em 0}figure img{max-width:100%;height:auto;border:1px solid #ddd}
+figcaption{font-size:.88em;color:#444}code,pre{font-size:.85em}
+pre{background:#f6f6f6;padding:.6em;overflow-x:auto;white-space:pre}
+.note{color:#8a5300}.warn{background:#fff4e0;border-left:4px solid #e69500;
+padding:.4em .8em;margin:.6em 0}.warn ul{margin:.2em 0;padding-left:1.2em}
+details{margin:.5em 0}summary{cursor:pointer;font-weight:600}
 """
 
 
@@ -653,14 +721,17 @@ def _num(x, digits=4) -> str:
     return f"{v:.{digits}g}"
 
 
-def _kv_table(pairs) -> str:
+def _kv_table(pairs, cls="kv") -> str:
     rows = "".join(f"<tr><th>{_e(k)}</th><td>{v}</td></tr>" for k, v in pairs)
-    return f"<table>{rows}</table>"
+    return f"<div class='scroll'><table class='{cls}'>{rows}</table></div>"
 
 
 def _value(v) -> str:
-    if isinstance(v, (dict, list)):
-        return f"<code>{_e(json.dumps(v, sort_keys=True))}</code>"
+    """A value as readable text: dicts as 'key = value' lists, lists comma-separated."""
+    if isinstance(v, dict):
+        return ", ".join(f"{_e(k)} = {_value(x)}" for k, x in v.items()) or "&mdash;"
+    if isinstance(v, (list, tuple)):
+        return ", ".join(_value(x) for x in v) or "&mdash;"
     if isinstance(v, (int, float)) and not isinstance(v, bool):
         return _num(v, 6)
     return _e(v)
@@ -695,7 +766,8 @@ def _manifest_html(manifest, truth: Truth) -> str:
     for p, h in (manifest.get("inputs") or {}).items():
         used = " (truth read from here)" if truth and log and \
             os.path.abspath(log) == os.path.abspath(p) else ""
-        pairs.append((f"input {p}", f"<code>sha256 {_e(h)}</code>{_e(used)}"))
+        pairs.append((f"input {os.path.basename(p)}",
+                      f"<code>{_e(p)}</code><br><code>sha256 {_e(h)}</code>{_e(used)}"))
     pairs.append(("files", _e(", ".join(manifest.get("files") or []))))
     out = _kv_table(pairs)
     for key, val in sorted((manifest.get("configs") or {}).items()):
@@ -706,73 +778,122 @@ def _manifest_html(manifest, truth: Truth) -> str:
     return out
 
 
-def _summary_html(res: Results) -> str:
-    s = res.summary
-    pairs = [("samples", _num(s.get("samples"))),
-             ("duration", _num(s.get("duration_s")) + " s"),
-             ("measured / unmeasured samples",
-              f"{_num(s.get('measured_samples'))} / {_num(s.get('unmeasured_samples'))}"),
-             ("marker residual RMS", _num(_mm(s.get("marker_residual_rms_m"))) + " mm"),
-             ("marker residual RMS after 1 s",
-              _num(_mm(s.get("marker_residual_rms_after_1s_m"))) + " mm"),
-             ("missing-marker samples", _value(s.get("missing_marker_samples", {}))),
-             ("samples per subsystem", _value(s.get("subsystem_samples", {}))),
-             ("contacts detected", _num(s.get("contacts"))),
-             ("contact detection", _value(_short_detection(s.get("contact_detection")))),
-             ("timings [s]", _value(s.get("timings", {})))]
-    errs = s.get("errors_vs_truth")
-    if errs:
-        for k, v in errs.items():
-            unit = QUANTITIES.get(k, ("", ""))[1]
-            pairs.append((f"error vs truth, {k} [{unit}]",
-                          ", ".join(f"{_e(n)} {_num(x)}" for n, x in sorted(v.items()))))
-    out = _kv_table(pairs)
-    warns = s.get("warnings") or []
-    if warns:
-        out += "<p class='note'>Warnings:</p><ul>" + "".join(
-            f"<li class='note'>{_e(w)}</li>" for w in warns) + "</ul>"
-    return out
-
-
 def _mm(v):
     return None if v is None else float(v) * 1e3
 
 
-def _short_detection(det):
-    if not isinstance(det, dict):
-        return det
-    return {k: (f"{len(v)} values, max {max(v):.3g}" if isinstance(v, list) and v and
-                all(isinstance(x, (int, float)) for x in v) else v) for k, v in det.items()}
+def noise_floor_of(summary: dict, coords) -> dict:
+    """summary's contact_detection.noise_floor as {coord: N m}; a list (older results) is
+    matched to the coordinates in order."""
+    nf = (summary.get("contact_detection") or {}).get("noise_floor")
+    if isinstance(nf, dict):
+        return {str(k): v for k, v in nf.items()}
+    if isinstance(nf, list) and len(nf) == len(coords):
+        return dict(zip(coords, nf, strict=True))
+    return {}
+
+
+def _truth_after(summary, key, skip) -> float | None:
+    e = (summary.get("errors_vs_truth") or {}).get(key) or {}
+    return e.get(f"rmse_after_{skip:g}s")
+
+
+def _contact_rows(ct: pd.DataFrame) -> list[dict]:
+    rows = []
+    for _, r in ct.iterrows():
+        d = {k: r[k] for k in ct.columns}
+        rows.append(d)
+    return rows
+
+
+def _contact_brief(k: int, r: dict) -> str:
+    """'1: disc 3, rim 180.6, |f| 1.02 &plusmn; 0.05 N, 2.00-4.00 s' (HTML)."""
+    span = f"{float(r['start']):.2f}&ndash;{float(r['end']):.2f} s"
+    d = r.get("disc")
+    if d is not None and d == d:
+        return (f"{k + 1}: disc {int(float(d))}, {_e(r.get('point', ''))}, |f| "
+                f"{_num(r.get('force'), 3)} &plusmn; {_num(r.get('force_std'), 2)} N, {span}")
+    return f"{k + 1}: peak |tau| {_num(r.get('peak_tau'), 3)} N m at {_e(r.get('coord'))}, {span}"
+
+
+def _headline_html(res: Results, truth: Truth) -> str:
+    s = res.summary
+    skip = res.skip
+    t = res.time
+    late = t >= t[0] + skip
+    p = res.estimates["pressure"].to_numpy(dtype=float)
+    pl = p[late] if late.any() else p
+    unit = res.pressure_unit
+    pairs = [("log", f"<code>{_e(s.get('log', ''))}</code>"),
+             ("duration", f"{_num(s.get('duration_s'))} s, {_num(s.get('samples'))} samples"),
+             ("start-up skip", f"the first {skip:g} s (hatched in the figures) are left out "
+                               "of every number here"),
+             ("pressure", f"{_num(np.nanmin(pl))} to {_num(np.nanmax(pl))} {_e(unit)}"),
+             ("contacts", "<br>".join(_contact_brief(k, r) for k, r in
+                                      enumerate(_contact_rows(res.contacts)))
+              if not res.contacts.empty else "none detected"),
+             ("marker residual RMS",
+              _num(_mm(s.get("marker_residual_rms_after_1s_m"))) + f" mm (after {skip:g} s)")]
+    for key, name in (("tau", "contact torque"), ("q", "angle")):
+        v = _truth_after(s, key, skip)
+        if v is not None:
+            pairs.append((f"{name} RMSE vs truth",
+                          f"{_num(v, 3)} {QUANTITIES[key][1]} (after {skip:g} s)"))
+    pairs.append(("method", _e(s.get("method", "smo"))))
+    n_w = len(s.get("warnings") or [])
+    pairs.append(("warnings", f"{n_w} (listed above)" if n_w else "none"))
+    return _kv_table(pairs, cls="headline")
 
 
 def _contacts_html(ct: pd.DataFrame) -> str:
     if ct.empty:
         return "<p>No contact detected.</p>"
-    cols = list(ct.columns)
-    head = "<tr><th>#</th>" + "".join(f"<th>{_e(c)}</th>" for c in cols)
-    if "start" in cols and "end" in cols:
-        head += "<th>duration</th>"
-    head += "</tr>"
+    cols = ct.columns
+    head = ["#", "interval [s]", "duration [s]", "disc", "point", "point x, y, z [mm]",
+            "|f| &plusmn; std [N]", "f = (fx, fy, fz) [N]", "confidence", "peak |tau| [N m]"]
     body = ""
-    for k, row in enumerate(ct.itertuples(index=False)):
-        cells = "".join(f"<td class='n'>{_num(v)}</td>" if isinstance(v, (int, float))
-                        else f"<td>{_e(v)}</td>" for v in row)
-        if "start" in cols and "end" in cols:
-            d = dict(zip(cols, row, strict=True))
-            cells += f"<td class='n'>{_num(float(d['end']) - float(d['start']))}</td>"
-        body += f"<tr class='contact'><td>{k + 1}</td>{cells}</tr>"
-    units = "<p>start, end, duration in s; peak_tau in N m (largest |tau| in the interval, " \
-            "at coord).</p>"
-    return f"<table>{head}{body}</table>{units}"
+    for k, r in enumerate(_contact_rows(ct)):
+        ident = "disc" in cols and r.get("disc") == r.get("disc")
+        xyz = "&mdash;"
+        if ident and all(c in cols for c in ("point_x", "point_y", "point_z")):
+            xyz = ", ".join(_num(1e3 * float(r[c]), 4) for c in ("point_x", "point_y",
+                                                                 "point_z"))
+        cells = [str(k + 1), f"{_num(r['start'])} &ndash; {_num(r['end'])}",
+                 _num(float(r["end"]) - float(r["start"])),
+                 _num(int(float(r["disc"]))) if ident else "&mdash;",
+                 _e(r.get("point", "")) if ident else "&mdash;", xyz,
+                 (f"{_num(r.get('force'), 3)} &plusmn; {_num(r.get('force_std'), 2)}"
+                  if ident else "&mdash;"),
+                 (", ".join(_num(r.get(c), 3) for c in ("fx", "fy", "fz")) if ident
+                  else "&mdash;"),
+                 _num(r.get("confidence"), 2) if ident else "&mdash;",
+                 f"{_num(r.get('peak_tau'), 3)} at {_e(r.get('coord', ''))}"]
+        body += "<tr class='contact'>" + "".join(
+            f"<td class='n'>{c}</td>" if i in (0, 1, 2, 3, 6, 8) else f"<td>{c}</td>"
+            for i, c in enumerate(cells)) + "</tr>"
+    return ("<div class='scroll'><table><tr>" + "".join(f"<th>{h}</th>" for h in head) +
+            f"</tr>{body}</table></div>"
+            "<p class='small'>point: where on the disc the force acts ('rim &lt;angle&gt;': "
+            "degrees around the rim from the thread's attachment); x, y, z: that point in "
+            "the world (root-disc) frame. std: one standard deviation of |f|. confidence: "
+            "how much better the chosen disc explains the torques than the best other "
+            "disc (0 = a tie, near 1 = unambiguous; not a probability that the contact is "
+            "real). peak |tau|: the largest estimated torque in the interval and its "
+            "coordinate. Units and meanings of every column: <a href='../columns.json'>"
+            "columns.json</a> (when the report sits in its results folder).</p>")
 
 
-def _errors_html(tab: pd.DataFrame) -> str:
-    cols = [("coord", "coordinate"), ("unit", "unit"), ("rmse", "RMSE"),
-            ("max_error", "max |error|"), ("initial_error", "initial |error|"),
-            ("final_error", "final |error|"), ("convergence_time_s", "convergence [s]"),
-            ("convergence", "status"), ("settle_time_s", "settle [s]"),
-            ("disturbances", "disturbances"), ("unsettled", "unsettled"),
-            ("overshoot", "overshoot"), ("overshoot_pct", "overshoot [%]")]
+_ERROR_COLS = [("coord", "coordinate"), ("unit", "unit"), ("rmse_after_skip", "RMSE after skip"),
+               ("rmse", "RMSE (whole run)"), ("max_error", "max |error|"),
+               ("initial_error", "initial |error|"), ("final_error", "final |error|"),
+               ("convergence_time_s", "convergence [s]"), ("convergence", "status"),
+               ("settle_time_s", "settle [s]"), ("disturbances", "disturbances"),
+               ("unsettled", "unsettled"), ("overshoot", "overshoot"),
+               ("overshoot_pct", "overshoot [%]")]
+
+
+def _errors_html(tab: pd.DataFrame, skip: float) -> str:
+    cols = [c for c in _ERROR_COLS if c[0] in tab.columns]
 
     def table(df):
         head = "<tr><th>quantity</th>" + "".join(f"<th>{_e(t)}</th>" for _, t in cols) + \
@@ -782,12 +903,14 @@ def _errors_html(tab: pd.DataFrame) -> str:
             cells = "".join(f"<td>{_e(r[c])}</td>" if c in ("coord", "unit", "convergence")
                             else f"<td class='n'>{_num(r[c])}</td>" for c, _ in cols)
             body += f"<tr><td>{_e(r['quantity'])}</td>{cells}</tr>"
-        return f"<table>{head}{body}</table>"
+        return f"<div class='scroll'><table>{head}{body}</table></div>"
 
     out = table(tab[tab["coord"] == "all"])
     out += ("<details><summary>every coordinate</summary>" +
             table(tab[tab["coord"] != "all"]) + "</details>")
-    out += ("<p>RMSE and max |error| over the whole run (rows 'all': every coordinate; "
+    out += (f"<p>RMSE after skip: after the first {skip:g} s (the start-up transient), the "
+            "number the summary and the terminal give; RMSE and max |error| otherwise over "
+            "the whole run (rows 'all': every coordinate; "
             "the time-based columns use the RMS over the coordinates). Final |error|: the "
             "largest |error| over the last 10 % of the run. Convergence: the time after "
             f"which |error| stays within {CONVERGENCE_FRACTION:.0%} of its initial value "
@@ -802,37 +925,98 @@ def _errors_html(tab: pd.DataFrame) -> str:
     return out
 
 
+def _detection_html(res: Results) -> str:
+    det = dict(res.summary.get("contact_detection") or {})
+    if not det:
+        return ""
+    nf = noise_floor_of(res.summary, res.coords)
+    det.pop("noise_floor", None)
+    pairs = [(k, _value(v)) for k, v in sorted(det.items())]
+    out = _kv_table(pairs)
+    if nf:
+        out += ("<details><summary>noise floor of tau per coordinate [N m]</summary>"
+                "<div class='scroll'><table><tr>" +
+                "".join(f"<th>{_e(c)}</th>" for c in nf) + "</tr><tr>" +
+                "".join(f"<td class='n'>{_num(v, 3)}</td>" for v in nf.values()) +
+                "</tr></table></div><p>The free-motion noise floor: the 25th percentile, "
+                "over 0.5 s windows, of the RMS of tau_i. A contact starts where some "
+                "|tau_i| exceeds threshold &times; its noise floor.</p></details>")
+    return out
+
+
 def _figure_html(name, caption, *, pdf=True) -> str:
     links = f" [<a href='{name}.pdf'>PDF</a>]" if pdf else ""
-    return (f"<figure><img src='{name}.png' alt='{_e(caption)}'>"
+    return (f"<figure id='fig-{_e(name)}'><img src='{name}.png' alt='{_e(caption)}'>"
             f"<figcaption>{_e(caption)}{links}</figcaption></figure>")
 
 
-def _page(res: Results, truth: Truth, tab, figs, gif_note, model_name) -> str:
+_SECTIONS = (("findings", "Findings"), ("figures", "The paper's figures"),
+             ("coordinates", "Coordinates"), ("quality", "Quality"),
+             ("provenance", "Provenance and settings"))
+
+
+def _page(res: Results, truth: Truth, tab, figs: dict, gif_note, model_name,
+          index_href: str | None = None) -> str:
+    """The HTML page; `figs` maps a section id to its [(name, caption), ...]."""
     title = f"softobs report: {os.path.basename(os.path.abspath(res.path))}"
+    back = (f"<a href='{_e(index_href)}'>&larr; index of all runs</a>" if index_href else
+            "<a href='../'>&larr; the results folder</a>")
+    toc = "".join(f"<a href='#{i}'>{_e(n)}</a>" for i, n in _SECTIONS)
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+             f"<meta name='viewport' content='width=device-width, initial-scale=1'>"
              f"<title>{_e(title)}</title><style>{_CSS}</style></head><body>",
-             f"<h1>{_e(title)}</h1>",
-             f"<p>Results folder <code>{_e(os.path.abspath(res.path))}</code>, robot "
-             f"<code>{_e(model_name)}</code>; report made by softobs {_e(__version__)} on "
-             f"{_dt.date.today().isoformat()}.</p>",
-             f"<p class='{'' if truth else 'note'}'>{_e(truth.note)}</p>"]
-    parts += ["<h2>Settings</h2>", _settings_html(res.summary),
-              "<h2>Run</h2>", _manifest_html(res.manifest, truth),
-              "<h2>Summary</h2>", _summary_html(res)]
-    if tab is not None:
-        parts += ["<h2>Errors against the truth</h2>", _errors_html(tab)]
-    parts += ["<h2>Contacts</h2>", _contacts_html(res.contacts), "<h2>Figures</h2>"]
-    for name, caption in figs:
+             f"<div class='top'>{back}<nav class='toc'>{toc}</nav></div>",
+             f"<h1>{_e(title)}</h1>"]
+    warns = res.summary.get("warnings") or []
+    if warns:
+        parts.append("<div class='warn' id='warnings'><strong>Warnings</strong><ul>" +
+                     "".join(f"<li>{_e(w)}</li>" for w in warns) + "</ul></div>")
+    parts += ["<h2 id='findings'>Findings</h2>", "<div class='findings'>",
+              _headline_html(res, truth), "</div>"]
+    for name, caption in figs.get("findings", ()):
         parts.append(_figure_html(name, caption))
-    parts.append("<h2>Animation</h2>")
+    parts += ["<h3 id='contacts'>Contacts</h3>", _contacts_html(res.contacts),
+              "<h2 id='figures'>The paper's figures</h2>"]
+    for name, caption in figs.get("figures", ()):
+        parts.append(_figure_html(name, caption))
     if gif_note is None:
         parts.append("<figure><img src='animation.gif' alt='estimated pose over time'>"
                      "<figcaption>The estimated pose over time (dots: markers of the "
                      "estimate, crosses: measured).</figcaption></figure>")
     else:
         parts.append(f"<p class='note'>{_e(gif_note)}</p>")
-    parts.append("</body></html>\n")
+    parts.append("<h2 id='coordinates'>Coordinates</h2>")
+    parts.append(f"<p>Each thread i (from disc i to disc i+1) has five angles, "
+                 f"<code>alpha_i beta_i gamma_i psi_i phi_i</code> (rad): the columns "
+                 f"<code>q_alpha1</code> ... of estimates.csv. "
+                 f"{_e(', '.join(res.coords[:5]))} are thread 1's.</p>")
+    for name, caption in figs.get("coordinates", ()):
+        parts.append(_figure_html(name, caption))
+    parts.append("<h2 id='quality'>Quality</h2>")
+    for name, caption in figs.get("quality", ()):
+        parts.append(_figure_html(name, caption))
+    if tab is not None:
+        parts += ["<h3>Errors against the truth</h3>", _errors_html(tab, res.skip)]
+    else:
+        parts.append(f"<p class='note'>{_e(truth.note)}</p>")
+    parts += ["<h3>Contact detection</h3>", _detection_html(res)]
+    parts += ["<h2 id='provenance'>Provenance and settings</h2>",
+              f"<p>Results folder <code>{_e(os.path.abspath(res.path))}</code>, robot "
+              f"<code>{_e(model_name)}</code>; report made by softobs {_e(__version__)} on "
+              f"{_dt.date.today().isoformat()}. {_e(truth.note) if truth else ''}</p>",
+              "<details><summary>settings</summary>", _settings_html(res.summary),
+              "</details>", "<details><summary>run: command, inputs, files</summary>",
+              _manifest_html(res.manifest, truth), "</details>"]
+    s = res.summary
+    extra = [("samples measured / unmeasured",
+              f"{_num(s.get('measured_samples'))} / {_num(s.get('unmeasured_samples'))}"),
+             ("marker residual RMS, whole run",
+              _num(_mm(s.get("marker_residual_rms_m"))) + " mm"),
+             ("missing-marker samples", _value(s.get("missing_marker_samples", {}))),
+             ("samples per subsystem", _value(s.get("subsystem_samples", {}))),
+             ("timings [s]", _value(s.get("timings", {})))]
+    parts += ["<details><summary>counts and timings</summary>", _kv_table(extra),
+              "</details>", "</body></html>\n"]
     return "\n".join(parts)
 
 
@@ -841,7 +1025,7 @@ _REF = re.compile(r"""(?:src|href)\s*=\s*['"]([^'"#]+)['"]""")
 
 def _check_refs(text: str, folder: str) -> None:
     for ref in _REF.findall(text):
-        if "://" in ref:
+        if "://" in ref or ref.startswith("../"):    # outside the report folder
             continue
         p = os.path.join(folder, ref)
         if not os.path.isfile(p) or os.path.getsize(p) == 0:
@@ -849,14 +1033,56 @@ def _check_refs(text: str, folder: str) -> None:
 
 
 # --------------------------------------------------------------------------- main
+def _representative(res: Results, located: list[dict]) -> int:
+    """Sample index of the moment the summary draws: the middle of the strongest
+    identified contact, else of the largest contact, else the highest pressure after the
+    start-up skip."""
+    t = res.time
+    if located:
+        c = max(located, key=lambda c: float(np.linalg.norm(c["force"])))
+        return int(np.argmin(np.abs(t - c["time"][c["time"].size // 2])))
+    if res.intervals:
+        k = int(np.nanargmax(res.contacts["peak_tau"].to_numpy(dtype=float))) \
+            if "peak_tau" in res.contacts.columns else 0
+        a, b = res.intervals[k]
+        return int(np.argmin(np.abs(t - (a + b) / 2)))
+    late = np.flatnonzero(t >= t[0] + res.skip)
+    if late.size == 0:
+        return t.size - 1
+    p = res.pressure_psi[late]
+    return int(late[int(np.nanargmax(p))]) if np.isfinite(p).any() else int(late[-1])
+
+
+def _summary_contacts(res: Results, located: list[dict]) -> list[dict]:
+    by_row = {c["row"]: c for c in located}
+    out = []
+    for k, (a, b) in enumerate(res.intervals):
+        c = by_row.get(k)
+        r = res.contacts.iloc[k]
+        if c is not None:
+            label = f"disc {c['disc']}: {np.linalg.norm(c['force']):.2f} N"
+        else:
+            label = f"{r.get('coord', '?')}: {float(r.get('peak_tau', np.nan)):.2g} N m"
+        out.append({"start": a, "end": b, "label": label,
+                    "point": None if c is None else c["point_world"],
+                    "force": None if c is None else c["force"]})
+    return out
+
+
+def _index_href(out_dir: str) -> str | None:
+    """The index of all runs two levels up (``make reproduce``'s), if it is there."""
+    p = os.path.join(os.path.abspath(out_dir), os.pardir, os.pardir, "index.html")
+    return "../../index.html" if os.path.isfile(p) else None
+
+
 def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
-                 force: bool = False) -> str:
+                 force: bool = False, index_href: str | None = None, progress=None) -> str:
     """Write the report of the results folder `results_dir` into `out_dir`.
 
     Parameters
     ----------
     results_dir : str or os.PathLike
-        A folder written by ``softobs estimate``.
+        A folder written by ``softobs estimate`` (CSV, gzip-compressed CSV or parquet).
     out_dir : str or os.PathLike
         The report folder (``DIR/report`` by default in the CLI); replaced atomically.
     robot : str or os.PathLike, optional
@@ -865,6 +1091,11 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
         Plot all coordinates (and every marker) instead of a representative selection.
     force : bool
         Replace an existing, non-empty `out_dir`.
+    index_href : str, optional
+        Link back to an index of runs (relative to the page); default
+        ``../../index.html`` when that file exists, else a link to the results folder.
+    progress : callable, optional
+        ``progress(done, total)`` after each figure.
 
     Returns
     -------
@@ -888,15 +1119,26 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
     if not force and os.path.isdir(out_abs) and os.listdir(out_abs):
         raise DataError(f"{os.fspath(out_dir)}: report folder exists; pass --force to "
                         "replace it or choose another -o")
+    if index_href is None:
+        index_href = _index_href(out_abs)
+    tell = progress or (lambda done, total: None)
+    total, done = 14, [0]
+
+    def step():
+        done[0] += 1
+        tell(done[0], total)
+
     model = _load_model(res, robot)
     truth = load_truth(res)
     t = res.time
+    skip = res.skip
     sub = res.estimates["subsystem"].to_numpy(dtype=float).round().astype(int)
     n_sub, ops = res.n_sub, res.op_psi
     contacts = res.intervals
     shade = {"subsystem": sub, "n_sub": n_sub, "op_psi": ops}
     est_blocks = {k: res.block(k) for k in QUANTITIES}
     gif = plots.pillow_available()
+    step()
 
     with ResultsFolder(out_dir, force=force) as rf:
         def paths(name):
@@ -906,26 +1148,48 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
             b = truth.blocks.get(key)
             return None if b is None else b[:, [res.coords.index(c) for c in cs]]
 
-        figs = []
+        figs = {"findings": [], "figures": [], "coordinates": [], "quality": []}
+        skip_note = f" Dotted hatching: the start-up skip (first {skip:g} s), left out of " \
+                    "the axis limits and of every number."
+        q_all = res.block("q")
+        mk = res.markers
+        located = contact_forces(model, res, t, q_all, res.block("tau"))
+        step()
+        i_rep = _representative(res, located)
+        plots.plot_summary(model, q_all[i_rep], float(t[i_rep]), t, res.pressure_psi, sub,
+                           paths("summary"), n_sub=n_sub, op_psi=ops,
+                           contacts=_summary_contacts(res, located), skip=skip)
+        figs["findings"].append((
+            "summary", "Left: the estimated pose at the moment marked (the strongest "
+            "contact's middle), each identified contact force as an arrow to scale. Right: "
+            "the measured pressure [psi] (dotted: the operating points), the active "
+            "subsystem, and each detected contact as a bar labelled with its disc and "
+            "force." + skip_note))
+        step()
         vs = "estimated vs true" if truth else "estimated (no truth available)"
         cq = _pick_coords(res.coords, REPRESENTATIVE, all_coords)
         plots.plot_angles(t, res.block("q", cq), true_of("q", cq), cq, paths("fig3_angles"),
-                          title=f"Fig. 3: {vs} angles q", **shade)
-        figs.append(("fig3_angles", "Estimated (solid) vs true (dashed) angles q [rad]; "
-                     "background: active subsystem, light to dark with pressure."))
+                          title=f"Fig. 3: {vs} angles q", skip=skip, **shade)
+        figs["figures"].append(("fig3_angles", "Estimated (solid) vs true (dashed) angles q "
+                                "[rad]; background: active subsystem, light to dark with "
+                                "pressure." + skip_note))
+        step()
         plots.plot_momenta(t, res.block("p", cq), true_of("p", cq), cq,
                            paths("fig4_momenta"),
-                           title=f"Fig. 4: {vs} generalized momenta p",
+                           title=f"Fig. 4: {vs} generalized momenta p", skip=skip,
                            **shade)
-        figs.append(("fig4_momenta", "Estimated vs true generalized momenta p [kg m^2/s]."))
+        figs["figures"].append(("fig4_momenta", "Estimated (solid) vs true (dashed) "
+                                "generalized momenta p [kg m^2/s]."))
+        step()
         ct = _torque_coords(res, truth, all_coords)
         plots.plot_torques(t, res.block("tau", ct), true_of("tau", ct), ct,
                            paths("fig5_torques"), contacts=contacts,
-                           title=f"Fig. 5: {vs} contact torques τ", **shade)
-        figs.append(("fig5_torques", "Estimated vs true generalized contact torques tau "
-                     "[N m] (the coordinates with the largest torques); hatched: detected "
-                     "contact intervals."))
-        mk = res.markers
+                           title=f"Fig. 5: {vs} contact torques τ", skip=skip, **shade)
+        figs["figures"].append(("fig5_torques", "Estimated (solid) vs true (dashed) "
+                                "generalized contact torques tau [N m] (the coordinates "
+                                "with the largest torques); red hatched: detected contact "
+                                "intervals." + skip_note))
+        step()
         names = _pick_markers(res.marker_names, all_coords)
         meas = np.stack([mk[[f"{m}_{a}" for a in "xyz"]].to_numpy(dtype=float)
                          for m in names], axis=1)
@@ -933,58 +1197,88 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
                         for m in names], axis=1)
         plots.plot_markers(t, meas, rec, names, paths("fig6_markers"),
                            title="Fig. 6: measured vs reconstructed marker coordinates",
-                           **shade)
-        figs.append(("fig6_markers", "Measured (dashed) vs reconstructed (solid, forward "
-                     "kinematics of the estimate) marker coordinates [m]."))
-        plots.plot_timeline(t, res.estimates["pressure"].to_numpy(dtype=float), sub,
+                           skip=skip, **shade)
+        figs["figures"].append(("fig6_markers", "Measured (thin black) vs reconstructed "
+                                "(blue, forward kinematics of the estimate) marker "
+                                "coordinates [m]."))
+        step()
+        plots.plot_timeline(t, res.pressure_psi, sub,
                             paths("timeline"), n_sub=n_sub, op_psi=ops, contacts=contacts,
                             true_subsystem=truth.subsystem,
                             unmeasured=res.estimates["measured"].to_numpy() == 0,
                             title="Pressure and active subsystem")
-        figs.append(("timeline", "Measured pressure [psi] and the active subsystem; "
-                     "hatched: detected contacts."))
+        figs["figures"].append(("timeline", "Measured pressure [psi] and the active "
+                                "subsystem; hatched: detected contacts."))
+        step()
+        if located:
+            plots.plot_forces([c["per_sample"] for c in located], [c["time"] for c in located],
+                              [c["label"] for c in located], paths("forces"),
+                              title="Identified contact forces (world frame)")
+            figs["figures"].append(("forces", "Contact force per contact, from the "
+                                    "identified disc and point (contacts.csv): per sample, "
+                                    "the least-squares f with J(q^)^T f = tau^."))
+            c = max(located, key=lambda c: float(np.linalg.norm(c["force"])))
+            i_mid = int(np.argmin(np.abs(t - c["time"][c["time"].size // 2])))
+            # the ghost: 0.3 s before the contact, after the start-up skip if there is room
+            t0c = float(c["time"][0])
+            i_before = int(np.clip(np.searchsorted(t, max(t0c - 0.3, min(t[0] + skip, t0c)))
+                                   - 1, 0, t.size - 1))
+            plots.plot_deflection(model, q_all[i_before], q_all[i_mid], paths("deflection"),
+                                  point=c["point_world"], force=c["force"], disc=c["disc"],
+                                  labels=(f"before the contact (t = {t[i_before]:.2f} s)",
+                                          f"in contact (t = {t[i_mid]:.2f} s)"))
+            figs["figures"].append(("deflection", f"Close-up of the deflection under the "
+                                    f"strongest contact ({c['label']}): the pose just before "
+                                    "it (grey ghost) and in it (blue), the force as an arrow "
+                                    f"to scale ({plots.FORCE_ARROW_M_PER_N * 1e3:g} mm per "
+                                    "N), seen from the side the force pushes and from the "
+                                    "perpendicular side."))
+        step()
+        idx, labels, kinds = _pose_times(res)
+        mk_all = np.stack([mk[[f"{m}_{a}" for a in "xyz"]].to_numpy(dtype=float)
+                           for m in res.marker_names], axis=1)
+        arrows = [(c["point_world"], c["force"]) for c in located]
+        plots.plot_pose3d(model, q_all[idx], labels, paths("pose3d"), kinds=kinds,
+                          measured=mk_all[idx], title="Estimated poses", forces=arrows)
+        figs["figures"].append(("pose3d", "Estimated robot pose at evenly spaced times and "
+                                "at each contact's midpoint: disc circles, thread (disc "
+                                "origins), markers."))
+        step()
+        plots.plot_coordinates(paths("coordinates"))
+        figs["coordinates"].append(("coordinates", "One thread's five angles: alpha turns "
+                                    "disc i's x axis onto the tilt axis n, beta tilts the "
+                                    "thread about n, gamma twists about the thread, psi and "
+                                    "phi tilt disc i+1 at its end (about x, then y)."))
+        step()
         all_names = list(res.marker_names)
         err_mm = mk[[f"{m}_err" for m in all_names]].to_numpy(dtype=float) * 1e3
         missing = np.stack([mk[[f"{m}_{a}" for a in "xyz"]].isna().any(axis=1).to_numpy()
                             for m in all_names], axis=1)
         plots.plot_residuals(t, err_mm, missing, all_names, paths("residuals"),
-                             title="Marker residuals")
-        figs.append(("residuals", "Distance between measured and reconstructed markers "
-                     "[mm]; shaded: the marker is missing."))
+                             title="Marker residuals", skip=skip)
+        figs["quality"].append(("residuals", "Distance between measured and reconstructed "
+                                "markers [mm]; shaded: the marker is missing." + skip_note))
+        step()
         tab = None
         if truth:
-            tab = error_table(t, est_blocks, truth, res.coords, subsystem=sub)
+            tab = error_table(t, est_blocks, truth, res.coords, subsystem=sub, skip=skip)
             errs = {k: np.abs(est_blocks[k] - v) for k, v in truth.blocks.items()}
             plots.plot_errors(t, errs, {k: QUANTITIES[k][1].replace("^2", "²")
                                         for k in errs}, paths("errors"), contacts=contacts,
-                              title="Estimation errors against the truth", **shade)
-            figs.append(("errors", "|estimate - truth| (log scale): RMS over the "
-                         "coordinates and the largest coordinate error."))
+                              title="Estimation errors against the truth", skip=skip,
+                              **shade)
+            figs["quality"].append(("errors", "|estimate - truth| (log scale): RMS over the "
+                                    "coordinates and the largest coordinate error."))
             rf.write_bytes("errors.csv", csv_bytes(tab, float_format="%.6g"))
-        idx, labels, kinds = _pose_times(res)
-        q_all = res.block("q")
-        mk_all = np.stack([mk[[f"{m}_{a}" for a in "xyz"]].to_numpy(dtype=float)
-                           for m in res.marker_names], axis=1)
-        located = contact_forces(model, res, t, q_all, res.block("tau"))
-        arrows = [(c["point_world"], c["force"]) for c in located]
-        plots.plot_pose3d(model, q_all[idx], labels, paths("pose3d"), kinds=kinds,
-                          measured=mk_all[idx], title="Estimated poses", forces=arrows)
-        if located:
-            plots.plot_forces([c["per_sample"] for c in located], [c["time"] for c in located],
-                              [c["label"] for c in located], paths("forces"),
-                              title="Identified contact forces (world frame)")
-            figs.append(("forces", "Contact force per contact, from the identified disc and "
-                         "point (contacts.csv): per sample, the least-squares f with "
-                         "J(q^)^T f = tau^."))
-        figs.append(("pose3d", "Estimated robot pose at evenly spaced times and at each "
-                     "contact's midpoint: disc circles, thread (disc origins), markers."))
+        step()
         gif_note = None
         if gif:
             plots.animate_poses(model, t, q_all, rf.file_path("animation.gif"),
                                 frames=GIF_FRAMES, measured=mk_all)
         else:
             gif_note = "Animation skipped: Pillow is not installed."
-        text = _page(res, truth, tab, figs, gif_note, model.name)
+        step()
+        text = _page(res, truth, tab, figs, gif_note, model.name, index_href=index_href)
         _check_refs(text, rf.staging)
         rf.write_text("index.html", text)
         final = os.path.join(rf.path, "index.html")

@@ -198,6 +198,57 @@ def _shade_contacts(ax, contacts) -> None:
                    hatch="//", lw=0, zorder=0.5)
 
 
+#: y limits come from these percentiles of the data after the start-up skip
+ROBUST_PERCENTILES = (0.1, 99.9)
+
+
+def _shade_startup(ax, time, skip) -> None:
+    """Mark the start-up transient [t0, t0 + skip] (left out of every headline number)."""
+    if not skip:
+        return
+    t = np.asarray(time, dtype=float)
+    ax.axvspan(t[0], min(t[0] + skip, t[-1]), facecolor="none", edgecolor="0.55",
+               hatch="..", lw=0, zorder=0.6)
+
+
+def robust_limits(time, arrays, skip: float, pad: float = 0.08) -> tuple[float, float] | None:
+    """y limits from the 0.1-99.9 percentiles of the data after ``skip`` s.
+
+    Parameters
+    ----------
+    time : (T,) s
+    arrays : sequence of (T,) or (T, k) arrays (None entries are ignored)
+    skip : s, the start-up transient left out
+    pad : fraction of the range added on both sides
+
+    Returns
+    -------
+    (low, high) or None when there is no finite data after the skip.
+    """
+    t = np.asarray(time, dtype=float)
+    late = t >= t[0] + (skip or 0.0)
+    if late.sum() < 2:
+        late = np.ones_like(t, dtype=bool)
+    vals = [np.asarray(a, dtype=float).reshape(t.size, -1)[late].ravel()
+            for a in arrays if a is not None]
+    v = np.concatenate(vals) if vals else np.empty(0)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return None
+    lo, hi = np.percentile(v, ROBUST_PERCENTILES)
+    span = hi - lo
+    if not span > 0:
+        span = max(abs(hi), 1e-9)
+    return float(lo - pad * span), float(hi + pad * span)
+
+
+def _startup_handle(skip):
+    from matplotlib.patches import Patch
+
+    return Patch(facecolor="none", edgecolor="0.55", hatch="..", lw=0.5,
+                 label=f"start-up (first {skip:g} s, left out of the numbers)")
+
+
 def _legend_handles(*, truth: bool, n_sub: int, op_psi, contacts: bool, est_label="estimate",
                     extra=(), subsystem=None):
     from matplotlib.lines import Line2D
@@ -233,7 +284,8 @@ def _op_psi(op_psi):
 
 # --------------------------------------------------------------------------- Figs. 3-5
 def plot_states(time, est, true, coords, paths, *, symbol: str, unit: str, subsystem=None,
-                n_sub: int = 0, op_psi=None, contacts=None, title: str = "") -> None:
+                n_sub: int = 0, op_psi=None, contacts=None, title: str = "",
+                skip: float = 0.0) -> None:
     """Estimated vs true trajectories, one panel per coordinate (Figs. 3, 4, 5).
 
     Parameters
@@ -249,6 +301,8 @@ def plot_states(time, est, true, coords, paths, *, symbol: str, unit: str, subsy
     n_sub : number of subsystems; op_psi : their operating pressures, psi
     contacts : list of (start, end) s, shaded
     title : figure title
+    skip : s, the start-up transient: dotted, and left out of the y limits (percentiles
+        of the rest, :func:`robust_limits`)
     """
     time = np.asarray(time, dtype=float)
     est = np.asarray(est, dtype=float).reshape(time.size, -1)
@@ -264,18 +318,24 @@ def plot_states(time, est, true, coords, paths, *, symbol: str, unit: str, subsy
                 continue
             _shade_subsystems(ax, time, subsystem, n_sub)
             _shade_contacts(ax, contacts)
-            if true is not None:
-                ax.plot(time, np.asarray(true)[:, i], color=_TRUE, ls="--", lw=1.0, zorder=3)
+            _shade_startup(ax, time, skip)
+            tr = None if true is None else np.asarray(true)[:, i]
+            if tr is not None:
+                ax.plot(time, tr, color=_TRUE, ls="--", lw=1.0, zorder=3)
             ax.plot(time, est[:, i], color=_EST, zorder=2)
-            ax.set_title(f"{coords[i]}", loc="left", pad=2)
+            ax.set_title(f"{coords[i]}", pad=3)
             ax.set_ylabel(f"{symbol} [{unit}]")
             ax.set_xlim(time[0], time[-1])
+            lim = robust_limits(time, [est[:, i], tr], skip) if skip else None
+            if lim is not None:
+                ax.set_ylim(*lim)
             if i >= k - cols:
                 ax.set_xlabel("time [s]")
                 ax.tick_params(labelbottom=True)
         _figure_legend(fig, _legend_handles(truth=true is not None, n_sub=n_sub,
                                             op_psi=_op_psi(op_psi), contacts=bool(contacts),
-                                            subsystem=subsystem))
+                                            subsystem=subsystem,
+                                            extra=[_startup_handle(skip)] if skip else ()))
         if title:
             fig.suptitle(title, x=0.01, ha="left", fontsize=9)
         _save(fig, paths)
@@ -298,7 +358,7 @@ def plot_torques(time, tau, tau_true, coords, paths, **kw) -> None:
 
 # --------------------------------------------------------------------------- Fig. 6
 def plot_markers(time, measured, estimated, names, paths, *, subsystem=None, n_sub: int = 0,
-                 op_psi=None, title: str = "") -> None:
+                 op_psi=None, title: str = "", skip: float = 0.0) -> None:
     """Fig. 6: measured vs reconstructed marker coordinates, one row per marker.
 
     Parameters
@@ -320,16 +380,23 @@ def plot_markers(time, measured, estimated, names, paths, *, subsystem=None, n_s
             for a, ax_name in enumerate("xyz"):
                 ax = axes[i, a]
                 _shade_subsystems(ax, time, subsystem, n_sub)
+                _shade_startup(ax, time, skip)
                 ax.plot(time, measured[:, i, a], color=_TRUE, lw=0.6, zorder=2)
                 ax.plot(time, estimated[:, i, a], color=_EST, lw=1.2, zorder=3)
                 ax.set_ylabel(f"{names[i]} {ax_name} [m]")
                 ax.set_xlim(time[0], time[-1])
+                lim = robust_limits(time, [measured[:, i, a], estimated[:, i, a]], skip) \
+                    if skip else None
+                if lim is not None:
+                    ax.set_ylim(*lim)
                 if i == k - 1:
                     ax.set_xlabel("time [s]")
         handles = _legend_handles(truth=False, n_sub=n_sub, op_psi=_op_psi(op_psi),
                                   contacts=False, est_label="reconstructed (estimate)",
                                   subsystem=subsystem)
         handles.insert(1, Line2D([], [], color=_TRUE, lw=0.6, label="measured"))
+        if skip:
+            handles.append(_startup_handle(skip))
         _figure_legend(fig, handles)
         if title:
             fig.suptitle(title, x=0.01, ha="left", fontsize=9)
@@ -390,7 +457,8 @@ def plot_timeline(time, pressure_psi, subsystem, paths, *, n_sub: int, op_psi=No
 
 
 # --------------------------------------------------------------------------- residuals
-def plot_residuals(time, err_mm, missing, names, paths, *, title: str = "") -> None:
+def plot_residuals(time, err_mm, missing, names, paths, *, title: str = "",
+                   skip: float = 0.0) -> None:
     """Marker residuals |y - y_est| per marker [mm], missing-marker gaps shaded.
 
     Parameters
@@ -405,7 +473,9 @@ def plot_residuals(time, err_mm, missing, names, paths, *, title: str = "") -> N
     err_mm = np.asarray(err_mm, dtype=float)
     missing = np.asarray(missing, dtype=bool)
     k = err_mm.shape[1]
-    top = np.nanmax(err_mm) if np.isfinite(err_mm).any() else 1.0
+    lim = robust_limits(time, [err_mm], skip) if skip else None
+    top = lim[1] if lim is not None else (np.nanmax(err_mm) if np.isfinite(err_mm).any()
+                                          else 1.0)
     top = float(top) * 1.08 if top > 0 else 1.0
     with _rc():
         fig = _figure(figure_size("residuals", k))
@@ -415,6 +485,7 @@ def plot_residuals(time, err_mm, missing, names, paths, *, title: str = "") -> N
                 if v:
                     t1 = time[b] if b < time.size else time[-1]
                     ax.axvspan(time[a], t1, color="tab:orange", alpha=0.35, lw=0, zorder=0)
+            _shade_startup(ax, time, skip)
             ax.plot(time, err_mm[:, i], color=_EST, lw=0.9)
             ax.text(0.005, 0.92, names[i], transform=ax.transAxes, ha="left", va="top",
                     fontsize=7.5, bbox={"facecolor": "white", "edgecolor": "none",
@@ -425,7 +496,8 @@ def plot_residuals(time, err_mm, missing, names, paths, *, title: str = "") -> N
         axes[-1].set_xlabel("time [s]")
         fig.supylabel("marker residual [mm]", fontsize=8)
         _figure_legend(fig, [Line2D([], [], color=_EST, label="|measured - reconstructed|"),
-                             Patch(color="tab:orange", alpha=0.35, label="marker missing")])
+                             Patch(color="tab:orange", alpha=0.35, label="marker missing"),
+                             *([_startup_handle(skip)] if skip else [])])
         if title:
             fig.suptitle(title, x=0.01, ha="left", fontsize=9)
         _save(fig, paths)
@@ -439,7 +511,7 @@ def _max_n_locator(n):
 
 # --------------------------------------------------------------------------- errors
 def plot_errors(time, errors: dict, units: dict, paths, *, contacts=None, subsystem=None,
-                n_sub: int = 0, op_psi=None, title: str = "") -> None:
+                n_sub: int = 0, op_psi=None, title: str = "", skip: float = 0.0) -> None:
     """|estimate - truth| over time, one log-scale panel per quantity.
 
     Parameters
@@ -476,6 +548,7 @@ def plot_errors(time, errors: dict, units: dict, paths, *, contacts=None, subsys
             floor = float(np.percentile(pos, 1.0)) if pos.size else 1e-12
             _shade_subsystems(ax, time, subsystem, n_sub)
             _shade_contacts(ax, contacts)
+            _shade_startup(ax, time, skip)
             ax.semilogy(time, np.maximum(mx, floor), color="tab:orange", lw=0.8)
             ax.semilogy(time, np.maximum(rms, floor), color=_EST)
             ax.set_ylabel(f"|{sym.get(key, key)} error| [{units.get(key, '')}]")
@@ -489,6 +562,8 @@ def plot_errors(time, errors: dict, units: dict, paths, *, contacts=None, subsys
                                   subsystem=subsystem)
         handles.insert(1, Line2D([], [], color="tab:orange", lw=0.8,
                                  label="largest coordinate"))
+        if skip:
+            handles.append(_startup_handle(skip))
         _figure_legend(fig, handles)
         if title:
             fig.suptitle(title, x=0.01, ha="left", fontsize=9)
@@ -698,11 +773,12 @@ def plot_forces(forces, windows, labels, paths, *, title: str = "") -> None:
                                                   strict=True)):
                 ax.plot(tw, f[:, i], color=color, lw=1.0, label=name)
             ax.plot(tw, np.linalg.norm(f, axis=1), color="k", lw=1.2, ls=":", label="|f|")
-            ax.set_title(lab, loc="left", fontsize=8)
+            ax.set_title(lab, fontsize=8, pad=3)
             ax.set_ylabel("force [N]")
             ax.grid(alpha=0.3)
         axes[-1].set_xlabel("time [s]")
-        axes[0].legend(loc="upper right", fontsize=7, ncol=4)
+        h, lab = axes[0].get_legend_handles_labels()
+        fig.legend(h, lab, loc="outside lower center", ncols=4, frameon=False)
         if title:
             fig.suptitle(title, x=0.02, ha="left", fontsize=9)
         _save(fig, paths)
@@ -743,3 +819,310 @@ def plot_poses(model, tables, path) -> None:
         fig.savefig(buf, dpi=DPI, format=ext if ext in ("png", "pdf", "svg") else "png",
                     metadata={"Software": "softobs"} if ext == "png" else None)
     atomic_write_bytes(path, buf.getvalue())
+
+
+# --------------------------------------------------------------------------- 2-D views
+def view_basis(model, q=None, force=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit vectors (h, v, w) of a side view: v up (against gravity), h horizontal.
+
+    h is the horizontal part of `force` when it has one, else the direction from the
+    root to the tip at `q` (else the rest pose), else any horizontal; w = v x h (the
+    second, perpendicular, view).
+    """
+    g = np.asarray(getattr(model, "gravity", (0.0, 0.0, -9.81)), dtype=float)
+    v = -g / np.linalg.norm(g) if np.linalg.norm(g) > 0 else np.array([0.0, 0.0, 1.0])
+
+    def horizontal(d):
+        d = np.asarray(d, dtype=float)
+        d = d - (d @ v) * v
+        n = np.linalg.norm(d)
+        return d / n if n > 1e-9 else None
+
+    h = None
+    if force is not None and np.all(np.isfinite(force)) and np.linalg.norm(force) > 0:
+        f = np.asarray(force, dtype=float)
+        hf = horizontal(f)
+        if hf is not None and np.linalg.norm(f - (f @ v) * v) > 0.2 * np.linalg.norm(f):
+            h = hf
+    if h is None:
+        _, o = model.frames(np.asarray(model.rest if q is None else q, dtype=float))
+        h = horizontal(o[-1] - o[0])
+    if h is None:
+        h = horizontal(np.array([1.0, 0.0, 0.0])) or horizontal(np.array([0.0, 1.0, 0.0]))
+    return h, v, np.cross(v, h)
+
+
+def _draw_side(ax, model, q, h, v, *, color, lw=1.2, ls="-", alpha=1.0, label=None,
+               markers=True):
+    """The robot at q projected on the plane (h, v); returns the 2-D points drawn."""
+    circles, o, mk = _pose_geometry(model, q, n_circle=36)
+    P = np.stack([h, v])
+    for i, c in enumerate(circles):
+        xy = c @ P.T
+        ax.plot(xy[:, 0], xy[:, 1], color=color, lw=lw * 0.8, ls=ls, alpha=alpha,
+                label=label if i == 0 else None)
+    oo = o @ P.T
+    ax.plot(oo[:, 0], oo[:, 1], color=color, lw=lw * 1.4, ls=ls, alpha=alpha)
+    pts = [circles.reshape(-1, 3) @ P.T, oo]
+    if markers:
+        mm = mk @ P.T
+        ax.plot(mm[:, 0], mm[:, 1], "o", color=color, ms=2.2, alpha=alpha)
+        pts.append(mm)
+    return np.concatenate(pts)
+
+
+def _arrow(ax, point2, vec2, color="crimson"):
+    ax.annotate("", xy=(point2[0] + vec2[0], point2[1] + vec2[1]), xytext=tuple(point2),
+                arrowprops={"arrowstyle": "-|>", "color": color, "lw": 1.6,
+                            "shrinkA": 0, "shrinkB": 0, "mutation_scale": 9}, zorder=6)
+    return np.stack([point2, point2 + vec2])
+
+
+def _fit_box(ax, pts, margin=0.08):
+    pts = np.asarray(pts, dtype=float)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    span = max(float(np.max(hi - lo)), 1e-3)
+    mid = (lo + hi) / 2
+    ext = (hi - lo) / 2 + margin * span
+    ax.set_xlim(mid[0] - ext[0], mid[0] + ext[0])
+    ax.set_ylim(mid[1] - ext[1], mid[1] + ext[1])
+    ax.set_aspect("equal", adjustable="box")
+
+
+def plot_summary(model, q, t_rep, time, pressure, subsystem, paths, *, n_sub: int,
+                 op_psi=None, contacts=(), skip: float = 0.0, pressure_label="pressure [psi]",
+                 title: str = "") -> None:
+    """The report's first figure: the robot at one moment and the run's timeline.
+
+    Left: the estimated pose at ``t_rep`` seen from the side, each contact's force as an
+    arrow to scale (:data:`FORCE_ARROW_M_PER_N`). Right: the pressure, the active
+    subsystem and each contact as a bar labelled with its disc and force.
+
+    Parameters
+    ----------
+    model : softobs.model.dynamics.Model
+    q : (n,) the pose drawn; t_rep : its time, s
+    time : (T,) s; pressure : (T,) in the unit of `pressure_label`; subsystem : (T,) 1-based
+    n_sub : number of subsystems; op_psi : their pressures (dotted), same unit as pressure
+    contacts : sequence of dicts with ``start``, ``end`` (s), ``label`` (str), and, for an
+        identified contact, ``point`` (3,) m and ``force`` (3,) N in the world frame
+    skip : s, the start-up transient (hatched)
+    """
+    from matplotlib.lines import Line2D
+
+    time = np.asarray(time, dtype=float)
+    contacts = list(contacts)
+    big = max((c for c in contacts if c.get("force") is not None),
+              key=lambda c: float(np.linalg.norm(c["force"])), default=None)
+    h, v, _ = view_basis(model, q, None if big is None else big["force"])
+    with _rc():
+        fig = _figure((PAGE_WIDTH, 3.4))
+        outer = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.9])
+        axr = fig.add_subplot(outer[0])
+        right = outer[1].subgridspec(3, 1, height_ratios=[1.3, 0.7, 1.0])
+        ax1 = fig.add_subplot(right[0])
+        ax2 = fig.add_subplot(right[1], sharex=ax1)
+        ax3 = fig.add_subplot(right[2], sharex=ax1)
+        # the robot
+        pts = [_draw_side(axr, model, q, h, v, color=_EST)]
+        P = np.stack([h, v])
+        for c in contacts:
+            if c.get("force") is None or c.get("point") is None:
+                continue
+            if not (c["start"] <= t_rep <= c["end"]):
+                continue
+            pts.append(_arrow(axr, np.asarray(c["point"]) @ P.T,
+                              FORCE_ARROW_M_PER_N * (np.asarray(c["force"]) @ P.T)))
+        _fit_box(axr, np.concatenate(pts))
+        axr.set_title(f"pose at t = {t_rep:.2f} s", pad=3)
+        axr.set_xlabel("horizontal [m]")
+        axr.set_ylabel("up [m]")
+        if any(c.get("force") is not None for c in contacts):
+            axr.text(0.02, 0.02, f"arrow: force, {FORCE_ARROW_M_PER_N * 1e3:g} mm per N",
+                     transform=axr.transAxes, fontsize=6.5, color="crimson")
+        # the timeline
+        for ax in (ax1, ax2, ax3):
+            _shade_subsystems(ax, time, subsystem, n_sub)
+            _shade_startup(ax, time, skip)
+            ax.axvline(t_rep, color="0.3", lw=0.8, ls="--", zorder=5)
+            ax.set_xlim(time[0], time[-1])
+        ax1.plot(time, pressure, color=_EST, zorder=3)
+        for p in op_psi or ():
+            ax1.axhline(p, color="0.45", ls=":", lw=0.8, zorder=1)
+        lim = robust_limits(time, [pressure], 0.0)
+        if lim is not None:
+            ax1.set_ylim(*lim)
+        ax1.set_ylabel(pressure_label)
+        ax1.tick_params(labelbottom=False)
+        ax2.step(time, subsystem, where="post", color=_EST, zorder=3)
+        ax2.set_ylim(0.4, max(n_sub, 1) + 0.6)
+        ax2.set_yticks(range(1, max(n_sub, 1) + 1))
+        ax2.set_ylabel("subsystem")
+        ax2.grid(axis="y", visible=False)
+        ax2.tick_params(labelbottom=False)
+        span = float(time[-1] - time[0]) or 1.0
+        for k, c in enumerate(contacts):
+            ax3.broken_barh([(c["start"], max(c["end"] - c["start"], span * 0.004))],
+                            (k + 0.6, 0.8), facecolors=_CONTACT, alpha=0.85, zorder=3)
+            right_side = c["end"] + 0.01 * span
+            inside = right_side < time[-1] - 0.3 * span
+            ax3.text(right_side if inside else c["start"] - 0.01 * span, k + 1.0, c["label"],
+                     ha="left" if inside else "right", va="center", fontsize=7, zorder=4)
+        ax3.set_ylim(0.4, max(len(contacts), 1) + 0.6)
+        ax3.set_yticks(range(1, len(contacts) + 1))
+        ax3.set_ylabel("contact")
+        ax3.grid(axis="y", visible=False)
+        if not contacts:
+            ax3.text(0.5, 0.5, "no contact detected", transform=ax3.transAxes, ha="center",
+                     va="center", fontsize=8, color="0.3")
+        ax3.set_xlabel("time [s]")
+        handles = [Line2D([], [], color="0.3", lw=0.8, ls="--", label="moment drawn")]
+        if skip:
+            handles.append(_startup_handle(skip))
+        fig.legend(handles=handles, loc="outside lower right", ncols=2, frameon=False)
+        if title:
+            fig.suptitle(title, x=0.01, ha="left", fontsize=9)
+        _save(fig, paths)
+
+
+def plot_deflection(model, q_before, q_contact, paths, *, point=None, force=None,
+                    disc: int | None = None, labels=("before the contact", "in contact"),
+                    title: str = "") -> None:
+    """Close-up of the deflection a contact causes, seen from two sides.
+
+    The pose before the contact is drawn as a grey ghost, the pose in contact in colour,
+    the force as an arrow to scale (:data:`FORCE_ARROW_M_PER_N`) at its point. The view
+    is cropped to the discs from the one before the contact disc to the tip.
+
+    Parameters
+    ----------
+    model : softobs.model.dynamics.Model
+    q_before, q_contact : (n,) poses
+    point, force : (3,) m and (3,) N in the world frame, or None
+    disc : 1-based contact disc (the crop), or None for the whole robot
+    labels : legend labels of the two poses
+    """
+    from matplotlib.lines import Line2D
+
+    h, v, w = view_basis(model, q_contact, force)
+    first = 0 if disc is None else max(int(disc) - 2, 0)
+    d_before = _pose_geometry(model, q_before)[1]
+    d_after = _pose_geometry(model, q_contact)[1]
+    moved = 1e3 * float(np.linalg.norm(d_after[-1] - d_before[-1]))
+    with _rc():
+        fig = _figure((PAGE_WIDTH, 3.6))
+        axes = fig.subplots(1, 2)
+        for ax, (a, b, name) in zip(axes, ((h, v, "side view (force in the plane)"),
+                                           (w, v, "perpendicular view")), strict=True):
+            P = np.stack([a, b])
+            _draw_side(ax, model, q_before, a, b, color="0.55", ls="--", alpha=0.8,
+                       label=labels[0], markers=False)
+            _draw_side(ax, model, q_contact, a, b, color=_EST, label=labels[1])
+            crop = []
+            for q in (q_before, q_contact):
+                circles, o, _ = _pose_geometry(model, q)
+                crop.append(circles[first:].reshape(-1, 3) @ P.T)
+            if point is not None and force is not None:
+                p2 = np.asarray(point, dtype=float) @ P.T
+                crop.append(_arrow(ax, p2, FORCE_ARROW_M_PER_N *
+                                   (np.asarray(force, dtype=float) @ P.T)))
+            _fit_box(ax, np.concatenate(crop), margin=0.15)
+            ax.set_title(name, pad=3)
+            ax.set_xlabel("horizontal [m]")
+            ax.set_ylabel("up [m]")
+        handles = [Line2D([], [], color="0.55", ls="--", label=labels[0]),
+                   Line2D([], [], color=_EST, label=labels[1])]
+        if force is not None:
+            handles.append(Line2D([], [], color="crimson", lw=1.6, label=(
+                f"contact force ({FORCE_ARROW_M_PER_N * 1e3:g} mm per N)")))
+        fig.legend(handles=handles, loc="outside lower center", ncols=3, frameon=False)
+        fig.suptitle(title or f"deflection under contact: the tip moves {moved:.1f} mm",
+                     x=0.01, ha="left", fontsize=9)
+        _save(fig, paths)
+
+
+def _rot(axis, angle):
+    """Rotation matrix about a unit axis (Rodrigues)."""
+    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def plot_coordinates(paths, *, angles=(0.9, 0.6, 0.8, -0.5, 0.45)) -> None:
+    """A labelled diagram of one thread's five angles (alpha, beta, gamma, psi, phi).
+
+    ``T_i->i+1 = Rz(alpha) Rx(beta) Tz(l) Rz(gamma) Rx(psi) Ry(phi)`` (rotations about the
+    moving axes): each angle is drawn as an arc about the axis it turns around, at the
+    place where it acts, with disc i (the frame at the thread's attachment O_i) below and
+    disc i+1 above.
+
+    Parameters
+    ----------
+    paths : output files (.png, .pdf)
+    angles : (5,) rad, the angles drawn (alpha, beta, gamma, psi, phi)
+    """
+    al, be, ga, ps, ph = angles
+    L, r = 1.0, 0.45
+    ex, ey, ez = np.eye(3)
+    R1 = _rot(ez, al)                  # after Rz(alpha): x -> n
+    R2 = R1 @ _rot(ex, be)             # after Rx(beta) about n
+    E = L * (R2 @ ez)                  # Tz(l): the thread's end, O_{i+1}
+    R3 = R2 @ _rot(ez, ga)             # Rz(gamma): twist about the thread
+    R4 = R3 @ _rot(ex, ps)             # Rx(psi)
+    R5 = R4 @ _rot(ey, ph)             # Ry(phi): the frame of disc i+1
+    th = np.linspace(0, 2 * np.pi, 60)
+
+    def disc(o, R):
+        c = o + R @ np.array([0.0, r, 0.0])
+        return c + r * (np.cos(th)[:, None] * R[:, 0] + np.sin(th)[:, None] * R[:, 1])
+
+    def arc(o, u, axis, angle, rad):
+        s = np.linspace(0, 1, 20)
+        return np.array([o + rad * (_rot(axis, a * angle) @ u) for a in s])
+
+    with _rc():
+        fig = _figure((5.2, 4.4), layout=None)
+        ax = fig.add_axes((0.25, 0.12, 0.75, 0.82), projection="3d")
+        ax.view_init(elev=16, azim=10)
+        ax.set_axis_off()
+        for o, R, name in ((np.zeros(3), np.eye(3), "disc i"), (E, R5, "disc i+1")):
+            d = disc(o, R)
+            ax.plot(*d.T, color="0.35", lw=1.2)
+            ax.text(*(d[15] + 0.05 * R[:, 2]), name, fontsize=8, color="0.25")
+        ax.plot(*np.stack([np.zeros(3), E]).T, color="tab:blue", lw=2.2)
+        ax.text(*(0.55 * E + 0.06 * (R2 @ ex)), "thread i (length l)", fontsize=7.5,
+                color="tab:blue")
+
+        def axis_line(o, d, name, color, length=0.35):
+            ax.plot(*np.stack([o, o + length * d]).T, color=color, lw=0.9)
+            ax.text(*(o + 1.1 * length * d), name, fontsize=7.5, color=color)
+
+        axis_line(np.zeros(3), ex, "x_i", "0.4")
+        axis_line(np.zeros(3), ey, "y_i", "0.4")
+        axis_line(np.zeros(3), ez, "z_i", "0.4", 0.6)
+        axis_line(np.zeros(3), R1 @ ex, "n", "tab:purple", 0.45)
+        axis_line(E, R5 @ ez, "z_i+1", "0.4", 0.4)
+        spec = [(arc(np.zeros(3), ex, ez, al, 0.3), "α: turns x_i onto n (about z_i)",
+                 "tab:purple"),
+                (arc(np.zeros(3), ez, R1 @ ex, be, 0.5), "β: tilts the thread (about n)",
+                 "tab:red"),
+                (arc(0.75 * E, R2 @ ex, R2 @ ez, ga, 0.15), "γ: twist about the thread",
+                 "tab:green"),
+                (arc(E, R3 @ ez, R3 @ ex, ps, 0.25), "ψ: tilts disc i+1 (about x)",
+                 "tab:orange"),
+                (arc(E, R4 @ ez, R4 @ ey, ph, 0.32), "φ: tilts disc i+1 (about y)",
+                 "tab:brown")]
+        for pts, text, color in spec:
+            ax.plot(*pts.T, color=color, lw=1.8)
+            ax.text(*pts[-1], " " + text.split(":")[0], fontsize=10, color=color)
+        allp = np.concatenate([disc(np.zeros(3), np.eye(3)), disc(E, R5), [E]])
+        _equal_limits(ax, allp)
+        ax.set_box_aspect((1.0, 1.0, 1.0), zoom=1.45)
+        from matplotlib.lines import Line2D
+
+        fig.legend(handles=[Line2D([], [], color=c, lw=1.8, label=t) for _, t, c in spec],
+                   loc="lower left", fontsize=7, frameon=False)
+        fig.suptitle("The five angles of thread i: T = Rz(α) Rx(β) Tz(l) Rz(γ) Rx(ψ) Ry(φ)",
+                     x=0.02, ha="left", fontsize=8.5)
+        _save(fig, paths)
