@@ -6,7 +6,7 @@ SOFTOBS := $(BIN)/softobs
 STAMP   := $(VENV)/.installed
 SCENARIOS := case1 case2 case3 contact ramp_free experiment
 
-.PHONY: install test lint bench data reproduce reproduce-quick demo clean
+.PHONY: install test lint bench data reproduce reproduce-quick demo clean install-browser docs-img
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -47,6 +47,15 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_observer.py
 	$(BIN)/python benchmarks/bench_identify.py
 	$(BIN)/python benchmarks/bench_methods.py
+
+# headless Chromium for tests/test_browser.py (Debian's package; the test skips without it)
+install-browser:
+	apt-get install -y chromium-headless-shell || apt-get install -y chromium
+
+# the figures under docs/img that code draws
+docs-img: $(STAMP)
+	$(BIN)/python -c "from softobs.report.plots import plot_coordinates; \
+	  plot_coordinates(['docs/img/coordinates.png'])"
 
 clean:
 	rm -rf build .pytest_cache .ruff_cache

@@ -125,6 +125,8 @@ def _check_report(folder: Path, *, truth: bool, gif: bool, results: Path | None 
     refs = _refs(html_text)
     assert refs, "index.html references no file"
     for ref in refs:
+        if ref.startswith("../"):      # the way back (results folder, columns.json, index)
+            continue
         assert "/" not in ref and (folder / ref).is_file() and (folder / ref).stat().st_size
     for fig in report._FIGURES:
         assert f"{fig}.png" in refs
