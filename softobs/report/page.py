@@ -663,11 +663,12 @@ def _pose_times(res: Results) -> tuple[list, list, list]:
 def report_files(*, truth: bool, gif: bool, forces: bool = False) -> list[str]:
     """The names a report folder holds (what :func:`build_report` writes); ``forces``
     when the results identify at least one contact (contacts.csv with a disc)."""
-    names = [f"{f}.{ext}" for f in _FIGURES for ext in ("png", "pdf")]
+    names = [f"{f}.{ext}" for f in _FIGURES for ext in ("png", "pdf")
+             if ext == "png" or f not in PNG_ONLY]
     if truth:
         names += ["errors.png", "errors.pdf", "errors.csv"]
     if forces:
-        names += ["forces.png", "forces.pdf", "deflection.png", "deflection.pdf"]
+        names += ["forces.png", "forces.pdf", "deflection.png"]
     if gif:
         names.append("animation.gif")
     return [*names, "index.html"]
@@ -944,7 +945,12 @@ def _detection_html(res: Results) -> str:
     return out
 
 
-def _figure_html(name, caption, *, pdf=True) -> str:
+#: figures of the page only, without a PDF copy
+PNG_ONLY = ("summary", "deflection", "coordinates")
+
+
+def _figure_html(name, caption, *, pdf=None) -> str:
+    pdf = name not in PNG_ONLY if pdf is None else pdf
     links = f" [<a href='{name}.pdf'>PDF</a>]" if pdf else ""
     return (f"<figure id='fig-{_e(name)}'><img src='{name}.png' alt='{_e(caption)}'>"
             f"<figcaption>{_e(caption)}{links}</figcaption></figure>")
@@ -1071,7 +1077,8 @@ def _summary_contacts(res: Results, located: list[dict]) -> list[dict]:
 
 def _index_href(out_dir: str) -> str | None:
     """The index of all runs two levels up (``make reproduce``'s), if it is there."""
-    p = os.path.join(os.path.abspath(out_dir), os.pardir, os.pardir, "index.html")
+    p = os.path.normpath(os.path.join(os.path.abspath(out_dir), os.pardir, os.pardir,
+                                      "index.html"))
     return "../../index.html" if os.path.isfile(p) else None
 
 
@@ -1157,7 +1164,7 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
         step()
         i_rep = _representative(res, located)
         plots.plot_summary(model, q_all[i_rep], float(t[i_rep]), t, res.pressure_psi, sub,
-                           paths("summary"), n_sub=n_sub, op_psi=ops,
+                           [rf.file_path("summary.png")], n_sub=n_sub, op_psi=ops,
                            contacts=_summary_contacts(res, located), skip=skip)
         figs["findings"].append((
             "summary", "Left: the estimated pose at the moment marked (the strongest "
@@ -1223,7 +1230,8 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
             t0c = float(c["time"][0])
             i_before = int(np.clip(np.searchsorted(t, max(t0c - 0.3, min(t[0] + skip, t0c)))
                                    - 1, 0, t.size - 1))
-            plots.plot_deflection(model, q_all[i_before], q_all[i_mid], paths("deflection"),
+            plots.plot_deflection(model, q_all[i_before], q_all[i_mid],
+                                  [rf.file_path("deflection.png")],
                                   point=c["point_world"], force=c["force"], disc=c["disc"],
                                   labels=(f"before the contact (t = {t[i_before]:.2f} s)",
                                           f"in contact (t = {t[i_mid]:.2f} s)"))
@@ -1244,7 +1252,7 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
                                 "at each contact's midpoint: disc circles, thread (disc "
                                 "origins), markers."))
         step()
-        plots.plot_coordinates(paths("coordinates"))
+        rf.write_bytes("coordinates.png", plots.coordinates_png())
         figs["coordinates"].append(("coordinates", "One thread's five angles: alpha turns "
                                     "disc i's x axis onto the tilt axis n, beta tilts the "
                                     "thread about n, gamma twists about the thread, psi and "

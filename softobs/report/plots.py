@@ -28,6 +28,7 @@ Functions
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import io
 import math
@@ -149,6 +150,9 @@ def _save(fig, paths: Sequence[str | os.PathLike[str]] | str | os.PathLike[str])
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     for path in paths:
+        if isinstance(path, io.BytesIO):          # an in-memory PNG
+            fig.savefig(path, dpi=DPI, format="png", metadata={"Software": "softobs"})
+            continue
         path = os.fspath(path)
         ext = os.path.splitext(path)[1].lower().lstrip(".")
         meta = {"pdf": {"CreationDate": None, "Producer": None, "Creator": "softobs"},
@@ -965,10 +969,15 @@ def plot_summary(model, q, t_rep, time, pressure, subsystem, paths, *, n_sub: in
         for k, c in enumerate(contacts):
             ax3.broken_barh([(c["start"], max(c["end"] - c["start"], span * 0.004))],
                             (k + 0.6, 0.8), facecolors=_CONTACT, alpha=0.85, zorder=3)
-            right_side = c["end"] + 0.01 * span
-            inside = right_side < time[-1] - 0.3 * span
-            ax3.text(right_side if inside else c["start"] - 0.01 * span, k + 1.0, c["label"],
-                     ha="left" if inside else "right", va="center", fontsize=7, zorder=4)
+            # the label inside a wide bar, else beside it where there is room
+            if c["end"] - c["start"] > 0.22 * span:
+                x, ha, color = (c["start"] + c["end"]) / 2, "center", "white"
+            elif c["end"] < time[-1] - 0.3 * span:
+                x, ha, color = c["end"] + 0.01 * span, "left", "black"
+            else:
+                x, ha, color = c["start"] - 0.01 * span, "right", "black"
+            ax3.text(x, k + 1.0, c["label"], ha=ha, va="center", fontsize=7, color=color,
+                     zorder=4)
         ax3.set_ylim(0.4, max(len(contacts), 1) + 0.6)
         ax3.set_yticks(range(1, len(contacts) + 1))
         ax3.set_ylabel("contact")
@@ -1047,6 +1056,14 @@ def _rot(axis, angle):
     a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
     K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
     return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+@functools.lru_cache(maxsize=1)
+def coordinates_png() -> bytes:
+    """The PNG bytes of :func:`plot_coordinates` (the same for every report: drawn once)."""
+    buf = io.BytesIO()
+    plot_coordinates([buf])
+    return buf.getvalue()
 
 
 def plot_coordinates(paths, *, angles=(0.9, 0.6, 0.8, -0.5, 0.45)) -> None:
