@@ -184,7 +184,8 @@ def _write_table(rf, stem: str, frames, fmt: str) -> tuple[str, list]:
             for df in again():
                 tab = pa.Table.from_pandas(df, preserve_index=False)
                 if writer is None:
-                    writer = pq.ParquetWriter(rf.file_path(name), tab.schema)
+                    writer = pq.ParquetWriter(rf.file_path(name), tab.schema,
+                                              compression="zstd")
                 writer.write_table(tab)
         finally:
             if writer is not None:
