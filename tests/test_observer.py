@@ -223,9 +223,9 @@ def test_estimate_writes_the_results_folder_deterministically(cli_files):
         assert r.exit_code == 0, r.output
         outs.append(out)
     names = sorted(p.name for p in outs[0].iterdir())
-    assert names == ["contacts.csv", "estimates.csv", "manifest.json", "markers.csv",
-                     "summary.json"]
-    for name in ("estimates.csv", "markers.csv", "contacts.csv"):
+    assert names == ["columns.json", "contacts.csv", "estimates.csv", "manifest.json",
+                     "markers.csv", "summary.json"]
+    for name in ("estimates.csv", "markers.csv", "contacts.csv", "columns.json"):
         assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes()
     import json
 

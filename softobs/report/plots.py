@@ -332,6 +332,12 @@ def plot_states(time, est, true, coords, paths, *, symbol: str, unit: str, subsy
             ax.set_xlim(time[0], time[-1])
             lim = robust_limits(time, [est[:, i], tr], skip) if skip else None
             if lim is not None:
+                if tr is not None:         # the truth after the skip is never clipped
+                    late = tr[time >= time[0] + skip]
+                    late = late[np.isfinite(late)]
+                    if late.size:
+                        pad = 0.05 * (lim[1] - lim[0])
+                        lim = (min(lim[0], late.min() - pad), max(lim[1], late.max() + pad))
                 ax.set_ylim(*lim)
             if i >= k - cols:
                 ax.set_xlabel("time [s]")
