@@ -120,7 +120,8 @@ table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:.3em .6em}
 <p>Poses at rest and at the operating points (the paper's Fig. 2):</p>
 <img src="poses.png" width="560">
 <h2>Runs</h2><table><tr><th>log</th><th>observer config</th><th>report</th>
-<th>marker residual RMS [mm]</th><th>tau RMSE [N m]</th></tr>{items}</table>
+<th>marker residual RMS after 1 s [mm]</th><th>tau RMSE after 1 s [N m]</th></tr>{items}
+</table>
 <h2>What the paper lacks: the model of Theta</h2>
 <p>RMS torque error in the steady contact (contact.yaml, 2.5-4 s) and RMS false torque
 in free motion (ramp_free.yaml, after 1 s), as a percentage of the contact's RMS torque.
@@ -169,7 +170,8 @@ def main(output, simulate, quick):
         logs[name] = lg
         index = build_report(str(res_dir), str(res_dir / "report"), force=True,
                              index_href="../../index.html")
-        tau = summary.get("errors_vs_truth", {}).get("tau", {}).get("rmse")
+        # the same start-up skip as the marker residual next to it
+        tau = summary.get("errors_vs_truth", {}).get("tau", {}).get("rmse_after_1s")
         runs.append({"name": name, "config": cfg_name,
                      "report": str(Path(index).relative_to(out)),
                      "marker_mm": 1e3 * summary["marker_residual_rms_after_1s_m"],
