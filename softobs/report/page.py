@@ -1066,7 +1066,7 @@ def _summary_contacts(res: Results, located: list[dict]) -> list[dict]:
         c = by_row.get(k)
         r = res.contacts.iloc[k]
         if c is not None:
-            label = f"disc {c['disc']}: {np.linalg.norm(c['force']):.2f} N"
+            label = f"disc {c['disc']}: {np.linalg.norm(c['force']):.3g} N"
         else:
             label = f"{r.get('coord', '?')}: {float(r.get('peak_tau', np.nan)):.2g} N m"
         out.append({"start": a, "end": b, "label": label,
