@@ -66,13 +66,18 @@ def _say(msg: str, quiet: bool = False) -> None:
         click.echo(msg, err=True)
 
 
-def refuse_existing(path, force: bool, what: str = "output") -> None:
-    """The one overwrite rule: an existing output needs --force (then it is replaced
-    atomically, by the writer); an empty folder counts as absent."""
+def refuse_existing(path, force: bool, what: str = "output", folder: bool = False) -> None:
+    """Apply the one overwrite rule: an existing output needs --force.
+
+    With --force the writer replaces it atomically; an empty folder counts as absent. For
+    a `folder` output, a file in its place is left to the writer's own error.
+    """
     p = Path(path)
     if force or not os.path.lexists(p):
         return
     if p.is_dir() and not any(p.iterdir()):
+        return
+    if folder and not p.is_dir():
         return
     raise DataError(f"{path}: {what} exists; pass --force to replace it or choose another -o")
 
@@ -391,7 +396,7 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
         raise click.UsageError("--compress and --parquet exclude each other")
     table_format = "parquet" if parquet else "csv.gz" if compress else "csv"
     for out in outs:
-        refuse_existing(out, force, "results folder")
+        refuse_existing(out, force, "results folder", folder=True)
         if force and os.path.isdir(os.path.join(out, "report")):
             _say(f"Warning: {out}/report (made from the old results) is replaced with them; "
                  f"rerun 'softobs report {out}'")
@@ -434,8 +439,11 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
 
 
 def estimate_lines(path, out, run, seconds: float, coords=None) -> list[str]:
-    """What ``estimate`` prints for one log: a line, then one per contact (disc, point,
-    |f|, interval); the numbers after the start-up skip, which is named."""
+    """Format what ``estimate`` prints for one log.
+
+    A line with the numbers after the start-up skip (which is named), then one line per
+    contact: disc, point, |f|, interval.
+    """
     s = run.summary
     skip = s.get("startup_skip_s", 1.0)
     line = (f"{path} -> {out}: {s['samples']} samples, marker residual RMS "
@@ -512,7 +520,7 @@ def benchmark(scenarios, methods, output, quick, force, quiet):
     def split(text):
         return [x.strip() for x in text.split(",") if x.strip()] if text else None
 
-    refuse_existing(output, force, "benchmark folder")
+    refuse_existing(output, force, "benchmark folder", folder=True)
     with ResultsFolder(output, force=force) as rf:     # replaced atomically at the end
         run_benchmark(split(scenarios), rf.staging, methods=split(methods), quick=quick,
                       progress=None if quiet else (lambda msg: _say(msg)))
@@ -582,7 +590,7 @@ def report(results_dir, output, robot, all_coords, force, quiet):
     from softobs.report.page import build_report
 
     out = output or os.path.join(results_dir, "report")
-    refuse_existing(out, force, "report folder")
+    refuse_existing(out, force, "report folder", folder=True)
     with _Progress("report", 1.0, quiet) as bar:
         index = build_report(results_dir, out, robot=robot, all_coords=all_coords,
                              force=force, progress=bar.update)

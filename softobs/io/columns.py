@@ -154,7 +154,7 @@ def _describe(col: str, *, coords, markers, pressure_unit: str) -> dict:
 
 
 def describe_columns(columns, *, coords, markers=(), pressure_unit: str = "psi") -> dict:
-    """Unit and meaning of each column name.
+    """Describe each column name: its unit and meaning.
 
     Parameters
     ----------
@@ -176,7 +176,7 @@ def describe_columns(columns, *, coords, markers=(), pressure_unit: str = "psi")
 
 
 def describe_summary(summary: dict) -> dict:
-    """Unit and meaning of every key of ``summary.json`` (and of ``contact_detection``'s).
+    """Describe every key of ``summary.json`` (and of ``contact_detection``): unit, meaning.
 
     Parameters
     ----------
@@ -199,7 +199,7 @@ def describe_summary(summary: dict) -> dict:
 
 
 def columns_json(tables: dict, summary: dict, *, coords, markers, pressure_unit: str) -> dict:
-    """The content of ``columns.json``.
+    """Build the content of ``columns.json``.
 
     Parameters
     ----------

@@ -159,8 +159,11 @@ TABLE_SUFFIXES = (".csv", ".csv.gz", ".parquet")
 
 
 def table_file(results_dir: str, stem: str) -> str:
-    """The file of table `stem` ('estimates', ...) in a results folder: ``stem.csv``,
-    ``stem.csv.gz`` or ``stem.parquet`` (the first that exists; else ``stem.csv``)."""
+    """Find the file of table `stem` ('estimates', ...) in a results folder.
+
+    ``stem.csv``, ``stem.csv.gz`` or ``stem.parquet``: the first that exists, else
+    ``stem.csv``.
+    """
     for suffix in TABLE_SUFFIXES:
         p = os.path.join(results_dir, stem + suffix)
         if os.path.isfile(p):
@@ -784,8 +787,10 @@ def _mm(v):
 
 
 def noise_floor_of(summary: dict, coords) -> dict:
-    """summary's contact_detection.noise_floor as {coord: N m}; a list (older results) is
-    matched to the coordinates in order."""
+    """Return the summary's contact_detection.noise_floor as {coord: N m}.
+
+    A list (older results) is matched to the coordinates in order.
+    """
     nf = (summary.get("contact_detection") or {}).get("noise_floor")
     if isinstance(nf, dict):
         return {str(k): v for k, v in nf.items()}

@@ -216,7 +216,7 @@ def _shade_startup(ax, time, skip) -> None:
 
 
 def robust_limits(time, arrays, skip: float, pad: float = 0.08) -> tuple[float, float] | None:
-    """y limits from the 0.1-99.9 percentiles of the data after ``skip`` s.
+    """Compute y limits from the 0.1-99.9 percentiles of the data after ``skip`` s.
 
     Parameters
     ----------
@@ -833,7 +833,7 @@ def plot_poses(model, tables, path) -> None:
 
 # --------------------------------------------------------------------------- 2-D views
 def view_basis(model, q=None, force=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Unit vectors (h, v, w) of a side view: v up (against gravity), h horizontal.
+    """Choose the unit vectors (h, v, w) of a side view: v up, h horizontal.
 
     h is the horizontal part of `force` when it has one, else the direction from the
     root to the tip at `q` (else the rest pose), else any horizontal; w = v x h (the
@@ -903,7 +903,7 @@ def _fit_box(ax, pts, margin=0.08):
 def plot_summary(model, q, t_rep, time, pressure, subsystem, paths, *, n_sub: int,
                  op_psi=None, contacts=(), skip: float = 0.0, pressure_label="pressure [psi]",
                  title: str = "") -> None:
-    """The report's first figure: the robot at one moment and the run's timeline.
+    """Draw the report's first figure: the robot at one moment and the run's timeline.
 
     Left: the estimated pose at ``t_rep`` seen from the side, each contact's force as an
     arrow to scale (:data:`FORCE_ARROW_M_PER_N`). Right: the pressure, the active
@@ -1066,14 +1066,14 @@ def _rot(axis, angle):
 
 @functools.lru_cache(maxsize=1)
 def coordinates_png() -> bytes:
-    """The PNG bytes of :func:`plot_coordinates` (the same for every report: drawn once)."""
+    """Return the PNG bytes of :func:`plot_coordinates` (the same every time: drawn once)."""
     buf = io.BytesIO()
     plot_coordinates([buf])
     return buf.getvalue()
 
 
 def plot_coordinates(paths, *, angles=(0.9, 0.6, 0.8, -0.5, 0.45)) -> None:
-    """A labelled diagram of one thread's five angles (alpha, beta, gamma, psi, phi).
+    """Draw a labelled diagram of one thread's five angles (alpha, beta, gamma, psi, phi).
 
     ``T_i->i+1 = Rz(alpha) Rx(beta) Tz(l) Rz(gamma) Rx(psi) Ry(phi)`` (rotations about the
     moving axes): each angle is drawn as an arc about the axis it turns around, at the
