@@ -521,9 +521,12 @@ def benchmark(scenarios, methods, output, quick, force, quiet):
         return [x.strip() for x in text.split(",") if x.strip()] if text else None
 
     refuse_existing(output, force, "benchmark folder", folder=True)
-    with ResultsFolder(output, force=force) as rf:     # replaced atomically at the end
+    with ResultsFolder(output, force=force) as rf, \
+            _Progress("benchmark", 1.0, quiet) as bar:   # replaced atomically at the end
         run_benchmark(split(scenarios), rf.staging, methods=split(methods), quick=quick,
-                      progress=None if quiet else (lambda msg: _say(msg)))
+                      progress=None if quiet else (    # the staged path is not news
+                          lambda msg: None if msg.startswith("wrote ") else bar.say(msg)),
+                      step=bar.update)
     click.echo(os.path.join(output, "RESULTS.md"))
 
 

@@ -320,3 +320,16 @@ def test_estimate_force_says_the_report_inside_goes(run, tmp_path):
     (out / "report" / "index.html").write_text("old")
     r = _cli("estimate", log, "--tables", tables, "-o", out, "--force", "--quiet")
     assert "report" in r.output and "rerun 'softobs report" in r.output
+
+
+def test_benchmark_replaces_its_folder_atomically_with_force(tmp_path):
+    out = tmp_path / "bench"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    r = _cli("benchmark", "--quick", "--scenarios", "case3", "--methods", "inversion",
+             "-o", out, "--force")
+    assert r.output.strip().splitlines()[-1] == str(out / "RESULTS.md")
+    assert ".tmp-" not in r.output                      # the staging folder is not shown
+    assert sorted(p.name for p in out.iterdir()) == ["RESULTS.md", "methods.csv"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".bench")]
+    assert "inversion" in (out / "RESULTS.md").read_text()

@@ -311,7 +311,7 @@ def _warm(model, tables, cfgs):
 
 
 def run_benchmark(scenarios=None, out_dir="benchmarks", *, methods=None, quick=False,
-                  progress=None) -> pd.DataFrame:
+                  progress=None, step=None) -> pd.DataFrame:
     """Run the benchmark and write ``out_dir``/RESULTS.md, methods.csv and the plots.
 
     Parameters
@@ -322,6 +322,7 @@ def run_benchmark(scenarios=None, out_dir="benchmarks", *, methods=None, quick=F
         and with the settings of ``softobs tune``, as reference rows)
     quick : CI mode: no tuning grid (:data:`TUNED`), scenarios shortened to ~3 s
     progress : callable(str) for progress messages, or None
+    step : callable(done, total) after each (scenario, method) run, or None (a bar)
 
     Returns
     -------
@@ -367,6 +368,7 @@ def run_benchmark(scenarios=None, out_dir="benchmarks", *, methods=None, quick=F
     # the test runs
     rows = []
     extra = ["smo_default", "smo_rule"] if "smo" in methods else []
+    total = len(cases) * (len(methods) + len(extra))
     for case in cases:
         cfg = cfgs[case.truth_kind]
         variants = [(m, m, tuned[case.truth_kind][m], cfg) for m in methods]
@@ -395,6 +397,8 @@ def run_benchmark(scenarios=None, out_dir="benchmarks", *, methods=None, quick=F
                                                   "samples_per_s")})
                 row["scheme"] = f"failed: {exc}"
             rows.append(row)
+            if step is not None:
+                step(len(rows), total)
     df = pd.DataFrame(rows)
     elapsed = _time.perf_counter() - tic0
     write_report(df, out, tuned=tuned, tuning=tuning, quick=quick, elapsed=elapsed,
