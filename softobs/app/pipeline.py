@@ -122,7 +122,8 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
             configs: dict | None = None, tables_note: str = "",
             per_sample_forces: bool = False,
             progress: Callable[[str], None] | None = None,
-            markers_frame: str = "root", force_residual: bool = False) -> LogRun:
+            markers_frame: str = "root", force_residual: bool = False,
+            table_format: str = "csv") -> LogRun:
     """Read, estimate, analyse and write one log.
 
     Parameters
@@ -156,6 +157,8 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     force_residual : bool, optional
         Write even when the marker residual exceeds what the noise allows (flagged in
         ``summary.json``) instead of stopping with a DataError.
+    table_format : str, optional
+        ``'csv'``, ``'csv.gz'`` (``--compress``) or ``'parquet'`` (``--parquet``).
 
     Returns
     -------
@@ -196,6 +199,7 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
                             contacts=contacts, warnings=warnings, inputs=inputs,
                             command=command, configs=configs, force=force,
                             tables_note=tables_note, method=method,
-                            per_sample_forces=per_sample_forces, extra=extra)
+                            per_sample_forces=per_sample_forces, extra=extra,
+                            pressure_unit=read.pressure_unit, table_format=table_format)
     tell("written")
     return LogRun(log, est, contacts, summary)

@@ -68,7 +68,7 @@ def comparison(out: Path, model, tables, cfg, logs) -> list[dict]:
     steady = (contact.time >= 2.5) & (contact.time < min(4.0, contact.time[-1]))
     ref = float(np.sqrt(np.mean(tt_c[steady] ** 2)))
     rows = []
-    fig = new_figure((7.0, 5.2), layout=None)
+    fig = new_figure((7.0, 5.6))
     axes = fig.subplots(2, 1, sharex=False)
     show = int(np.argmax(np.abs(tt_c[steady]).mean(axis=0)))
     for name, lg in (("contact", contact), ("ramp_free", logs["ramp_free"])):
@@ -88,8 +88,9 @@ def comparison(out: Path, model, tables, cfg, logs) -> list[dict]:
                      else "ramp_free.yaml: pressure ramp, no contact", fontsize=10)
         ax.grid(alpha=0.3)
     axes[1].set_xlabel("time [s]")
-    axes[0].legend(loc="upper right", fontsize=8, ncol=4)
-    fig.tight_layout()
+    # one legend below the panels, off the data
+    h, lab = axes[0].get_legend_handles_labels()
+    fig.legend(h, lab, loc="outside lower center", fontsize=8, ncols=4, frameon=False)
     (out / "comparison").mkdir(parents=True, exist_ok=True)
     save_figure(fig, [out / "comparison" / f"models.{ext}" for ext in ("png", "pdf")], dpi=150)
     import pandas as pd
@@ -114,7 +115,8 @@ table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:.3em .6em}
 <p>Poses at rest and at the operating points (the paper's Fig. 2):</p>
 <img src="poses.png" width="560">
 <h2>Runs</h2><table><tr><th>log</th><th>observer config</th><th>report</th>
-<th>marker residual RMS [mm]</th><th>tau RMSE [N m]</th></tr>{items}</table>
+<th>marker residual RMS after 1 s [mm]</th><th>tau RMSE after 1 s [N m]</th></tr>{items}
+</table>
 <h2>What the paper lacks: the model of Theta</h2>
 <p>RMS torque error in the steady contact (contact.yaml, 2.5-4 s) and RMS false torque
 in free motion (ramp_free.yaml, after 1 s), as a percentage of the contact's RMS torque.
@@ -161,8 +163,10 @@ def main(output, simulate, quick):
                       progress=functools.partial(_echo_warning, name))
         lg, summary = run.log, run.summary
         logs[name] = lg
-        index = build_report(str(res_dir), str(res_dir / "report"), force=True)
-        tau = summary.get("errors_vs_truth", {}).get("tau", {}).get("rmse")
+        index = build_report(str(res_dir), str(res_dir / "report"), force=True,
+                             index_href="../../index.html")
+        # the same start-up skip as the marker residual next to it
+        tau = summary.get("errors_vs_truth", {}).get("tau", {}).get("rmse_after_1s")
         runs.append({"name": name, "config": cfg_name,
                      "report": str(Path(index).relative_to(out)),
                      "marker_mm": 1e3 * summary["marker_residual_rms_after_1s_m"],
