@@ -90,6 +90,11 @@ _SUMMARY = {
     "contact_detection.skip": ("s", "no detection in the first skip seconds (the "
                                     "observer's convergence)"),
     "warnings": ("", "warnings about the input and the estimate"),
+    "marker_check": ("m", "the marker-residual check: residual after 1 s, noise floor, limit, "
+                          "whether it was exceeded (and forced), the likely cause"),
+    "registration": ("", "the rigid transform from the base markers to the tracker's frame: "
+                         "quaternion (xyzw), axis-angle (deg), translation (m), fit residual, "
+                         "whether the base moved"),
     "warning_count": ("1", "number of warnings"),
     "timings": ("s", "wall-clock time of each stage (not deterministic)"),
     "errors_vs_truth": ("", "errors against the log's true_* columns, per quantity (q, "
