@@ -322,10 +322,13 @@ def simulate(scenario, robot, observer, tables_path, output, quiet):
 @click.option("--force", is_flag=True, help="Replace an existing results folder.")
 @click.option("--forces", "per_sample_forces", is_flag=True,
               help="Add the identified contact force per sample to estimates.csv.")
+@click.option("--contacts", "contacts", type=click.Choice(["structured", "none"]), default=None,
+              help="Override observer.contact.estimator: structured (default: tau_* from the "
+                   "contacts found offline) or none (the observer's torque, as before).")
 @click.option("--quiet", is_flag=True, help="No progress bar or messages.")
 def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, model_name,
              measurement, method, pressure_unit, marker_unit, fmt, marker_map, output, force,
-             per_sample_forces, quiet):
+             per_sample_forces, quiet, contacts=None):
     """Run the observer over marker logs and write one results folder per log."""
     from softobs.app.pipeline import ReadOptions, run_log
     from softobs.observe.observer import check_settings
@@ -345,6 +348,9 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
             raise
         given = " ".join(f"--{k} {v}" for k, v in over.items())
         raise ConfigError(f"{exc} (with {given} from the command line)") from None
+    if contacts:
+        ocfg = dataclasses.replace(ocfg, contact_estimator=contacts)
+        over["contacts"] = contacts
     read = ReadOptions(fmt=fmt, marker_map=marker_map, pressure_path=pressure_path,
                        pressure_unit=pressure_unit, marker_unit=marker_unit,
                        hold_pressure=hold_pressure)

@@ -591,6 +591,14 @@ class ObserverConfig:
     torque_filter : float
         Time constant of the first-order low-pass applied to tau^, s, >= 0; 0 = none
         (read by :mod:`softobs.observe.observer`; not in FORMATS.md yet).
+    contact_estimator : {'structured', 'none'}
+        ``structured``: the offline contact estimator (:mod:`softobs.contact.structured`)
+        gives tau_* and contacts.csv; ``none``: the observer's torque and the per-interval
+        detection and identification of earlier versions, unchanged.
+    torque_filter_phase : {'auto', 'zero', 'causal'}
+        The torque low-pass run forward and backward (zero phase, offline) or forward
+        only (causal, the paper's); ``auto``: zero with the structured contact
+        estimator, causal with ``contact_estimator: none``.
     source : str
     text : str
         The exact YAML text read.
@@ -617,6 +625,8 @@ class ObserverConfig:
     tolerance: float = 1.0e-10
     max_iterations: int = 50
     torque_filter: float = 0.0
+    contact_estimator: str = "structured"
+    torque_filter_phase: str = "auto"
     source: str = "<string>"
     text: str = field(default="", repr=False)
 
@@ -806,6 +816,10 @@ _OBSERVER_KEYS: tuple[_Key, ...] = (
     _Key("tolerance", ("precompute", "tolerance"), _number(1.0e-10, positive=True)),
     _Key("max_iterations", ("precompute", "max_iterations"), _integer(50, 1)),
     _Key("torque_filter", ("torque_filter",), _number(0.25, nonnegative=True)),
+    _Key("contact_estimator", ("contact", "estimator"),
+         _choice("structured", "structured", "none")),
+    _Key("torque_filter_phase", ("torque_filter_phase",),
+         _choice("auto", "auto", "zero", "causal")),
 )
 
 

@@ -1,9 +1,13 @@
-"""Contact analysis of one estimate: detection, then isolation and identification.
+"""Contact analysis of one estimate.
 
-The step between estimating and writing: ``analyse(model, est, cfg)`` finds the contact
-intervals in the estimated torques (:mod:`softobs.contact.detect`) and identifies the
-point force behind each (:mod:`softobs.contact.identify`). The results writer only
-writes what it is given.
+The step between estimating and writing: ``analyse(model, est, cfg)``. By default
+(``contact.estimator: structured``) the offline contact estimator
+(:mod:`softobs.contact.structured`) finds every contact (segmentation, point forces,
+force time courses) and the structured torque that ``tau_*`` reports. With
+``contact.estimator: none`` (``softobs estimate --contacts none``) the earlier analysis:
+the contact intervals of the observer's torque (:mod:`softobs.contact.detect`) and one
+identified point force per interval (:mod:`softobs.contact.identify`). The results
+writer only writes what it is given.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from dataclasses import dataclass
 
 from softobs.contact.detect import Interval, detect
 from softobs.contact.identify import ContactEstimate, identify
+from softobs.contact.structured import Settings, StructuredEstimate, estimate_contacts
 
 __all__ = ["ContactAnalysis", "analyse"]
 
@@ -28,12 +33,17 @@ class ContactAnalysis:
         The detection threshold and how it was set (``summary.json``'s
         ``contact_detection``).
     identified : tuple of ContactEstimate
-        One identified point force per interval, same order.
+        One identified point force per interval, same order (empty with the
+        structured estimator).
+    structured : StructuredEstimate or None
+        The structured estimate (tau (T, n), the contacts), or None with
+        ``contact.estimator: none``.
     """
 
     intervals: tuple[Interval, ...]
     level: dict
     identified: tuple[ContactEstimate, ...]
+    structured: StructuredEstimate | None = None
 
 
 def analyse(model, est, cfg) -> ContactAnalysis:
@@ -46,12 +56,23 @@ def analyse(model, est, cfg) -> ContactAnalysis:
     est : softobs.observe.observer.Estimate
         The estimate (its ``time`` (T,) and ``tau`` (T, n) are searched).
     cfg : softobs.config.parse.ObserverConfig
-        Its ``contact_*`` settings drive the detection.
+        Its ``contact_estimator`` chooses the analysis; with ``none`` its ``contact_*``
+        settings drive the detection.
 
     Returns
     -------
     ContactAnalysis
     """
+    if getattr(cfg, "contact_estimator", "none") == "structured":
+        # the nonlinear model's zero-lag offline torque; for the LPV models (the
+        # paper's) the observer's own per-sample torque is the record to explain
+        # (converging from its initial estimate over the config's contact.skip)
+        if cfg.model == "nonlinear":
+            se = estimate_contacts(model, est, Settings(skip=min(cfg.contact_skip, 0.3)))
+        else:
+            se = estimate_contacts(model, est, Settings(skip=cfg.contact_skip),
+                                   torque=est.tau_raw)
+        return ContactAnalysis(tuple(se.intervals()), se.level, (), se)
     intervals, level = detect(est.time, est.tau, threshold=cfg.contact_threshold,
                               factor=cfg.contact_factor, release=cfg.contact_release,
                               min_duration=cfg.contact_min_duration, skip=cfg.contact_skip)

@@ -28,14 +28,22 @@ def _blocks(T):
     return (slice(i, min(i + BLOCK_ROWS, T)) for i in range(0, max(T, 1), BLOCK_ROWS))
 
 
-def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=None
-                    ) -> pd.DataFrame:
+def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=None,
+                    tau=None) -> pd.DataFrame:
     """``time, pressure, subsystem (1-based), measured, q_*, qd_*, p_*, tau_*`` and, with
-    ``forces`` (T, 3), ``contact_fx, contact_fy, contact_fz`` (N, NaN outside contacts)."""
+    ``forces`` (T, 3), ``contact_fx, contact_fy, contact_fz`` (N, NaN outside contacts).
+
+    ``tau`` (T, n): the structured torque estimate for ``tau_*``; the observer's own
+    torque ``est.tau`` then follows as ``tau_observer_*``.
+    """
     scale = PRESSURE_UNITS[pressure_unit]
     cols = {"time": est.time[rows], "pressure": est.pressure[rows] / scale,
             "subsystem": est.subsystem[rows] + 1, "measured": est.measured[rows].astype(int)}
-    for key, arr in (("q", est.q), ("qd", est.qd), ("p", est.p), ("tau", est.tau)):
+    pairs = [("q", est.q), ("qd", est.qd), ("p", est.p),
+             ("tau", est.tau if tau is None else tau)]
+    if tau is not None:
+        pairs.append(("tau_observer", est.tau))
+    for key, arr in pairs:
         for i, c in enumerate(coords):
             cols[f"{key}_{c}"] = arr[rows, i]
     if forces is not None:
@@ -66,6 +74,24 @@ def markers_frame(est, log, rows=slice(None), err=None) -> pd.DataFrame:
 
 CONTACT_COLUMNS = ["start", "end", "peak_tau", "coord", "disc", "point", "fx", "fy", "fz",
                    "force", "force_std", "confidence"]
+
+
+#: contacts.csv of the structured contact estimator (softobs.contact.structured):
+#: start/end (s, the force leaves/returns to zero) with their sd, kind ('point' or
+#: 'not a point contact'), the point (disc, label, rim angle, world x, y, z at the
+#: contact's mean pose), the mean force (world frame, N) with per-component sd, its
+#: magnitude and sd, the fit's chi2 and dof, the disc confidence
+STRUCTURED_COLUMNS = ["start", "end", "start_std", "end_std", "peak_tau", "coord", "kind",
+                      "disc", "point", "rim_deg", "x", "y", "z", "fx", "fy", "fz",
+                      "fx_std", "fy_std", "fz_std", "force", "force_std", "chi2", "dof",
+                      "confidence"]
+
+
+def structured_frame(structured, coords) -> pd.DataFrame:
+    """One row per contact of a :class:`softobs.contact.structured.StructuredEstimate`
+    (overlapping intervals allowed), :data:`STRUCTURED_COLUMNS`."""
+    return pd.DataFrame([c.row(coords) for c in structured.contacts],
+                        columns=STRUCTURED_COLUMNS)
 
 
 def contacts_frame(intervals, coords, identified=None) -> pd.DataFrame:
@@ -107,11 +133,13 @@ def _rms(x):
     return float(np.sqrt(np.nanmean(x * x))) if x.size else float("nan")
 
 
-def truth_errors(est, log, coords, settle: float = 1.0) -> dict:
-    """Errors against the log's ``true_*`` columns, overall and after ``settle`` s."""
+def truth_errors(est, log, coords, settle: float = 1.0, tau=None) -> dict:
+    """Errors against the log's ``true_*`` columns, overall and after ``settle`` s
+    (``tau``: the reported torque, default ``est.tau``)."""
     out = {}
     late = est.time >= est.time[0] + settle
-    for key, arr in (("q", est.q), ("qd", est.qd), ("p", est.p), ("tau", est.tau)):
+    for key, arr in (("q", est.q), ("qd", est.qd), ("p", est.p),
+                     ("tau", est.tau if tau is None else tau)):
         names = [f"true_{key}_{c}" for c in coords]
         if not all(n in log.truth for n in names):
             continue
@@ -145,6 +173,8 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
     """
     coords = model.coord_names
     intervals, level, identified = contacts.intervals, contacts.level, contacts.identified
+    structured = getattr(contacts, "structured", None)
+    tau = None if structured is None else structured.tau
     missing = np.isnan(log.markers).any(axis=2)
     err = marker_errors(est, log)
     late = est.time >= est.time[0] + 1.0
@@ -171,18 +201,27 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
         "warning_count": len(warnings),
         "timings": dict(est.timings),
     }
-    errors = truth_errors(est, log, coords)
+    if structured is not None:
+        summary["contact_estimator"] = "structured"
+        summary["not_point_contacts"] = sum(c.kind != "point" for c in structured.contacts)
+    errors = truth_errors(est, log, coords, tau=tau)
     if errors:
         summary["errors_vs_truth"] = errors
     with ResultsFolder(out_dir, force=force) as rf:
         T = est.time.shape[0]
-        forces = sample_forces(est.time, identified) if per_sample_forces else None
+        if not per_sample_forces:
+            forces = None
+        elif structured is not None:
+            forces = structured.sample_forces()
+        else:
+            forces = sample_forces(est.time, identified)
         rf.write_csv_frames("estimates.csv", (estimates_frame(est, coords, rows=b,
-                                                              forces=forces)
+                                                              forces=forces, tau=tau)
                                               for b in _blocks(T)))
         rf.write_csv_frames("markers.csv", (markers_frame(est, log, rows=b, err=err)
                                             for b in _blocks(T)))
-        rf.write_csv("contacts.csv", contacts_frame(intervals, coords, identified))
+        rf.write_csv("contacts.csv", contacts_frame(intervals, coords, identified)
+                     if structured is None else structured_frame(structured, coords))
         rf.write_text("summary.json", json.dumps(_finite(summary), indent=2, sort_keys=True,
                                                  allow_nan=False) + "\n")
         files = [*rf.files, "manifest.json"]

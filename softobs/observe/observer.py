@@ -22,7 +22,9 @@ tau (on the robot, MODEL.md 4) from a marker log. Its stages, each a pure functi
 
 5. optionally, a first-order low-pass of tau^ with time constant ``torque_filter``
    (exact for irregular sample times): the torque is a static function of the noisy
-   q^ (through K), and this is where noise and delay are traded.
+   q^ (through K), and this is where noise and delay are traded. Offline (the
+   default with the structured contact estimator, ``torque_filter_phase``) it runs
+   forward and backward: zero phase, no lag.
 """
 
 from __future__ import annotations
@@ -135,12 +137,28 @@ def model_torques(model: Model, tables: OperatingTables, model_name: str, sub, q
     return tau, per_subsystem(tables.M, sub, qd)
 
 
-def low_pass(t, x, tau_f: float):
-    """First-order low-pass y' = (x - y) / tau_f, exact for a held input, (T, n)."""
+def low_pass(t, x, tau_f: float, zero_phase: bool = False):
+    """First-order low-pass y' = (x - y) / tau_f, exact for a held input, (T, n).
+
+    ``zero_phase``: run it forward, then backward over the result (offline: no lag,
+    the squared magnitude response of the causal filter).
+    """
     if tau_f <= 0.0:
         return x.copy()
     alpha = 1.0 - np.exp(-np.diff(np.asarray(t, dtype=float)) / tau_f)
-    return smo_kernels.first_order_filter(np.ascontiguousarray(x, dtype=float), alpha)
+    y = smo_kernels.first_order_filter(np.ascontiguousarray(x, dtype=float), alpha)
+    if zero_phase:
+        y = smo_kernels.first_order_filter(np.ascontiguousarray(y[::-1]), alpha[::-1])[::-1]
+    return y
+
+
+def zero_phase_filter(cfg) -> bool:
+    """Whether the torque filter runs forward-backward: ``torque_filter_phase`` zero,
+    or auto with the structured contact estimator (offline)."""
+    phase = getattr(cfg, "torque_filter_phase", "causal")
+    if phase == "auto":
+        return getattr(cfg, "contact_estimator", "none") == "structured"
+    return phase == "zero"
 
 
 def _diverged(cfg, t, k):
@@ -219,7 +237,7 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
         tau_raw, p_hat = X[:, 2].copy(), X[:, 1].copy()
     else:
         tau_raw, p_hat = model_torques(model, tables, cfg.model, sub, q_hat, qd_hat, a_hat, P)
-    tau = low_pass(t, tau_raw, cfg.torque_filter)
+    tau = np.ascontiguousarray(low_pass(t, tau_raw, cfg.torque_filter, zero_phase_filter(cfg)))
     est_markers = model.markers_batch(q_hat)
     timings["torques_s"] = _time.perf_counter() - tic
     return Estimate(time=t, pressure=P, subsystem=sub, measured=meas.measured, q=q_hat,
