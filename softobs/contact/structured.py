@@ -587,6 +587,17 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
         n_eff = np.clip(cnt * dt / tc, 1.0, np.maximum(cnt, 1.0))
         f_std = np.sqrt(np.maximum(np.diagonal(cs, axis1=1, axis2=2), 0.0)
                         / n_eff[:, None])
+        have = cnt > 0
+        if have.any() and not have.all():
+            # a dropout longer than the smoothing window: the force is interpolated
+            # across it, its sd grows with the distance to the nearest measured sample
+            idx = np.arange(fs.shape[0])
+            hv = np.flatnonzero(have)
+            dist = np.abs(idx[:, None] - hv[None, :]).min(axis=1)
+            for c in range(3):
+                fs[~have, c] = np.interp(idx[~have], hv, fs[hv, c])
+                f_std[~have, c] = np.interp(idx[~have], hv, f_std[hv, c])
+            f_std *= np.sqrt(1.0 + dist / half)[:, None]
         # steady part: between the 90 % crossings
         steady = v & (t_k >= t90a) & (t_k <= t90b)
         if steady.sum() < 3:
