@@ -70,7 +70,9 @@ def analyse(model, est, cfg) -> ContactAnalysis:
         if cfg.model == "nonlinear":
             se = estimate_contacts(model, est, Settings(skip=min(cfg.contact_skip, 0.3)))
         else:
-            se = estimate_contacts(model, est, Settings(skip=cfg.contact_skip),
+            # no allowance for model errors (rel_tol): the LPV torque of a point force
+            # is not exact, and a noise-free log must pass the chi^2 test on its own
+            se = estimate_contacts(model, est, Settings(skip=cfg.contact_skip, rel_tol=0.0),
                                    torque=est.tau_raw)
         return ContactAnalysis(tuple(se.intervals()), se.level, (), se)
     intervals, level = detect(est.time, est.tau, threshold=cfg.contact_threshold,

@@ -26,6 +26,7 @@ Discs are 1-based in :class:`Contact` (as in the results) and 0-based in arrays.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
@@ -449,6 +450,11 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
     blocks = block_hypotheses(model, q, w, valid, W, runs, cands, dt, nm.correlation_time,
                               block=settings.block, max_forces=settings.max_forces,
                               alpha=settings.alpha, rel_tol=settings.rel_tol)
+    peak = float(np.max(np.abs(tau_raw[valid]))) if valid.any() else 0.0
+    if np.median(nm.floor) <= 1e-9 * peak:
+        # a noise-free record (the paper's simulated cases): no test can tell a point
+        # force from any other torque, so none is claimed
+        blocks = [dataclasses.replace(b, point_ok=False) for b in blocks]
     # the blocks' whitened means and candidate matrices, for the point refinement
     bq, bz, bA = [], [], []
     for b in blocks:
@@ -625,7 +631,7 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
             point_local=np.array(points[k][0]),
             rim_deg=points[k][1] if np.isfinite(points[k][1]) else None,
             label=points[k][2], point_world=xw[0], force=fm,
-            force_std=np.sqrt(np.diag(cov_m)), magnitude=mag,
+            force_std=np.sqrt(np.maximum(np.diag(cov_m), 0.0)), magnitude=mag,
             magnitude_std=float(np.sqrt(max(um @ cov_m @ um, 0.0))),
             time=time[ga:gb + 1], f=fs, f_std=f_std, chi2=c2, dof=int(points[k][5]),
             confidence=conf, peak_tau=float(seg[pi, pc]), coord=int(pc)))
