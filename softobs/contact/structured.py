@@ -186,19 +186,26 @@ def _circ(a: float, b: float) -> float:
     return abs((a - b + 180.0) % 360.0 - 180.0)
 
 
-def _crossing(t, g, k0: int, frac_level: float, step: int, stop: int) -> tuple[float, int]:
+def _crossing(t, g, k0: int, frac_level: float, step: int, stop: int, persist: int = 6
+              ) -> tuple[float, int]:
     """Time where g crosses ``frac_level`` walking from k0 by ``step`` (+-1) to ``stop``.
 
-    Linear interpolation between the two samples around the crossing; the stop
-    sample's time if there is none. Returns (time, index of the first sample past it).
+    A crossing counts only if g stays below the level for ``persist`` samples (or up
+    to ``stop``): a noise dip on the plateau is none. Linear interpolation between the
+    two samples around the crossing; the stop sample's time if there is none.
+    Returns (time, index of the first sample past it).
     """
     k = k0
     while k != stop:
         j = k + step
         if g[j] < frac_level:
-            d = g[k] - g[j]
-            x = (g[k] - frac_level) / d if d > 0 else 0.5
-            return float(t[k] + x * (t[j] - t[k])), j
+            end = j + step * (persist - 1)
+            end = min(end, stop) if step > 0 else max(end, stop)
+            lo, hi = (j, end) if step > 0 else (end, j)
+            if np.all(g[lo:hi + 1] < frac_level):
+                d = g[k] - g[j]
+                x = (g[k] - frac_level) / d if d > 0 else 0.5
+                return float(t[k] + x * (t[j] - t[k])), j
         k = j
     return float(t[stop]), stop
 
@@ -475,10 +482,16 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
     size = max(int(round(settings.block / dt)), 1)
     ext = size + int(round(0.5 * settings.smooth / dt))
     spans = []
+    vidx = np.flatnonzero(valid)
     for tr in tracks:
         a = blocks[tr.blocks[0][0]].first
         b = blocks[tr.blocks[-1][0]].last
-        spans.append((max(a - ext, skip), min(b + ext, T - 1)))
+        # ext valid samples beyond the blocks (a dropout does not shorten the reach)
+        ia = int(np.searchsorted(vidx, a))
+        ib = int(np.searchsorted(vidx, b, side="right")) - 1
+        a2 = int(vidx[max(ia - ext, 0)]) if vidx.size else a
+        b2 = int(vidx[min(ib + ext, vidx.size - 1)]) if vidx.size else b
+        spans.append((max(min(a2, a), skip), min(max(b2, b), T - 1)))
 
     # per-sample least squares over the tracks active at each sample
     K = len(tracks)
