@@ -114,7 +114,8 @@ TUNED = {
 }
 LABEL = {"smo": "smo (tuned)", "smo_default": "smo (shipped config)",
          "smo_rule": "smo (softobs tune)", "momentum": "momentum", "ekf": "ekf",
-         "inversion": "inversion", "rts": "rts"}
+         "inversion": "inversion", "rts": "rts",
+         "smo_contacts": "smo + offline contact estimator (shipped config)"}
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -291,8 +292,12 @@ def tune_grid(method, model, tables, cfg, case: Case, grid: dict, say=None):
 def _settings():
     rcfg = load_robot_config(shipped("configs", "robot.yaml"))
     model = Model.from_config(rcfg)
-    default = load_observer_config(shipped("configs", "observer.yaml"))
-    paper = load_observer_config(shipped("configs", "observer-paper.yaml"))
+    # the observers as estimators in their own right: causal torque filter, no
+    # structured contact estimate (that one is offline; see the limit section)
+    default = dataclasses.replace(load_observer_config(shipped("configs", "observer.yaml")),
+                                  contact_estimator="none")
+    paper = dataclasses.replace(load_observer_config(shipped("configs", "observer-paper.yaml")),
+                                contact_estimator="none")
     tables = compute_tables(model, default.operating_points_pa)
     return model, tables, {"nonlinear": default, "lpv": paper}
 
@@ -308,6 +313,71 @@ def _warm(model, tables, cfgs):
     for cfg in cfgs.values():
         for m in METHODS:
             run_method(m, model, tables, cfg, t, P, Y)
+
+
+LIMIT_NOISE = 5e-5       # m, the shipped contact scenario's marker noise
+
+
+def limit_rows(model, marker_noise: float = LIMIT_NOISE) -> list[dict]:
+    """The static Cramer-Rao bound (:mod:`softobs.contact.bound`) of contact.yaml's steady
+    contact (its force, rim point and pressure) moved to every movable disc.
+
+    One row per disc: the relative error of the unstructured n-coordinate torque and of
+    the torque of a point force at a known point, from one sample and from the
+    scenario's steady samples (0.4 s after the onset to the end), the per-component sd
+    of the force from one sample (mN), and the tau RMSE (mN m) the bound allows over
+    those samples.
+    """
+    from softobs.contact.bound import contact_equilibrium, static_bound
+    from softobs.model.dynamics import rim_point
+
+    scen = load_scenario(shipped("scenarios", "contact.yaml"))
+    c = scen.contacts[0]
+    P = float(scen.pressure(0.5 * (c.start + c.end)))
+    n_steady = int(np.floor((c.end - c.start - 0.4) * scen.rate + 1e-9)) + 1
+    rows = []
+    for disc in range(1, model.n_discs):
+        local = (rim_point(model.radius[disc], c.local[1], c.local[2]) if c.local[0] == "rim"
+                 else np.asarray(c.local, dtype=float))
+        try:
+            q = contact_equilibrium(model, P, disc, local, c.force, model.rest)
+        except ComputationError:
+            continue
+        b = static_bound(model, q, P, disc, local, c.force, marker_noise, n_steady)
+        rows.append({"method": "limit", "disc": disc + 1, "force_n": float(np.linalg.norm(
+                     c.force)), "pressure_psi": P / 6894.757, "samples": n_steady,
+                     "tau_rel_1": b.tau_rel_1, "tau_rel_N": b.tau_rel_N,
+                     "point_rel_1": b.point_rel_1, "point_rel_N": b.point_rel_N,
+                     "force_sd_1_mn": (1e3 * b.force_sd_1).tolist(),
+                     "tau_rmse_N": b.tau_rel_N * b.tau_rms,
+                     "point_tau_rmse_N": b.point_rel_N * b.tau_rms})
+    return rows
+
+
+def _limit_md(rows) -> list[str]:
+    if not rows:
+        return []
+    r0 = rows[0]
+    md = ["## The limit: static Cramer-Rao bound of a steady contact", "",
+          f"contact.yaml's contact ({r0['force_n']:g} N at its rim point, "
+          f"{r0['pressure_psi']:.3g} psi) on every movable disc, "
+          f"{1e3 * LIMIT_NOISE:g} mm white marker noise at 240 Hz, K and C1 at the "
+          f"contact's equilibrium, {r0['samples']} steady samples (0.4 s after the onset to "
+          "the end). tau error: RMS over the coordinates / RMS of the true torque; "
+          "'15-coordinate': any unstructured torque estimate; 'point': a point force at a "
+          "known point (3 unknowns). No method can do better on average; the offline "
+          "contact estimator of `softobs estimate` (docs/contacts.md) is the one built to "
+          "approach the point-force row.", ""]
+    md += [_md_table(["row", "disc", "15-coord, 1 sample", f"15-coord, {r0['samples']}",
+                      "point, 1 sample", f"point, {r0['samples']}", "force sd x, y, z (mN), "
+                      "1 sample", "tau RMSE bound mN m (15-coord / point)"],
+                     [["limit", r["disc"], _fmt(r["tau_rel_1"], 100, 3) + " %",
+                       _fmt(r["tau_rel_N"], 100, 3) + " %", _fmt(r["point_rel_1"], 100, 3)
+                       + " %", _fmt(r["point_rel_N"], 100, 3) + " %",
+                       ", ".join(f"{x:.3g}" for x in r["force_sd_1_mn"]),
+                       f"{_fmt(r['tau_rmse_N'], 1e3)} / {_fmt(r['point_tau_rmse_N'], 1e3)}"]
+                      for r in rows]), ""]
+    return md
 
 
 def run_benchmark(scenarios=None, out_dir="benchmarks", *, methods=None, quick=False,
@@ -366,13 +436,16 @@ def run_benchmark(scenarios=None, out_dir="benchmarks", *, methods=None, quick=F
             tuning[(kind, m)] = rows
     # the test runs
     rows = []
-    extra = ["smo_default", "smo_rule"] if "smo" in methods else []
+    extra = ["smo_default", "smo_rule", "smo_contacts"] if "smo" in methods else []
     for case in cases:
         cfg = cfgs[case.truth_kind]
         variants = [(m, m, tuned[case.truth_kind][m], cfg) for m in methods]
         for v in extra:
             if v == "smo_default":
                 variants.append((v, "smo", None, cfg))
+            elif v == "smo_contacts":
+                variants.append((v, "smo", None,
+                                 dataclasses.replace(cfg, contact_estimator="structured")))
             else:
                 cfg_rule, rep = tune(model, tables, cfg, case.log)
                 rule_reports[case.name] = rep
@@ -386,6 +459,13 @@ def run_benchmark(scenarios=None, out_dir="benchmarks", *, methods=None, quick=F
                                    {"L": c.gains[0].L, "torque_filter": c.torque_filter})}
             try:
                 est, wall = _run(m, model, tables, c, case, opts)
+                if key == "smo_contacts":          # offline: the structured torque
+                    from softobs.contact.analysis import analyse
+
+                    tic = _time.perf_counter()
+                    est = dataclasses.replace(est, tau=analyse(model, est, c).structured.tau)
+                    wall += _time.perf_counter() - tic
+                    row["causal"] = False
                 row.update(score(est, case))
                 row["samples_per_s"] = case.log.time.shape[0] / wall
                 row["scheme"] = est.scheme
@@ -396,9 +476,10 @@ def run_benchmark(scenarios=None, out_dir="benchmarks", *, methods=None, quick=F
                 row["scheme"] = f"failed: {exc}"
             rows.append(row)
     df = pd.DataFrame(rows)
+    limits = limit_rows(model)
     elapsed = _time.perf_counter() - tic0
     write_report(df, out, tuned=tuned, tuning=tuning, quick=quick, elapsed=elapsed,
-                 rule_reports=rule_reports)
+                 rule_reports=rule_reports, limits=limits)
     say(f"wrote {out / 'RESULTS.md'}")
     return df
 
@@ -512,7 +593,7 @@ def _plots(df, out: Path):
 
     colors = {"smo": "tab:blue", "smo_default": "tab:cyan", "smo_rule": "tab:purple",
               "momentum": "tab:orange", "ekf": "tab:green", "inversion": "tab:red",
-              "rts": "tab:brown"}
+              "rts": "tab:brown", "smo_contacts": "tab:gray"}
     files = []
     for fam, xlabel, fname in (("noise", "marker noise sigma, mm", "methods_noise.png"),
                                ("dropout", "dropouts per marker per second (mean 0.1 s)",
@@ -614,7 +695,8 @@ def _tradeoff_plot(tuning, tuned, out: Path):
     return "methods_tradeoff.png"
 
 
-def write_report(df, out: Path, *, tuned, tuning, quick, elapsed, rule_reports) -> None:
+def write_report(df, out: Path, *, tuned, tuning, quick, elapsed, rule_reports,
+                 limits=()) -> None:
     """RESULTS.md, methods.csv and the plots into ``out``."""
     from softobs.atomic import atomic_write_text
 
@@ -646,6 +728,7 @@ def write_report(df, out: Path, *, tuned, tuning, quick, elapsed, rule_reports) 
                          f"*both* the false torque and the contact error; {dom[1]} beat every "
                          f"EKF setting on both (see the trade-off plot under Tuning).")
         md += lines + [""]
+    md += _limit_md(list(limits))
     ship = df[df.family == "shipped"]
     if not ship.empty:
         md += ["## Shipped scenarios", "",
