@@ -369,9 +369,8 @@ def offline_torque(model: Model, est, half: int = 6, order: int = 3):
         qm[~ok, i] = np.interp(t[~ok], t[ok], qm[ok, i])
     qs, qds, qdds = local_poly(t, qm, half, order)
     P = np.asarray(est.pressure, dtype=float)
-    Z = np.zeros_like(qs)
     tau = (model.inverse_dynamics(qs, qds, qdds, P)[0]
-           + model.inverse_dynamics(qm, Z, Z, P)[0] - model.inverse_dynamics(qs, Z, Z, P)[0])
+           + model.static_batch(qm, P) - model.static_batch(qs, P))
     return tau, ok
 
 

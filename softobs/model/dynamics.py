@@ -387,6 +387,13 @@ class Model:
             self.joint_stiffness, self.rest, self.joint_damping, self.mass_damping,
             self.pressure_area)
 
+    def static_batch(self, Q, P) -> np.ndarray:
+        """Static torques dV/dq(q) - P b(q) (T, n) for Q (T, n) and pressures P (T,) Pa:
+        the inverse dynamics at rest, without its mass-matrix cost."""
+        return kernels.static_batch(np.ascontiguousarray(Q, dtype=float),
+                                    np.ascontiguousarray(P, dtype=float),
+                                    *self._static_args(), self.pressure_area)
+
     def markers_batch(self, Q) -> np.ndarray:
         """Marker positions (T, n_markers, 3) for coordinates Q (T, n)."""
         return kernels.markers_batch(np.ascontiguousarray(Q, dtype=float), self.lengths,

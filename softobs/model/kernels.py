@@ -346,6 +346,25 @@ def inverse_dynamics_batch(Q, V, A, P, lengths, cent, mass, inertia, gravity, sp
 
 
 @njit(cache=True)
+def static_batch(Q, P, lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k, sp_d0, kq,
+                 qrest, area):
+    """The static torque dV/dq(q) - P b(q) along a trajectory, (T, n) (MODEL.md 5).
+
+    Parameters
+    ----------
+    Q : (T, n) coordinates; P : (T,) Pa
+    """
+    T, n = Q.shape
+    out = np.empty((T, n))
+    for k in range(T):
+        dVdq, b = static_terms(Q[k], lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k,
+                               sp_d0, kq, qrest, area)
+        for i in range(n):
+            out[k, i] = dVdq[i] - P[k] * b[i]
+    return out
+
+
+@njit(cache=True)
 def markers_batch(Q, lengths, discs, local):
     """Marker positions along a trajectory, (T, P, 3); NaN rows stay NaN."""
     T = Q.shape[0]
