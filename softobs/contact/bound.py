@@ -52,7 +52,7 @@ class ContactBound:
 
 def contact_equilibrium(model: Model, pressure: float, disc: int, local, force, q0,
                         *, tol: float = 1e-10, max_iter: int = 60) -> np.ndarray:
-    """The pose q (n,) where r(q) + J_p(q)^T f = 0, by Newton's method from ``q0``.
+    """Solve r(q) + J_p(q)^T f = 0 for the pose q (n,) by Newton's method from ``q0``.
 
     disc : 0-based; local (3,) m in its frame; force (3,) N world frame; pressure Pa.
     """
@@ -69,7 +69,7 @@ def contact_equilibrium(model: Model, pressure: float, disc: int, local, force, 
 
 def static_bound(model: Model, q, pressure: float, disc: int, local, force,
                  marker_noise: float, samples: int) -> ContactBound:
-    """The static Cramer-Rao bound of a steady point force.
+    """Compute the static Cramer-Rao bound of a steady point force.
 
     Parameters
     ----------

@@ -15,9 +15,10 @@ model's correlation time t_c. Then
    two point forces on the candidate points (every rim point and disc centre), each
    hypothesis scored by its chi^2 on the whitened mean; a force is added while the
    likelihood ratio (the drop of chi^2) is significant for its 4 parameters (3
-   components and the point along the rim; :func:`select`). A block whose best hypothesis still fails the goodness-of-fit
-   test (chi^2 above the chi^2_{n-p} quantile and above ``rel_tol`` of the block's
-   signal energy |z|^2) is "not a point contact".
+   components and the point along the rim; :func:`select`). A block whose best
+   hypothesis still fails the goodness-of-fit test (chi^2 above the chi^2_{n-p}
+   quantile and above ``rel_tol`` of the block's signal energy |z|^2) is "not a point
+   contact".
 
 Discs are 0-based here, as in :mod:`softobs.model.dynamics`.
 """

@@ -123,7 +123,7 @@ class Contact:
     coord: int
 
     def row(self, coords) -> dict:
-        """The contacts.csv row (see :data:`softobs.io.results.STRUCTURED_COLUMNS`)."""
+        """Return the contacts.csv row (see :data:`softobs.io.results.STRUCTURED_COLUMNS`)."""
         point = self.kind == POINT
         nan = float("nan")
         return {"start": self.start, "end": self.end, "start_std": self.start_std,
@@ -164,7 +164,7 @@ class StructuredEstimate:
     level: dict = field(default_factory=dict)
 
     def intervals(self) -> list[Interval]:
-        """The contacts as :class:`softobs.contact.detect.Interval` (old interface)."""
+        """Return the contacts as :class:`softobs.contact.detect.Interval` (old interface)."""
         return [Interval(c.start, c.end, c.peak_tau, c.coord, c.first, c.last)
                 for c in self.contacts]
 
@@ -208,6 +208,17 @@ def _crossing(t, g, k0: int, frac_level: float, step: int, stop: int, persist: i
                 return float(t[k] + x * (t[j] - t[k])), j
         k = j
     return float(t[stop]), stop
+
+
+def _time_std(sd: float, level: float, width: float, dt: float, gap: float) -> float:
+    """Return the sd (s) of a crossing time.
+
+    The noise ``sd`` over the slope 0.8 level / width, the sampling, the ramp shape
+    (0.3 of the 10-90 % width) and a dropout ``gap``.
+    """
+    slope = 0.8 * level / max(width, dt)
+    return float(np.sqrt((sd / slope) ** 2 + dt ** 2 / 12 + (0.3 * width) ** 2
+                         + gap ** 2 / 12))
 
 
 def _smooth(x, valid, half: int):
@@ -273,9 +284,11 @@ def _tracks(blocks, cands, settings: Settings, valid_cum, size: int) -> list[_Tr
 
 def _refine_point(model: Model, tr: _Track, blocks, bq, bz, bA, cands, settings,
                   others) -> tuple:
-    """Fine rim angle of a track: chi^2 summed over its blocks, the blocks' other
-    forces fitted jointly. Returns (local (3,), rim or NaN, label, chi2, chi2 on the
-    best other disc, dof)."""
+    """Find the point of a track: chi^2 summed over its blocks, other forces joint.
+
+    The coarse candidates of its disc, then a fine rim grid around the best. Returns
+    (local (3,), rim or NaN, label, chi2, chi2 on the best other disc, dof).
+    """
     k = tr.disc
     on_k = np.flatnonzero(cands.disc == k)
     other = cands.disc != k
@@ -342,7 +355,7 @@ def local_poly(time, x, half: int, order: int = 3):
 
 
 def offline_torque(model: Model, est, half: int = 6, order: int = 3):
-    """The zero-lag per-sample torque of a log from the observer's measurement q_m.
+    """Compute the zero-lag per-sample torque of a log from the observer's measurement.
 
     tau = ID(q_s, qd_s, qdd_s) + [S(q_m) - S(q_s)], with ID the inverse dynamics
     M qdd + h + dV/dq - P b + D (MODEL.md 4), S(q) = ID(q, 0, 0) its static part,
@@ -376,9 +389,12 @@ def offline_torque(model: Model, est, half: int = 6, order: int = 3):
 
 def empirical_noise(time, tau, valid, runs, *, skip: int = 0, margin: float = 0.2,
                     shrink: float = 0.05) -> NoiseModel | None:
-    """Covariance of tau (T, n) over the free samples (valid, after ``skip``, outside
-    the ``runs`` widened by ``margin`` s), shrunk by ``shrink`` towards its diagonal;
-    white in time. None with fewer than 10 n free samples."""
+    """Estimate the free-motion covariance of tau (T, n), white in time.
+
+    Over the free samples (valid, after ``skip``, outside the ``runs`` widened by
+    ``margin`` s), shrunk by ``shrink`` towards its diagonal. None with fewer than
+    10 n free samples.
+    """
     T, n = tau.shape
     free = np.asarray(valid, dtype=bool).copy()
     free[:skip] = False
@@ -580,19 +596,14 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
         # compromise between 10-ms and 50-ms ramps
         start, end = t50a - 0.5 * ra, t50b + 0.5 * rb
 
-        def t_std(j, r, gap):
-            j = int(np.clip(j, 0, m - 1))
-            slope = 0.8 * lev / max(r, dt)
-            return float(np.sqrt((sv[j] / slope) ** 2 + dt ** 2 / 12 + (0.3 * r) ** 2
-                                 + gap ** 2 / 12))
-
         # a crossing inside a dropout is known only to within the gap
         ga_ = float(tv[j50a] - tv[max(j50a - 1, 0)]) if j50a > 0 else dt
         gb_ = float(tv[min(j50b + 1, m - 1)] - tv[j50b]) if j50b < m - 1 else dt
         gap_a = ga_ if ga_ > 1.5 * dt else 0.0
         gap_b = gb_ if gb_ > 1.5 * dt else 0.0
         m = t_k.shape[0]
-        start_std, end_std = t_std(j50a, ra, gap_a), t_std(j50b, rb, gap_b)
+        start_std = _time_std(sv[j50a], lev, ra, dt, gap_a)
+        end_std = _time_std(sv[j50b], lev, rb, dt, gap_b)
         i0 = int(np.clip(np.searchsorted(t_k, start, side="left"), 0, m - 1))
         i1 = int(np.clip(np.searchsorted(t_k, end, side="right") - 1, i0, m - 1))
         inside = np.zeros(m, dtype=bool)

@@ -88,8 +88,11 @@ STRUCTURED_COLUMNS = ["start", "end", "start_std", "end_std", "peak_tau", "coord
 
 
 def structured_frame(structured, coords) -> pd.DataFrame:
-    """One row per contact of a :class:`softobs.contact.structured.StructuredEstimate`
-    (overlapping intervals allowed), :data:`STRUCTURED_COLUMNS`."""
+    """Build contacts.csv of the structured estimator: one row per contact.
+
+    Rows of a :class:`softobs.contact.structured.StructuredEstimate` (overlapping
+    intervals allowed), columns :data:`STRUCTURED_COLUMNS`.
+    """
     return pd.DataFrame([c.row(coords) for c in structured.contacts],
                         columns=STRUCTURED_COLUMNS)
 
