@@ -252,9 +252,10 @@ def test_verdict_says_plainly_when_the_goal_is_missed():
 
 def test_run_benchmark_quick_writes_the_report(tmp_path):
     df = run_benchmark(["case3"], tmp_path, methods=["smo", "inversion"], quick=True)
-    assert set(df.method) == {"smo", "inversion", "smo_default", "smo_rule"}
+    assert set(df.method) == {"smo", "inversion", "smo_default", "smo_rule", "smo_contacts"}
     text = (tmp_path / "RESULTS.md").read_text()
     assert "| case3 |" in text and "softobs tune" in text
+    assert "| limit | 4 |" in text                     # the Cramer-Rao rows
     assert (tmp_path / "methods.csv").exists()
     with pytest.raises(ValueError, match="unknown scenario"):
         run_benchmark(["nope"], tmp_path, quick=True)

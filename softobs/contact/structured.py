@@ -452,8 +452,11 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
     dt = float(np.median(np.diff(time))) if T > 1 else 1.0
     skip = int(np.searchsorted(time, time[0] + settings.skip))
 
+    peak = float(np.max(np.abs(tau_raw[valid]))) if valid.any() else 0.0
+
     def runs_for(nm):
-        W = _whitener(nm.cov)
+        # a floor far below any real noise keeps a noise-free record's whitening finite
+        W = _whitener(nm.cov + ((1e-10 * peak) ** 2 + 1e-300) * np.eye(n))
         w = np.where(valid[:, None], tau_raw, 0.0) @ W.T
         runs, score = active_intervals(w, valid, dt, nm.correlation_time,
                                        window=settings.window, level=settings.level,
@@ -472,7 +475,6 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
     blocks = block_hypotheses(model, q, w, valid, W, runs, cands, dt, nm.correlation_time,
                               block=settings.block, max_forces=settings.max_forces,
                               alpha=settings.alpha, rel_tol=settings.rel_tol)
-    peak = float(np.max(np.abs(tau_raw[valid]))) if valid.any() else 0.0
     if np.median(nm.floor) <= 1e-9 * peak:
         # a noise-free record (the paper's simulated cases): no test can tell a point
         # force from any other torque, so none is claimed
