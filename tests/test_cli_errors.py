@@ -307,10 +307,13 @@ def test_interrupt_leaves_previous_results(tmp_path, good, monkeypatch):
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
+    real_s = results.structured_frame
     monkeypatch.setattr(results, "contacts_frame", interrupted)
+    monkeypatch.setattr(results, "structured_frame", interrupted)     # the default writer
     r = CliRunner().invoke(main, [*args, "--force"])
     assert r.exit_code != 0
     monkeypatch.setattr(results, "contacts_frame", real)
+    monkeypatch.setattr(results, "structured_frame", real_s)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == snapshot
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
