@@ -132,7 +132,10 @@ def fit_normal(A, b):
     N = N + (1e-12 * scale)[:, None, None] * np.eye(N.shape[1])
     G = np.linalg.inv(N)
     f = np.einsum("cij,cj->ci", G, r)
-    chi2 = np.maximum(float(b @ b) - np.einsum("ci,ci->c", f, r), 0.0)
+    # the residual itself, not |b|^2 - f.r: that cancels catastrophically for nearly
+    # collinear columns (two candidate points close together)
+    res = np.einsum("cni,ci->cn", A, f) - b
+    chi2 = np.einsum("cn,cn->c", res, res)
     return f, chi2, G
 
 
