@@ -82,18 +82,34 @@ def context():
     return _CTX
 
 
-def simulate(kind: str, seed: int, cache: Path | None):
+def randomized(scen, seed: int):
+    """The scenario with each contact's rim angle and force direction drawn from the
+    seed (uniform; same magnitude, disc and timing)."""
+    contacts = []
+    for i, c in enumerate(scen.contacts):
+        rng = np.random.default_rng([2026, 16, seed, i])
+        u = rng.standard_normal(3)
+        u *= np.linalg.norm(c.force) / np.linalg.norm(u)
+        local = ("rim", float(rng.uniform(0.0, 360.0)), 0.0)
+        contacts.append(dataclasses.replace(c, local=local, force=tuple(u)))
+    return dataclasses.replace(scen, contacts=tuple(contacts))
+
+
+def simulate(kind: str, seed: int, cache: Path | None, randomize: bool = False):
     """The scenario of ``kind`` with ``seed``: (scenario, log)."""
     ctx = context()
     scen = load_scenario(ROOT / "benchmarks" / "scenarios" / f"{kind}.yaml")
     scen = dataclasses.replace(scen, seed=int(seed))
-    path = None if cache is None else cache / f"{kind}_{seed}.csv.gz"
+    if randomize:
+        scen = randomized(scen, seed)
+    tag = "r" if randomize else ""
+    path = None if cache is None else cache / f"{kind}_{seed}{tag}.csv.gz"
     if path is None or not path.exists():
         df = run_scenario(scen, ctx["model"], ctx["tables"])
         if path is None:
             if "tmp" not in _CTX:
                 _CTX["tmp"] = Path(tempfile.mkdtemp(prefix="bench_contacts_"))
-            path = _CTX["tmp"] / f"{kind}_{seed}.csv.gz"
+            path = _CTX["tmp"] / f"{kind}_{seed}{tag}.csv.gz"
         path.parent.mkdir(parents=True, exist_ok=True)
         write_csv(path, df)
     return scen, read_log(path, ctx["names"])
@@ -223,6 +239,8 @@ def main(argv=None):
     ap.add_argument("--singles", type=int, default=30, help="single-contact cases (30)")
     ap.add_argument("--kinds", default=",".join(KINDS))
     ap.add_argument("--cache", type=Path, default=None, help="folder for simulated logs")
+    ap.add_argument("--randomize", action="store_true",
+                    help="draw each contact's rim angle and force direction from the seed")
     a = ap.parse_args(argv)
     kinds = [k for k in a.kinds.split(",") if k]
     rows, worst, timings = [], {}, []
@@ -230,7 +248,7 @@ def main(argv=None):
     for kind in kinds:
         for i in range(a.seeds):
             seed = 1000 + 17 * i
-            scen, log = simulate(kind, seed, a.cache)
+            scen, log = simulate(kind, seed, a.cache, a.randomize)
             est, ca, sec = run(log)
             timings.append(sec)
             coords = context()["model"].coord_names

@@ -31,15 +31,23 @@ from dataclasses import dataclass, field
 from types import SimpleNamespace
 
 import numpy as np
+from scipy.special import chdtri
 
 from softobs.contact.detect import Interval
 from softobs.contact.identify import (
+    Candidates,
     NoiseModel,
     _whitener,
     noise_model,
     rim_candidates,
 )
-from softobs.contact.segment import Block, active_intervals, block_hypotheses, fit_normal
+from softobs.contact.segment import (
+    Block,
+    active_intervals,
+    block_hypotheses,
+    fit_normal,
+    select,
+)
 from softobs.model.dynamics import Model, rim_point
 
 __all__ = ["Contact", "Settings", "StructuredEstimate", "estimate_contacts"]
@@ -411,6 +419,54 @@ def empirical_noise(time, tau, valid, runs, *, skip: int = 0, margin: float = 0.
     return NoiseModel(C, 0.0)
 
 
+def _refit_blocks(model: Model, blocks, bq, bz, W, cands, est_pts, settings):
+    """Explain every block by none, one or two of the contact points found.
+
+    est_pts : (disc 0-based, local (3,), rim or NaN) of the first pass's contacts. A
+    block takes the best such hypothesis (:func:`softobs.contact.segment.select`, 3
+    parameters per force) when it passes the goodness-of-fit test and is not
+    significantly worse than the block's own free fit. Returns the blocks and the
+    candidates extended by the points (their indices in the blocks' forces).
+    """
+    from itertools import combinations
+
+    E = len(est_pts)
+    C0 = len(cands)
+    ext = Candidates(np.concatenate([cands.disc, [d for d, _, _ in est_pts]]),
+                     np.vstack([cands.local, np.array([x for _, x, _ in est_pts])]),
+                     np.concatenate([cands.rim_deg, [r for _, _, r in est_pts]]),
+                     cands.label + tuple(f"rim {r:.1f}" if np.isfinite(r) else "centre"
+                                         for _, _, r in est_pts), cands.grid)
+    hyps = [()] + [(i,) for i in range(E)] + list(combinations(range(E), 2))
+    hyps = [h for h in hyps if len(h) <= settings.max_forces]
+    out = []
+    for b, qb, z in zip(blocks, bq, bz, strict=True):
+        n = z.shape[0]
+        _, J = model.points(qb, [d for d, _, _ in est_pts], ext.local[C0:])
+        Ae = np.sqrt(b.n_eff) * np.einsum("ij,ckj->cik", W, J)            # (E, n, 3)
+        best = {}
+        for h in hyps:
+            if not h:
+                best[0] = (float(z @ z), h, np.zeros((0, 3)))
+                continue
+            A = np.concatenate([Ae[i] for i in h], axis=1)[None]
+            f, c2, _ = fit_normal(A, z)
+            if len(h) not in best or c2[0] < best[len(h)][0]:
+                best[len(h)] = (float(c2[0]), h, f[0].reshape(-1, 3))
+        chis = {k: v[0] for k, v in best.items()}
+        k, ok = select(chis, n, chis[0], alpha=settings.alpha, rel_tol=settings.rel_tol,
+                       per_force=3)
+        c2, h, f = best[k]
+        close = (c2 <= chdtri(max(n - 3 * k, 1), settings.alpha)
+                 or c2 - b.chi2 <= chdtri(4, 1e-3))
+        if ok and close:
+            out.append(Block(b.first, b.last, tuple((est_pts[i][0], C0 + i) for i in h),
+                             c2, b.energy, b.n_eff, True, f))
+        else:
+            out.append(b)
+    return out, ext
+
+
 # --------------------------------------------------------------------------- main
 def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
                       torque=None, valid=None, noise: NoiseModel | None = None
@@ -475,7 +531,8 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
     blocks = block_hypotheses(model, q, w, valid, W, runs, cands, dt, nm.correlation_time,
                               block=settings.block, max_forces=settings.max_forces,
                               alpha=settings.alpha, rel_tol=settings.rel_tol)
-    if np.median(nm.floor) <= 1e-9 * peak:
+    noise_ok = not np.median(nm.floor) <= 1e-9 * peak
+    if not noise_ok:
         # a noise-free record (the paper's simulated cases): no test can tell a point
         # force from any other torque, so none is claimed
         blocks = [dataclasses.replace(b, point_ok=False) for b in blocks]
@@ -494,6 +551,18 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
     tracks = _tracks(blocks, cands, settings, valid_cum, size)
     points = [_refine_point(model, tr, blocks, bq, bz, bA, cands, settings, {"W": W})
               for tr in tracks]
+    # second pass: every block against the points of the contacts found (fewer
+    # parameters, no greedy search), then the contacts anew
+    est_pts = [(tr.disc, pt[0], pt[1]) for tr, pt in zip(tracks, points, strict=True)
+               if len(tr.blocks) >= 2 * settings.min_blocks and noise_ok]
+    if est_pts:
+        blocks, cands = _refit_blocks(model, blocks, bq, bz, W, cands, est_pts, settings)
+        bA = [np.sqrt(b.n_eff) * np.einsum("ij,ckj->cik", W,
+                                           model.points(qb, cands.disc, cands.local)[1])
+              for b, qb in zip(blocks, bq, strict=True)]
+        tracks = _tracks(blocks, cands, settings, valid_cum, size)
+        points = [_refine_point(model, tr, blocks, bq, bz, bA, cands, settings, {"W": W})
+                  for tr in tracks]
 
     # extended spans: one block (and the smoothing half-width) beyond the blocks
     size = max(int(round(settings.block / dt)), 1)
