@@ -457,8 +457,13 @@ def _refit_blocks(model: Model, blocks, bq, bz, W, cands, est_pts, settings):
         k, ok = select(chis, n, chis[0], alpha=settings.alpha, rel_tol=settings.rel_tol,
                        per_force=3)
         c2, h, f = best[k]
-        close = (c2 <= chdtri(max(n - 3 * k, 1), settings.alpha)
-                 or c2 - b.chi2 <= chdtri(4, 1e-3))
+        if not np.isfinite(b.chi2):
+            # a quiet block: a known point only where it is significant (likelihood
+            # ratio against none at the selection's level) and the fit is good
+            close = k > 0 and chis[0] - c2 > chdtri(3 * k, 1e-3)
+        else:
+            close = (c2 <= chdtri(max(n - 3 * k, 1), settings.alpha)
+                     or c2 - b.chi2 <= chdtri(4, 1e-3))
         if ok and close:
             out.append(Block(b.first, b.last, tuple((est_pts[i][0], C0 + i) for i in h),
                              c2, b.energy, b.n_eff, True, f))
@@ -556,7 +561,30 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
     est_pts = [(tr.disc, pt[0], pt[1]) for tr, pt in zip(tracks, points, strict=True)
                if len(tr.blocks) >= 2 * settings.min_blocks and noise_ok]
     if est_pts:
+        # the quiet parts too, tiled in blocks: against known points a contact is
+        # visible below the activity test's level (3 unknowns instead of n)
+        inside = np.zeros(T, dtype=bool)
+        for a, b in runs:
+            inside[a:b + 1] = True
+        quiet = []
+        for lo in range(skip, T, size):
+            hi = min(lo + size, T) - 1
+            sel = np.arange(lo, hi + 1)
+            sel = sel[valid[sel] & ~inside[sel]]
+            if sel.size < max(size // 2, 1):
+                continue
+            m = sel.size
+            quiet.append(Block(int(sel[0]), int(sel[-1]), (), float("inf"), 0.0, float(m),
+                               False, np.zeros((0, 3))))
+            bq.append(q[sel].mean(axis=0))
+            bz.append(np.sqrt(m) * w[sel].mean(axis=0))
+        blocks = blocks + quiet
         blocks, cands = _refit_blocks(model, blocks, bq, bz, W, cands, est_pts, settings)
+        keep = [i for i, b in enumerate(blocks) if b.forces or i < len(blocks) - len(quiet)]
+        order = sorted(keep, key=lambda i: blocks[i].first)
+        blocks = [blocks[i] for i in order]
+        bq = [bq[i] for i in order]
+        bz = [bz[i] for i in order]
         bA = [np.sqrt(b.n_eff) * np.einsum("ij,ckj->cik", W,
                                            model.points(qb, cands.disc, cands.local)[1])
               for b, qb in zip(blocks, bq, strict=True)]
