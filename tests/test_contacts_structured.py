@@ -296,3 +296,58 @@ def test_cramer_rao_bound_matches_a_monte_carlo_draw(model, tables, rng):
     dtau = (np.linalg.lstsq(C1, E.T, rcond=None)[0].T) @ K.T    # unstructured
     rel = np.sqrt(np.mean(np.sum(dtau ** 2, axis=1))) / np.linalg.norm(Jp[0].T @ f)
     assert rel == pytest.approx(b1.tau_rel_1, rel=0.08)
+
+
+def test_a_noise_free_record_claims_no_point_force(model, tables):
+    """Without noise no test can tell a point force from any other torque: the paper's
+    simulated cases keep the observer's torque (flagged), even for a true point force."""
+    from types import SimpleNamespace
+
+    T = 480
+    q = np.tile(tables.q[2], (T, 1))
+    time = np.arange(T) / RATE
+    tau = np.zeros((T, model.n))
+    on = (time >= 0.8) & (time < 1.4)
+    tau[on] = model.contact_torque(tables.q[2], 3, rim_point(model.radius[3], 30.0),
+                                   [0.0, 0.7, 0.0])
+    est = SimpleNamespace(time=time, q=q, pressure=np.full(T, 3 * PSI),
+                          measured=np.ones(T, bool), tau=tau.copy(), tau_raw=tau, q_meas=q)
+    se = estimate_contacts(model, est, Settings(skip=0.0, rel_tol=0.0), torque=tau)
+    assert se.contacts and all(c.kind == NOT_POINT for c in se.contacts)
+    np.testing.assert_array_equal(se.tau, tau)
+
+
+def test_estimate_writes_structured_and_legacy_columns(tmp_path):
+    import pandas as pd
+    from click.testing import CliRunner
+
+    from softobs.cli import main
+    from softobs.io.results import CONTACT_COLUMNS, STRUCTURED_COLUMNS
+
+    (tmp_path / "s.yaml").write_text(
+        "scenario:\n  name: s\n  truth: nonlinear\n  duration: 1.6\n  rate: 240.0\n"
+        "  seed: 3\n  pressure: {type: constant, value: 3.0}\n  contacts:\n"
+        "    - {disc: 3, rim_deg: 180, force: [0.0, 0.9, 0.0], start: 0.6, end: 1.2, "
+        "ramp: 0.03}\n  noise: {markers: 5.0e-5}\n")
+    log = tmp_path / "s.csv"
+    r = CliRunner().invoke(main, ["simulate", str(tmp_path / "s.yaml"), "-o", str(log),
+                                  "--quiet"])
+    assert r.exit_code == 0, r.output
+    for opt, out in (([], "a"), (["--contacts", "none"], "b")):
+        r = CliRunner().invoke(main, ["estimate", str(log), "-o", str(tmp_path / out),
+                                      "--quiet", "--forces", *opt])
+        assert r.exit_code == 0, r.output
+    a = pd.read_csv(tmp_path / "a" / "estimates.csv")
+    b = pd.read_csv(tmp_path / "b" / "estimates.csv")
+    tau_cols = [c for c in b.columns if c.startswith("tau_")]
+    assert [f"tau_observer_{c[4:]}" for c in tau_cols] == [
+        c for c in a.columns if c.startswith("tau_observer_")]
+    assert not any(c.startswith("tau_observer_") for c in b.columns)
+    assert (a.loc[a.time < 0.5, tau_cols].to_numpy() == 0.0).all()     # no contact yet
+    assert np.isnan(a.loc[a.time < 0.5, "contact_fy"]).all()
+    inside = (a.time > 0.7) & (a.time < 1.1)
+    assert abs(np.median(a.loc[inside, "contact_fy"]) - 0.9) < 0.05
+    ca = pd.read_csv(tmp_path / "a" / "contacts.csv")
+    cb = pd.read_csv(tmp_path / "b" / "contacts.csv")
+    assert list(ca.columns) == STRUCTURED_COLUMNS and list(cb.columns) == CONTACT_COLUMNS
+    assert list(ca.kind) == ["point"] and list(ca.disc) == [3]
