@@ -45,6 +45,7 @@ observer:
     qd: 0.0                      # rad/s: a number (every coordinate) or n numbers
 
   torque_filter: 0.0             # s, >= 0: low-pass on tau^; 0 = none
+  torque_filter_phase: auto      # auto | zero (forward-backward) | causal; auto: zero if structured
 
   contact:
     threshold: null              # N m on |tau^|; null = factor x the free-motion noise floor
@@ -52,6 +53,7 @@ observer:
     release: 0.5                 # in (0, 1]: a contact ends below release x threshold
     min_duration: 0.05           # s, >= 0: shorter intervals are not reported
     skip: 1.0                    # s, >= 0: no detection while the observer converges
+    estimator: structured        # structured (tau_* from the contacts found) | none (as before)
 
   precompute:
     pressure_step: 0.05          # > 0, in pressure_unit: continuation step from rest
