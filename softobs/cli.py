@@ -437,11 +437,15 @@ Examples:
               help="Write the tables gzip-compressed (estimates.csv.gz, ...).")
 @click.option("--parquet", is_flag=True,
               help="Write the tables as parquet (needs pyarrow: softobs[parquet]).")
+@click.option("--contacts", "contacts", type=click.Choice(["structured", "none"]), default=None,
+              help="Override observer.contact.estimator: structured (default: tau_* from the "
+                   "contacts found offline) or none (the observer's torque, as before).")
 @click.option("--quiet", is_flag=True,
               help="No progress bar or messages (warnings are still shown).")
 def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, model_name,
              measurement, method, pressure_unit, marker_unit, fmt, marker_map, output, force,
-             per_sample_forces, markers_frame, force_residual, compress, parquet, quiet):
+             per_sample_forces, markers_frame, force_residual, compress, parquet, quiet,
+             contacts=None):
     """Run the observer over marker logs and write one results folder per log."""
     from softobs.app.pipeline import ReadOptions, run_log
     from softobs.observe.observer import check_settings
@@ -469,6 +473,9 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
             raise
         given = " ".join(f"--{k} {v}" for k, v in over.items())
         raise ConfigError(f"{exc} (with {given} from the command line)") from None
+    if contacts:
+        ocfg = dataclasses.replace(ocfg, contact_estimator=contacts)
+        over["contacts"] = contacts
     read = ReadOptions(fmt=fmt, marker_map=marker_map, pressure_path=pressure_path,
                        pressure_unit=pressure_unit, marker_unit=marker_unit,
                        hold_pressure=hold_pressure)
@@ -519,20 +526,34 @@ def estimate_lines(path, out, run, seconds: float, coords=None) -> list[str]:
 
         line += f"; {describe(s['registration'])}"
     lines = [line]
+    structured = getattr(run.contacts, "structured", None)
+    if structured is not None:               # the offline contact estimator's contacts
+        for k, c in enumerate(structured.contacts):
+            span = f"{c.start:.2f}-{c.end:.2f} s"
+            if c.kind != "point":
+                lines.append(f"  contact {k + 1}: {c.kind}, peak |tau| {c.peak_tau:.3g} N m, "
+                             f"{span}")
+                continue
+            lines.append(_point_line(k, c, span))
+        return lines
     ident = list(run.contacts.identified)
     for k, iv in enumerate(run.contacts.intervals):
         span = f"{iv.start:.2f}-{iv.end:.2f} s"
         if k < len(ident):
             c = ident[k]
-            x, y, z = (1e3 * float(v) for v in c.point_world)
-            lines.append(f"  contact {k + 1}: disc {c.disc}, {c.label} (x, y, z = {x:.1f}, "
-                         f"{y:.1f}, {z:.1f} mm), |f| {c.magnitude:.3g} N "
-                         f"+/- {c.magnitude_std:.2g}, {span}")
+            lines.append(_point_line(k, c, span))
         else:
             where = coords[iv.coord] if coords else f"coordinate {iv.coord + 1}"
             lines.append(f"  contact {k + 1}: peak |tau| {iv.peak_tau:.3g} N m at {where}, "
                          f"{span}")
     return lines
+
+
+def _point_line(k: int, c, span: str) -> str:
+    """Format one identified point contact: disc, point, world x, y, z, |f|, interval."""
+    x, y, z = (1e3 * float(v) for v in c.point_world)
+    return (f"  contact {k + 1}: disc {c.disc}, {c.label} (x, y, z = {x:.1f}, {y:.1f}, "
+            f"{z:.1f} mm), |f| {c.magnitude:.3g} N +/- {c.magnitude_std:.2g}, {span}")
 
 
 def _after_earlier(exc: SoftobsError, written) -> SoftobsError:

@@ -624,6 +624,14 @@ class ObserverConfig:
     torque_filter : float
         Time constant of the first-order low-pass applied to tau^, s, >= 0; 0 = none
         (read by :mod:`softobs.observe.observer`; default 0.25).
+    contact_estimator : {'structured', 'none'}
+        ``structured``: the offline contact estimator (:mod:`softobs.contact.structured`)
+        gives tau_* and contacts.csv; ``none``: the observer's torque and the per-interval
+        detection and identification of earlier versions, unchanged.
+    torque_filter_phase : {'auto', 'zero', 'causal'}
+        The torque low-pass run forward and backward (zero phase, offline) or forward
+        only (causal, the paper's); ``auto``: zero with the structured contact
+        estimator, causal with ``contact_estimator: none``.
     source : str
     text : str
         The exact YAML text read.
@@ -650,6 +658,8 @@ class ObserverConfig:
     tolerance: float = 1.0e-10
     max_iterations: int = 50
     torque_filter: float = 0.25
+    contact_estimator: str = "structured"
+    torque_filter_phase: str = "auto"
     source: str = "<string>"
     text: str = field(default="", repr=False)
 
@@ -848,6 +858,8 @@ _OBSERVER_KEYS: tuple[_Key, ...] = (
     _Key("tolerance", ("precompute", "tolerance"), _number(positive=True)),
     _Key("max_iterations", ("precompute", "max_iterations"), _integer(1)),
     _Key("torque_filter", ("torque_filter",), _number(nonnegative=True)),
+    _Key("contact_estimator", ("contact", "estimator"), _choice("structured", "none")),
+    _Key("torque_filter_phase", ("torque_filter_phase",), _choice("auto", "zero", "causal")),
 )
 
 

@@ -41,6 +41,10 @@ _QUANTITIES = {  # column prefix -> (unit, meaning of the coordinate's value)
 _CONTACTS = {
     "start": ("s", "start of the detected contact interval"),
     "end": ("s", "end of the detected contact interval"),
+    "start_std": ("s", "one standard deviation of start (the structured estimator's onset)"),
+    "end_std": ("s", "one standard deviation of end"),
+    "kind": ("", "'point' (a point force on a disc explains the torques within their noise) "
+                 "or 'not a point contact' (tau_* is then the observer's torque there)"),
     "peak_tau": ("N m", "largest |tau_i| over the interval and the coordinates (at coord)"),
     "coord": ("", "the coordinate where peak_tau is"),
     "disc": ("1", "the disc the force acts on (1-based; disc 1 is the fixed root)"),
@@ -54,6 +58,11 @@ _CONTACTS = {
     "fx": ("N", "identified contact force, world x (mean over the interval)"),
     "fy": ("N", "identified contact force, world y (mean over the interval)"),
     "fz": ("N", "identified contact force, world z (mean over the interval)"),
+    "fx_std": ("N", "one standard deviation of fx"),
+    "fy_std": ("N", "one standard deviation of fy"),
+    "fz_std": ("N", "one standard deviation of fz"),
+    "chi2": ("1", "the point-force fit's chi-square against the free-motion noise model"),
+    "dof": ("1", "the degrees of freedom of chi2"),
     "force": ("N", "magnitude |f| of the identified force"),
     "force_std": ("N", "one standard deviation of |f|, from the torque noise floor and "
                        "the fit (the point's uncertainty included)"),
@@ -105,6 +114,9 @@ _SUMMARY = {
     "startup_skip_s": ("s", "start-up skip: the '_after_1s' numbers leave out the first "
                             "startup_skip_s seconds (the observer converging)"),
     "table_format": ("", "how the tables are stored: csv, csv.gz or parquet"),
+    "contact_estimator": ("", "what tau_* and contacts.csv report: structured (the offline "
+                              "contact estimator) or none (the observer's own torque)"),
+    "not_point_contacts": ("1", "rows of contacts.csv whose torques no point force explains"),
 }
 
 

@@ -28,17 +28,23 @@ def _blocks(T):
     return (slice(i, min(i + BLOCK_ROWS, T)) for i in range(0, max(T, 1), BLOCK_ROWS))
 
 
-def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=None
-                    ) -> pd.DataFrame:
+def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=None,
+                    tau=None) -> pd.DataFrame:
     """Build the estimates table.
 
     ``time, pressure, subsystem (1-based), measured, q_*, qd_*, p_*, tau_*`` and, with
     ``forces`` (T, 3), ``contact_fx, contact_fy, contact_fz`` (N, NaN outside contacts).
+    ``tau`` (T, n): the structured torque estimate for ``tau_*``; the observer's own
+    torque ``est.tau`` then follows as ``tau_observer_*``.
     """
     scale = PRESSURE_UNITS[pressure_unit]
     cols = {"time": est.time[rows], "pressure": est.pressure[rows] / scale,
             "subsystem": est.subsystem[rows] + 1, "measured": est.measured[rows].astype(int)}
-    for key, arr in (("q", est.q), ("qd", est.qd), ("p", est.p), ("tau", est.tau)):
+    pairs = [("q", est.q), ("qd", est.qd), ("p", est.p),
+             ("tau", est.tau if tau is None else tau)]
+    if tau is not None:
+        pairs.append(("tau_observer", est.tau))
+    for key, arr in pairs:
         for i, c in enumerate(coords):
             cols[f"{key}_{c}"] = arr[rows, i]
     if forces is not None:
@@ -72,6 +78,28 @@ def markers_frame(est, log, rows=slice(None), err=None) -> pd.DataFrame:
 CONTACT_COLUMNS = ["start", "end", "peak_tau", "coord", "disc", "point", "fx", "fy", "fz",
                    "force", "force_std", "confidence", "rim_deg", "point_x", "point_y",
                    "point_z"]
+
+
+#: contacts.csv of the structured contact estimator (softobs.contact.structured):
+#: start/end (s, the force leaves/returns to zero) with their sd, kind ('point' or
+#: 'not a point contact'), the point (disc, label, rim angle, world x, y, z at the
+#: contact's mean pose), the mean force (world frame, N) with per-component sd, its
+#: magnitude and sd, the fit's chi2 and dof, the disc confidence
+STRUCTURED_COLUMNS = ["start", "end", "start_std", "end_std", "peak_tau", "coord", "kind",
+                      "disc", "point", "rim_deg", "point_x", "point_y", "point_z",
+                      "fx", "fy", "fz",
+                      "fx_std", "fy_std", "fz_std", "force", "force_std", "chi2", "dof",
+                      "confidence"]
+
+
+def structured_frame(structured, coords) -> pd.DataFrame:
+    """Build contacts.csv of the structured estimator: one row per contact.
+
+    Rows of a :class:`softobs.contact.structured.StructuredEstimate` (overlapping
+    intervals allowed), columns :data:`STRUCTURED_COLUMNS`.
+    """
+    return pd.DataFrame([c.row(coords) for c in structured.contacts],
+                        columns=STRUCTURED_COLUMNS)
 
 
 def contacts_frame(intervals, coords, identified=None) -> pd.DataFrame:
@@ -122,11 +150,15 @@ def _rms(x):
     return float(np.sqrt(np.nanmean(x * x))) if x.size else float("nan")
 
 
-def truth_errors(est, log, coords, settle: float = 1.0) -> dict:
-    """Errors against the log's ``true_*`` columns, overall and after ``settle`` s."""
+def truth_errors(est, log, coords, settle: float = 1.0, tau=None) -> dict:
+    """Compute the errors against the log's ``true_*`` columns.
+
+    Overall and after ``settle`` s; ``tau`` is the reported torque (default ``est.tau``).
+    """
     out = {}
     late = est.time >= est.time[0] + settle
-    for key, arr in (("q", est.q), ("qd", est.qd), ("p", est.p), ("tau", est.tau)):
+    for key, arr in (("q", est.q), ("qd", est.qd), ("p", est.p),
+                     ("tau", est.tau if tau is None else tau)):
         names = [f"true_{key}_{c}" for c in coords]
         if not all(n in log.truth for n in names):
             continue
@@ -225,6 +257,8 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
         raise ValueError(f"table_format must be one of {TABLE_FORMATS}, got {table_format!r}")
     coords = model.coord_names
     intervals, level, identified = contacts.intervals, contacts.level, contacts.identified
+    structured = getattr(contacts, "structured", None)
+    tau = None if structured is None else structured.tau
     missing = np.isnan(log.markers).any(axis=2)
     err = marker_errors(est, log)
     late = est.time >= est.time[0] + STARTUP_SKIP_S
@@ -255,20 +289,29 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
         "timings": dict(est.timings),
     }
     summary.update(extra or {})
-    errors = truth_errors(est, log, coords)
+    if structured is not None:
+        summary["contact_estimator"] = "structured"
+        summary["not_point_contacts"] = sum(c.kind != "point" for c in structured.contacts)
+    errors = truth_errors(est, log, coords, tau=tau)
     if errors:
         summary["errors_vs_truth"] = errors
     with ResultsFolder(out_dir, force=force) as rf:
         T = est.time.shape[0]
-        forces = sample_forces(est.time, identified) if per_sample_forces else None
+        if not per_sample_forces:
+            forces = None
+        elif structured is not None:
+            forces = structured.sample_forces()
+        else:
+            forces = sample_forces(est.time, identified)
+        contacts_table = (contacts_frame(intervals, coords, identified) if structured is None
+                          else structured_frame(structured, coords))
         tabs = dict((
             _write_table(rf, "estimates", (estimates_frame(est, coords, pressure_unit,
-                                                           rows=b, forces=forces)
+                                                           rows=b, forces=forces, tau=tau)
                                            for b in _blocks(T)), table_format),
             _write_table(rf, "markers", (markers_frame(est, log, rows=b, err=err)
                                          for b in _blocks(T)), table_format),
-            _write_table(rf, "contacts", [contacts_frame(intervals, coords, identified)],
-                         table_format)))
+            _write_table(rf, "contacts", [contacts_table], table_format)))
         rf.write_text("columns.json", json.dumps(
             columns_json(tabs, summary, coords=coords, markers=log.marker_names,
                          pressure_unit=pressure_unit), indent=2) + "\n")
