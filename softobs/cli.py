@@ -707,7 +707,10 @@ def report(results_dir, output, robot, all_coords, force, quiet):
 
 
 # --------------------------------------------------------------------------- calibrate
-@main.command()
+@main.command(epilog="""\b
+Example:
+  softobs calibrate data/calibration/CAL.yaml -o build/calibrated.yaml --report build/cal
+  softobs precompute --robot build/calibrated.yaml""")
 @click.argument("cal_file", metavar="CAL.yaml", type=click.Path(dir_okay=False))
 @click.option("--robot", default=DEFAULT_ROBOT, show_default=True,
               help="Nominal robot config (the prior's centre).")
@@ -715,8 +718,9 @@ def report(results_dir, output, robot, all_coords, force, quiet):
               help="Calibrated robot config to write (calibration.json goes beside it).")
 @click.option("--report", "report_dir", default=None, type=click.Path(file_okay=False),
               help="Also write an HTML page and figures here.")
+@click.option("--force", is_flag=True, help="Replace an existing -o file and --report folder.")
 @click.option("--quiet", is_flag=True, help="No progress messages.")
-def calibrate(cal_file, robot, output, report_dir, quiet):
+def calibrate(cal_file, robot, output, report_dir, force, quiet):
     """Fit the robot's parameters to logs of the robot; write a robot config."""
     from softobs.calibrate.config import load_calibration
     from softobs.calibrate.run import calibrate as run_calibration
@@ -725,6 +729,9 @@ def calibrate(cal_file, robot, output, report_dir, quiet):
 
     if os.path.isdir(output):
         raise DataError(f"{output}: is a folder; -o names the robot config to write")
+    refuse_existing(output, force, "robot config")         # before any work
+    if report_dir:
+        refuse_existing(report_dir, force, "report folder", folder=True)
     cal = load_calibration(cal_file)
     rcfg = load_robot_config(resolve(robot))
     calib = run_calibration(cal, rcfg, say=lambda m: _say(m, quiet))

@@ -317,19 +317,23 @@ def test_estimate_force_says_the_report_inside_goes(run, tmp_path):
     out = tmp_path / "r"
     _cli("estimate", log, "--tables", tables, "-o", out, "--quiet")
     (out / "report").mkdir()
-    (out / "report" / "index.html").write_text("old")
+    (out / "report" / "index.html").write_text("<p>old report made by softobs</p>")
     r = _cli("estimate", log, "--tables", tables, "-o", out, "--force", "--quiet")
+    assert r.exit_code == 0, r.output
     assert "report" in r.output and "rerun 'softobs report" in r.output
 
 
 def test_benchmark_replaces_its_folder_atomically_with_force(tmp_path):
     out = tmp_path / "bench"
     out.mkdir()
-    (out / "old.txt").write_text("old")
+    (out / "old.txt").write_text("old")         # an earlier benchmark folder: softobs's
+    (out / "manifest.json").write_text(json.dumps({"softobs_version": "0",
+                                                   "files": ["old.txt", "manifest.json"]}))
     r = _cli("benchmark", "--quick", "--scenarios", "case3", "--methods", "inversion",
              "-o", out, "--force")
     assert r.output.strip().splitlines()[-1] == str(out / "RESULTS.md")
     assert ".tmp-" not in r.output                      # the staging folder is not shown
-    assert sorted(p.name for p in out.iterdir()) == ["RESULTS.md", "methods.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["RESULTS.md", "manifest.json",
+                                                     "methods.csv"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".bench")]
     assert "inversion" in (out / "RESULTS.md").read_text()
