@@ -96,6 +96,10 @@ _SUMMARY = {
     "contact_detection.noise_floor": ("N m", "per coordinate: the free-motion noise floor "
                                              "of tau (25th percentile over 0.5 s windows of "
                                              "the RMS of tau_i); a dict coord -> value"),
+    "contact_detection.correlation_time_s": ("s", "the structured estimator's noise "
+                                                  "correlation time (its whitening)"),
+    "contact_detection.blocks": ("1", "50-ms blocks the structured estimator explained"),
+    "contact_detection.not_point_blocks": ("1", "blocks no point force explains"),
     "contact_detection.skip": ("s", "no detection in the first skip seconds (the "
                                     "observer's convergence)"),
     "warnings": ("", "warnings about the input and the estimate"),
