@@ -136,12 +136,22 @@ def _tables_for(model, rcfg, ocfg, bar):
                                f"{rcfg.source}: {exc}") from None
 
 
+def _given(ctx, name) -> bool:
+    """Whether option ``name`` was given on the command line (not its default)."""
+    return ctx.get_parameter_source(name) == click.core.ParameterSource.COMMANDLINE
+
+
 def resolve_tables(ctx, robot, observer, tables_path, quiet):
-    """Configs, model and tables for a run: from a tables file or computed in memory."""
-    from softobs.config.parse import parse_robot_config
+    """Configs, model and tables for a run: from a tables file or computed in memory.
+
+    With ``tables_path``, the robot and observer texts stored in the tables are used
+    unless ``--robot`` / ``--observer`` are given on the command line; a given robot must
+    equal the stored one and a given observer's operating points must match the tables'.
+    """
+    from softobs.config.parse import load_observer_config, parse_robot_config
     from softobs.model.tables import OperatingTables
 
-    robot_given = ctx.get_parameter_source("robot") == click.core.ParameterSource.COMMANDLINE
+    robot_given = _given(ctx, "robot")
     if tables_path:
         tables = OperatingTables.load(tables_path)
         if robot_given:
@@ -151,26 +161,33 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
                 raise DataError(f"{tables_path}: the tables were computed for another robot "
                                 f"config than {robot} (keys differ: {', '.join(diff[:6])}); "
                                 f"rerun 'softobs precompute --robot {robot}'")
+            robot_from = robot
         else:
             from softobs.model.dynamics import Model
 
             rcfg = parse_robot_config(tables.robot_yaml, f"{tables_path} (robot_yaml)")
             model = Model.from_config(rcfg)
-        # observer settings always come from --observer: the tables hold only the robot
-        # and the operating points, which must match
-        from softobs.config.parse import load_observer_config
+            robot_from = "the tables"
+        if _given(ctx, "observer") or not tables.observer_yaml.strip():
+            # an explicit observer config (or tables that carry none): its operating
+            # points must be the tables'
+            ocfg = load_observer_config(resolve(observer))
+            if len(ocfg.operating_points_pa) != tables.n_points or not np.allclose(
+                    ocfg.operating_points_pa, tables.pressures, rtol=1e-12, atol=1e-9):
+                raise DataError(f"{tables_path}: the tables' operating points "
+                                f"({', '.join(f'{p / PSI:g}' for p in tables.pressures)} psi)"
+                                f" differ from observer.operating_points in {ocfg.source}; "
+                                f"rerun 'softobs precompute'")
+            observer_from = observer
+        else:
+            from softobs.config.parse import parse_observer_config
 
-        ocfg = load_observer_config(resolve(observer))
-        if len(ocfg.operating_points_pa) != tables.n_points or not np.allclose(
-                ocfg.operating_points_pa, tables.pressures, rtol=1e-12, atol=1e-9):
-            raise DataError(f"{tables_path}: the tables' operating points "
-                            f"({', '.join(f'{p / PSI:g}' for p in tables.pressures)} psi)"
-                            f" differ from observer.operating_points in {ocfg.source}; "
-                            f"rerun 'softobs precompute'")
-        note = f"read from {tables_path}"
+            ocfg = parse_observer_config(tables.observer_yaml,
+                                         f"{tables_path} (observer_yaml)")
+            observer_from = "the tables"
+        note = f"read from {tables_path} (robot: {robot_from}, observer: {observer_from})"
+        _say(f"tables: {note}", quiet)
     else:
-        from softobs.config.parse import load_observer_config
-
         rcfg, model = _load_robot(robot)
         ocfg = load_observer_config(resolve(observer))
         with _Progress("precompute", len(ocfg.operating_points_pa), quiet) as bar:
