@@ -173,7 +173,7 @@ def test_configs_are_frozen():
 
 
 def test_units():
-    assert PSI == 6894.757
+    assert PSI == 0.45359237 * 9.80665 / 0.0254**2   # the definition of the psi
     assert pressure_to_pa(2.0, "psi") == 2.0 * PSI
     assert pressure_to_pa(3.0, "kPa") == 3000.0
     assert pressure_to_pa(5.0, "Pa") == 5.0

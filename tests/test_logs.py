@@ -398,7 +398,8 @@ def test_log_arrays_read_only(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "unit,factor", [("psi", 6894.757), ("kPa", 1000.0), ("Pa", 1.0), ("KPA", 1000.0)]
+    "unit,factor",
+    [("psi", 0.45359237 * 9.80665 / 0.0254**2), ("kPa", 1000.0), ("Pa", 1.0), ("KPA", 1000.0)]
 )
 def test_pressure_units(tmp_path, unit, factor):
     log = read_log(write(tmp_path, good_text()), MARKERS, pressure_unit=unit)

@@ -20,7 +20,7 @@ API
     The observer settings; pressures converted to Pa, gains (:class:`Gains`) one per
     operating point. ``ObserverConfig.check_against(robot)`` checks what needs the robot.
 ``PSI``, ``PRESSURE_UNITS``, ``pressure_to_pa(value, unit)``, ``pa_to_pressure(value, unit)``
-    Pressure units (1 psi = 6894.757 Pa, 1 kPa = 1000 Pa).
+    Pressure units (1 psi = 6894.757293168361 Pa, 1 kPa = 1000 Pa).
 """
 
 from __future__ import annotations

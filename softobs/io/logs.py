@@ -602,7 +602,7 @@ def read_log(
         linearly interpolated onto the log's times; a ``pressure`` column of the log is
         then ignored (with a warning).
     pressure_unit : {'psi', 'kPa', 'Pa'}, optional
-        Unit of the ``pressure`` column (1 psi = 6894.757 Pa). Case-insensitive.
+        Unit of the ``pressure`` column (1 psi = 6894.757293168361 Pa). Case-insensitive.
     marker_unit : {'m', 'cm', 'mm'}, optional
         Unit of the marker columns. Case-insensitive.
     hold_pressure : bool, optional

@@ -12,7 +12,7 @@ observer:
   # increasing, in pressure_unit. One subsystem per point; the active one is the
   # nearest to the measured pressure (boundaries at the midpoints).
   operating_points: [1.5, 2.5, 3.0, 3.5]
-  pressure_unit: psi             # psi | kPa | Pa   (1 psi = 6894.757 Pa)
+  pressure_unit: psi             # psi | kPa | Pa   (1 psi = 6894.757293168361 Pa)
 
   form: scaled                   # scaled (corrections multiplied by M_j) | literal (paper)
   parameterization: acceleration # acceleration (tau^ algebraic) | torque (paper's x2 form)
