@@ -150,6 +150,106 @@ def points(q, lengths, discs, local):
 
 
 @njit(cache=True)
+def _turn(A, u, v, c, s):
+    """Columns u, v of A become (A_u c + A_v s, -A_u s + A_v c), in place."""
+    for i in range(3):
+        a = A[i, u]
+        b = A[i, v]
+        A[i, u] = a * c + b * s
+        A[i, v] = -a * s + b * c
+
+
+@njit(cache=True)
+def chain_into(q, lengths, R, o, axes, origins):
+    """:func:`chain` into preallocated arrays, with the same arithmetic (bit for bit).
+
+    Parameters
+    ----------
+    q : (n,) float
+    lengths : (nt,)
+    R : (N, 3, 3), o : (N, 3), axes : (n, 3), origins : (n, 3)
+        Outputs, overwritten (R[0] and o[0] too).
+    """
+    nt = lengths.shape[0]
+    for r in range(3):
+        o[0, r] = 0.0
+        for c in range(3):
+            R[0, r, c] = 1.0 if r == c else 0.0
+    for t in range(nt):
+        j = 5 * t
+        A = R[t + 1]
+        for r in range(3):
+            for c in range(3):
+                A[r, c] = R[t, r, c]
+        p0, p1, p2 = o[t, 0], o[t, 1], o[t, 2]
+        # Rz(alpha): about z_t through O_t
+        for r in range(3):
+            axes[j, r] = A[r, 2]
+        origins[j, 0], origins[j, 1], origins[j, 2] = p0, p1, p2
+        _turn(A, 0, 1, np.cos(q[j]), np.sin(q[j]))
+        # Rx(beta): about the new x through O_t
+        for r in range(3):
+            axes[j + 1, r] = A[r, 0]
+        origins[j + 1, 0], origins[j + 1, 1], origins[j + 1, 2] = p0, p1, p2
+        _turn(A, 1, 2, np.cos(q[j + 1]), np.sin(q[j + 1]))
+        # Tz(l): along the thread to O_t+1
+        p0 += lengths[t] * A[0, 2]
+        p1 += lengths[t] * A[1, 2]
+        p2 += lengths[t] * A[2, 2]
+        # Rz(gamma)
+        for r in range(3):
+            axes[j + 2, r] = A[r, 2]
+        origins[j + 2, 0], origins[j + 2, 1], origins[j + 2, 2] = p0, p1, p2
+        _turn(A, 0, 1, np.cos(q[j + 2]), np.sin(q[j + 2]))
+        # Rx(psi)
+        for r in range(3):
+            axes[j + 3, r] = A[r, 0]
+        origins[j + 3, 0], origins[j + 3, 1], origins[j + 3, 2] = p0, p1, p2
+        _turn(A, 1, 2, np.cos(q[j + 3]), np.sin(q[j + 3]))
+        # Ry(phi): x' = x c - z s, z' = x s + z c, i.e. a turn of (z, x)
+        for r in range(3):
+            axes[j + 4, r] = A[r, 1]
+        origins[j + 4, 0], origins[j + 4, 1], origins[j + 4, 2] = p0, p1, p2
+        _turn(A, 2, 0, np.cos(q[j + 4]), np.sin(q[j + 4]))
+        o[t + 1, 0], o[t + 1, 1], o[t + 1, 2] = p0, p1, p2
+
+
+@njit(cache=True)
+def points_into(R, o, axes, origins, discs, local, x, J, jacobian):
+    """:func:`points` from a :func:`chain_into` result, into preallocated arrays.
+
+    Parameters
+    ----------
+    R, o, axes, origins : the chain (see :func:`chain_into`)
+    discs : (P,) int; local : (P, 3)
+    x : (3 P,) output, the flattened positions (x[3 a + r])
+    J : (3 P, n) output, the flattened Jacobian, written only if ``jacobian``
+    jacobian : bool
+    """
+    n = axes.shape[0]
+    for a in range(discs.shape[0]):
+        k = discs[a]
+        for r in range(3):
+            x[3 * a + r] = o[k, r] + R[k, r, 0] * local[a, 0] + R[k, r, 1] * local[a, 1] \
+                + R[k, r, 2] * local[a, 2]
+        if not jacobian:
+            continue
+        for j in range(n):
+            if j >= 5 * k:
+                J[3 * a, j] = 0.0
+                J[3 * a + 1, j] = 0.0
+                J[3 * a + 2, j] = 0.0
+                continue
+            d0 = x[3 * a] - origins[j, 0]
+            d1 = x[3 * a + 1] - origins[j, 1]
+            d2 = x[3 * a + 2] - origins[j, 2]
+            w0, w1, w2 = axes[j, 0], axes[j, 1], axes[j, 2]
+            J[3 * a, j] = w1 * d2 - w2 * d1
+            J[3 * a + 1, j] = w2 * d0 - w0 * d2
+            J[3 * a + 2, j] = w0 * d1 - w1 * d0
+
+
+@njit(cache=True)
 def potential(q, lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k, sp_d0, kq, qrest):
     """Potential energy V = V_gravity + V_springs + V_joint (MODEL.md 3), J."""
     R, o, axes, origins = chain(q, lengths)

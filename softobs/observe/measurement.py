@@ -1,8 +1,8 @@
 """The measurement q_m from marker positions (MODEL.md 6, "Measurement q_m").
 
 - ``linear`` (the paper): q_m = q_j + C1_j^+ (y - y_j) in the active subsystem j;
-- ``nonlinear``: Levenberg-Marquardt on the forward kinematics, min |y - x(q)|^2,
-  warm-started from the previous sample (compiled, :func:`_lm_loop`).
+- ``nonlinear``: damped Gauss-Newton (Levenberg-Marquardt) on the forward kinematics,
+  min |y - x(q)|^2, warm-started from the previous sample (compiled, :func:`_lm_loop`).
 
 Missing markers (NaN) drop their three rows. A sample is *measured* when the rows
 left determine q: the condition number of C1_j restricted to them stays below
@@ -86,48 +86,150 @@ def measure_linear(tables: OperatingTables, Y, sub) -> Measurement:
 
 
 @njit(cache=True)
+def _chol_solve(A, b, x) -> bool:
+    """x = A^-1 b for a symmetric positive definite A (Cholesky); A is overwritten.
+
+    Returns False (x untouched) when A is not numerically positive definite.
+    """
+    n = A.shape[0]
+    for c in range(n):
+        d = A[c, c]
+        for k in range(c):
+            d -= A[c, k] * A[c, k]
+        if not d > 0.0:
+            return False
+        d = np.sqrt(d)
+        A[c, c] = d
+        for r in range(c + 1, n):
+            s = A[r, c]
+            for k in range(c):
+                s -= A[r, k] * A[c, k]
+            A[r, c] = s / d
+    for c in range(n):                      # L z = b
+        s = b[c]
+        for k in range(c):
+            s -= A[c, k] * x[k]
+        x[c] = s / A[c, c]
+    for c in range(n - 1, -1, -1):          # L^T x = z
+        s = x[c]
+        for k in range(c + 1, n):
+            s -= A[k, c] * x[k]
+        x[c] = s / A[c, c]
+    return True
+
+
+@njit(cache=True)
+def _cost(Yk, rows, nr, x, r) -> float:
+    """r = y - x(q) over the rows present (eq. of MODEL.md 6); returns |r|^2."""
+    c = 0.0
+    for i in range(nr):
+        r[i] = Yk[rows[i]] - x[rows[i]]
+        c += r[i] * r[i]
+    return c
+
+
+@njit(cache=True)
 def _lm_loop(Yflat, use, q_start, lengths, mdisc, mlocal, max_iter, tol):
-    """Levenberg-Marquardt per sample, warm-started from the previous solution."""
-    T = Yflat.shape[0]
+    """Damped Gauss-Newton (Levenberg-Marquardt) per sample, warm-started.
+
+    min |y - x(q)|^2 over the rows present (MODEL.md 6), with the analytic Jacobian
+    (:func:`softobs.model.kernels.points_into`) and the normal equations
+    (J^T J + mu diag(J^T J)) dq = J^T r solved by Cholesky. Each sample starts from the
+    previous solution with a plain Gauss-Newton step (mu = 0); a step that raises the
+    cost is retried with mu = 1e-3, then 10x larger (at most 10 tries), an accepted one
+    lowers mu 10x (to 0 below 1e-9). A sample stops once a step is below ``tol`` (that
+    step is taken if it does not raise the cost) or after ``max_iter`` steps. All
+    arrays are allocated once, none per sample.
+
+    Returns (Q (T, n), NaN where not ``use``; iters (T,) steps taken).
+    """
+    T, m = Yflat.shape
     n = q_start.shape[0]
+    N = lengths.shape[0] + 1
     Q = np.full((T, n), np.nan)
-    q = q_start.copy()
     iters = np.zeros(T, np.int64)
+    R = np.empty((N, 3, 3))
+    o = np.empty((N, 3))
+    axes = np.empty((n, 3))
+    origins = np.empty((n, 3))
+    x = np.empty(m)
+    J = np.empty((m, n))
+    rows = np.empty(m, np.int64)
+    width = np.empty(m, np.int64)       # J[row, j] = 0 for j >= width[row]
+    r = np.empty(m)
+    rn = np.empty(m)
+    A = np.empty((n, n))
+    Ad = np.empty((n, n))
+    g = np.empty(n)
+    dq = np.empty(n)
+    q = q_start.copy()
+    qn = np.empty(n)
+    for i in range(m):
+        width[i] = min(5 * mdisc[i // 3], n)
     for k in range(T):
         if not use[k]:
             continue
-        rows = np.nonzero(~np.isnan(Yflat[k]))[0]
-        mu = 1e-3
-        x, J = kernels.points(q, lengths, mdisc, mlocal)
-        xf = x.reshape(-1)
-        Jf = J.reshape(-1, n)
-        r = Yflat[k][rows] - xf[rows]                      # residual y - x(q)
-        cost = r @ r
+        Yk = Yflat[k]
+        nr = 0
+        for i in range(m):
+            if not np.isnan(Yk[i]):
+                rows[nr] = i
+                nr += 1
+        kernels.chain_into(q, lengths, R, o, axes, origins)
+        kernels.points_into(R, o, axes, origins, mdisc, mlocal, x, J, True)
+        cost = _cost(Yk, rows, nr, x, r)
+        mu = 0.0
         for it in range(max_iter):
-            Jr = Jf[rows]
-            A = Jr.T @ Jr
-            g = Jr.T @ r
+            for a in range(n):              # A = J^T J, g = J^T r (rows present)
+                g[a] = 0.0
+                for b in range(n):
+                    A[a, b] = 0.0
+            for i in range(nr):
+                row = rows[i]
+                w = width[row]
+                for a in range(w):
+                    Ja = J[row, a]
+                    g[a] += Ja * r[i]
+                    for b in range(a, w):
+                        A[a, b] += Ja * J[row, b]
+            for a in range(n):
+                for b in range(a):
+                    A[a, b] = A[b, a]
             accepted = False
+            small = False
             for _ in range(10):
-                Ad = A.copy()
-                for i in range(n):
-                    Ad[i, i] += mu * A[i, i]
-                dq = np.linalg.solve(Ad, g)
-                qn = q + dq
-                xn, Jn = kernels.points(qn, lengths, mdisc, mlocal)
-                rn = Yflat[k][rows] - xn.reshape(-1)[rows]
-                cn = rn @ rn
+                for a in range(n):
+                    for b in range(n):
+                        Ad[a, b] = A[a, b]
+                    Ad[a, a] += mu * A[a, a]
+                if not _chol_solve(Ad, g, dq):
+                    mu = 1e-3 if mu == 0.0 else 10.0 * mu
+                    continue
+                step = 0.0
+                for a in range(n):
+                    qn[a] = q[a] + dq[a]
+                    step = max(step, abs(dq[a]))
+                small = step < tol
+                kernels.chain_into(qn, lengths, R, o, axes, origins)
+                kernels.points_into(R, o, axes, origins, mdisc, mlocal, x, J, False)
+                cn = _cost(Yk, rows, nr, x, rn)
                 if cn <= cost:
-                    q, r, cost = qn, rn, cn
-                    Jf = Jn.reshape(-1, n)
-                    mu = max(mu * 0.1, 1e-9)
+                    q, qn = qn, q
+                    r, rn = rn, r
+                    cost = cn
                     accepted = True
+                    if not small:
+                        kernels.points_into(R, o, axes, origins, mdisc, mlocal, x, J, True)
+                    mu = 0.0 if mu < 1e-8 else 0.1 * mu
                     break
-                mu *= 10.0
+                if small:                   # converged: a rounding-level step
+                    break
+                mu = 1e-3 if mu == 0.0 else 10.0 * mu
             iters[k] = it + 1
-            if not accepted or np.max(np.abs(dq)) < tol:
+            if small or not accepted:
                 break
-        Q[k] = q
+        for a in range(n):
+            Q[k, a] = q[a]
     return Q, iters
 
 

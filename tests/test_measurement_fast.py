@@ -1,0 +1,87 @@
+"""The compiled nonlinear measurement (issue 17) against independent truth.
+
+The allocation-free chain and marker kernels equal the allocating ones bit for bit; the
+damped Gauss-Newton measurement recovers the pose of noise-free markers and, with noise,
+the minimiser that scipy's least_squares finds, on a perturbed robot (not the shipped one).
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+from softobs.model import kernels
+from softobs.model.dynamics import Model
+from softobs.observe.measurement import _lm_loop
+
+
+@pytest.fixture(scope="module")
+def robot(model):
+    """The reference robot with other thread lengths and marker positions."""
+    rng = np.random.default_rng(17)
+    lengths = model.lengths * (1.0 + 0.2 * rng.uniform(-1, 1, model.lengths.shape))
+    local = model.marker_local + 0.004 * rng.uniform(-1, 1, model.marker_local.shape)
+    fields = {f.name: getattr(model, f.name) for f in dataclasses.fields(Model)}
+    fields.update(lengths=lengths, marker_local=local)
+    return Model(**fields)
+
+
+def _arrays(robot):
+    N, n = robot.lengths.shape[0] + 1, robot.n
+    return (np.empty((N, 3, 3)), np.empty((N, 3)), np.empty((n, 3)), np.empty((n, 3)))
+
+
+def test_chain_and_points_into_equal_the_allocating_kernels_bit_for_bit(robot, rng):
+    R, o, axes, origins = _arrays(robot)
+    m = 3 * robot.marker_disc.shape[0]
+    x, J = np.empty(m), np.empty((m, robot.n))
+    for _ in range(20):
+        q = robot.rest + 0.5 * rng.standard_normal(robot.n)
+        kernels.chain_into(q, robot.lengths, R, o, axes, origins)
+        for a, b in zip(kernels.chain(q, robot.lengths), (R, o, axes, origins), strict=True):
+            assert np.array_equal(a, b)
+        x0, J0 = kernels.points(q, robot.lengths, robot.marker_disc, robot.marker_local)
+        kernels.points_into(R, o, axes, origins, robot.marker_disc, robot.marker_local, x, J,
+                            True)
+        assert np.array_equal(x0.reshape(-1), x) and np.array_equal(J0.reshape(m, -1), J)
+
+
+def _trajectory(robot, rng, T=60):
+    t = np.linspace(0.0, 0.25, T)[:, None]
+    amp = 0.05 * rng.standard_normal(robot.n)
+    return robot.rest + amp * np.sin(2 * np.pi * 2.0 * t)
+
+
+def _run(robot, Y, q_start):
+    T = Y.shape[0]
+    return _lm_loop(np.ascontiguousarray(Y.reshape(T, -1)), np.ones(T, bool), q_start,
+                    robot.lengths, robot.marker_disc, robot.marker_local, 20, 1e-10)
+
+
+def test_noise_free_markers_give_back_the_pose(robot, rng):
+    Q = _trajectory(robot, rng)
+    Y = robot.markers_batch(Q)
+    got, iters = _run(robot, Y, robot.rest.copy())
+    np.testing.assert_allclose(got, Q, atol=1e-8)
+    assert iters.max() < 20                  # every sample stopped on a small step
+
+
+def test_noisy_markers_give_the_least_squares_minimiser_with_missing_rows(robot, rng):
+    Q = _trajectory(robot, rng, T=25)
+    Y = robot.markers_batch(Q) + 1e-4 * rng.standard_normal((Q.shape[0],
+                                                              robot.marker_disc.shape[0], 3))
+    Y[5:9, 0] = np.nan                       # a marker missing for four samples
+    got, _ = _run(robot, Y, robot.rest.copy())
+    for k in range(Q.shape[0]):
+        y = Y[k].reshape(-1)
+        ok = ~np.isnan(y)
+
+        def res(q, y=y, ok=ok):
+            return (robot.markers_batch(q[None])[0].reshape(-1) - y)[ok]
+
+        ref = least_squares(res, Q[k], xtol=1e-15, ftol=1e-15, gtol=1e-15, method="lm")
+        cost = np.sum(res(got[k]) ** 2)
+        assert cost <= np.sum(ref.fun ** 2) * (1 + 1e-9) + 1e-24, k
+        if ok.all():                         # a flat valley without the marker
+            np.testing.assert_allclose(got[k], ref.x, atol=1e-6)
