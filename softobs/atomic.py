@@ -22,6 +22,7 @@ import secrets
 import shutil
 import types
 
+import numpy as np
 import pandas as pd
 
 from softobs.errors import DataError
@@ -31,6 +32,7 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
     "csv_bytes",
+    "csv_text",
     "sha256_file",
     "write_csv",
 ]
@@ -156,6 +158,105 @@ def _exact(df: pd.DataFrame) -> pd.DataFrame:
     return df
 
 
+def _needs_quote(name: str) -> bool:
+    return any(c in name for c in ',"\n\r') or name != name.strip()
+
+
+def _fast_columns(df: pd.DataFrame, float_format) -> list[str] | None:
+    """printf specs per column for the fast path, or None where pandas must write.
+
+    The fast path covers frames whose columns are all float, integer or boolean, with
+    plain names and a ``%``-format string: every cell is then what pandas writes with
+    ``float_format=lambda x: float_format % x`` (exact columns: ``repr``; NaN: empty).
+    """
+    if not isinstance(float_format, str) or not isinstance(df.index, pd.RangeIndex):
+        return None
+    specs = []
+    for name, dtype in df.dtypes.items():
+        if not isinstance(name, (str, int)) or _needs_quote(str(name)):
+            return None
+        if pd.api.types.is_bool_dtype(dtype) or pd.api.types.is_integer_dtype(dtype):
+            if not isinstance(dtype, np.dtype):        # nullable extension integers
+                return None
+            specs.append("%d")
+        elif isinstance(dtype, np.dtype) and dtype.kind == "f":
+            specs.append("%r" if name in EXACT_COLUMNS else float_format)
+        else:
+            return None
+    return specs
+
+
+def _compiled(df: pd.DataFrame, specs: list[str], float_format: str) -> str | None:
+    """The body through the compiled formatter (softobs.csvfmt), or None if it cannot."""
+    from softobs import csvfmt
+
+    P = csvfmt.supported(float_format)
+    if not P:
+        return None
+    kinds = np.array([csvfmt.INT if sp == "%d" else csvfmt.TEXT if sp == "%r"
+                      else csvfmt.FLOAT for sp in specs], np.int64)
+    V = np.empty((len(df), len(specs)))
+    text = []
+    for c, (_, col) in enumerate(df.items()):
+        arr = col.to_numpy()
+        if kinds[c] == csvfmt.INT:
+            arr = arr.astype(np.int64)
+            if arr.size and np.abs(arr).max() >= 2**53:
+                return None
+        if kinds[c] == csvfmt.TEXT:
+            text.append([("" if x != x else repr(x)) for x in arr.tolist()])
+        else:
+            V[:, c] = arr
+    return csvfmt.format_rows(V, kinds, P, text).decode("ascii")
+
+
+def csv_text(df: pd.DataFrame, *, float_format: str = "%.9g", header: bool = True) -> str:
+    """The CSV text of a data frame, as :func:`csv_bytes` encodes it.
+
+    Numeric frames are formatted row by row with one ``%`` format per row (C speed,
+    the same characters as pandas with the same float format); anything else (text
+    columns, quoted names) goes through pandas' writer.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Shape (T, n_columns).
+    float_format : str, optional
+        printf-style format of floating-point cells.
+    header : bool, optional
+        Start with the line of column names.
+
+    Returns
+    -------
+    str
+        ``'\\n'`` line ends, NaN as an empty cell, boolean columns as 0/1.
+    """
+    specs = _fast_columns(df, float_format)
+    if specs is None:
+        bool_cols = [c for c in df.columns if pd.api.types.is_bool_dtype(df[c])]
+        if bool_cols:
+            df = df.astype({c: "int8" for c in bool_cols})
+        fmt = (lambda x: float_format % x) if isinstance(float_format, str) else float_format
+        return _exact(df).to_csv(None, index=False, header=header, lineterminator="\n",
+                                 float_format=fmt, na_rep="")
+    head = ",".join(str(c) for c in df.columns) + "\n" if header else ""
+    if len(df) == 0:
+        return head
+    fast = _compiled(df, specs, float_format)
+    if fast is not None:
+        return head + fast
+    cols = []
+    for (_, col), spec in zip(df.items(), specs, strict=True):
+        arr = col.to_numpy()
+        cols.append(arr.astype(np.int64).tolist() if spec == "%d" else arr.tolist())
+    row = ",".join(specs)
+    body = "\n".join(map(row.__mod__, zip(*cols, strict=True))) + "\n"
+    if "nan" in body:
+        # the only letters a formatted number has are e, inf and nan: 'nan' is a NaN cell
+        body = body.replace("nan", "")
+    return head + body
+
+
 def csv_bytes(df: pd.DataFrame, *, float_format: str = "%.9g", gz: bool = False) -> bytes:
     """Render a data frame as deterministic CSV bytes (what :func:`write_csv` writes).
 
@@ -174,15 +275,7 @@ def csv_bytes(df: pd.DataFrame, *, float_format: str = "%.9g", gz: bool = False)
     bytes
         UTF-8 CSV, ``'\\n'`` line ends, NaN as an empty cell.
     """
-    bool_cols = [c for c in df.columns if pd.api.types.is_bool_dtype(df[c])]
-    if bool_cols:
-        df = df.astype({c: "int8" for c in bool_cols})
-    # A callable is about twice as fast as pandas' own handling of a format string, and
-    # gives the same text.
-    fmt = (lambda x: float_format % x) if isinstance(float_format, str) else float_format
-    text = _exact(df).to_csv(None, index=False, lineterminator="\n", float_format=fmt,
-                             na_rep="")
-    data = text.encode("utf-8")
+    data = csv_text(df, float_format=float_format).encode("utf-8")
     return _gzip_bytes(data) if gz else data
 
 
@@ -194,21 +287,16 @@ def write_csv_frames(path: str | os.PathLike[str], frames, *, float_format: str 
     The blocks are made one at a time, so a long log's table never sits in memory whole.
     """
     path = os.fspath(path)
-    fmt = (lambda x: float_format % x) if isinstance(float_format, str) else float_format
 
     def write(fh):
         out = (gzip.GzipFile(fileobj=fh, mode="wb", mtime=0, filename="", compresslevel=6)
                if path.endswith(".gz") else fh)
         try:
             for k, df in enumerate(frames):
-                bool_cols = [c for c in df.columns if pd.api.types.is_bool_dtype(df[c])]
-                if bool_cols:
-                    df = df.astype({c: "int8" for c in bool_cols})
                 if k > 0 and len(df) == 0:
                     continue
-                out.write(_exact(df).to_csv(None, index=False, header=(k == 0),
-                                            lineterminator="\n", float_format=fmt,
-                                            na_rep="").encode("utf-8"))
+                out.write(csv_text(df, float_format=float_format,
+                                   header=(k == 0)).encode("utf-8"))
         finally:
             if out is not fh:
                 out.close()
