@@ -85,3 +85,26 @@ def test_noisy_markers_give_the_least_squares_minimiser_with_missing_rows(robot,
         assert cost <= np.sum(ref.fun ** 2) * (1 + 1e-9) + 1e-24, k
         if ok.all():                         # a flat valley without the marker
             np.testing.assert_allclose(got[k], ref.x, atol=1e-6)
+
+
+def test_batched_inverse_dynamics_equals_the_per_state_terms_bit_for_bit(robot, rng):
+    """The allocation-free batch (issue 17) is the one-state kernels' arithmetic exactly."""
+    T = 40
+    Q = robot.rest + 0.4 * rng.standard_normal((T, robot.n))
+    V, A = rng.standard_normal((T, robot.n)), 10.0 * rng.standard_normal((T, robot.n))
+    V[0] = 0.0
+    P = 2.0e4 * rng.random(T)
+    tau, p = robot.inverse_dynamics(Q, V, A, P)
+    for k in range(T):
+        t = robot.terms(Q[k], V[k])
+        acc = np.array([sum(t.M[i, j] * A[k, j] for j in range(robot.n))
+                        for i in range(robot.n)])
+        mom = np.array([sum(t.M[i, j] * V[k, j] for j in range(robot.n))
+                        for i in range(robot.n)])
+        assert np.array_equal(tau[k], acc + t.h + t.dVdq - P[k] * t.b + t.D)
+        assert np.array_equal(p[k], mom)
+    Q[3, 2] = np.nan
+    X = robot.markers_batch(Q)
+    assert np.isnan(X[3]).all()
+    for k in (0, 7, T - 1):
+        assert np.array_equal(X[k].reshape(-1), robot.markers(Q[k]).reshape(-1))

@@ -411,12 +411,183 @@ def dynamic_terms(q, qd, lengths, cent, mass, inertia, sp_pair, sp_a, sp_b, sp_c
 
 
 @njit(cache=True)
+def _cross_into(a0, a1, a2, b0, b1, b2, out):
+    out[0] = a1 * b2 - a2 * b1
+    out[1] = a2 * b0 - a0 * b2
+    out[2] = a0 * b1 - a1 * b0
+
+
+@njit(cache=True)
+def _body_point(R, o, k, p, out):
+    """out = o[k] + R[k] p, with the arithmetic of ``o[k] + _mv(R[k], p)``."""
+    for r in range(3):
+        out[r] = o[k, r] + (R[k, r, 0] * p[0] + R[k, r, 1] * p[1] + R[k, r, 2] * p[2])
+
+
+@njit(cache=True)
+def _terms_into(q, qd, R, o, axes, origins, lengths, cent, mass, inertia, gravity, sp_pair,
+                sp_a, sp_b, sp_k, sp_c, sp_d0, kq, qrest, jd, cm, area, work, Jc, Iw, g, M, h,
+                D, dVdq, b):
+    """:func:`dynamic_terms` (M, h, D) and :func:`static_terms` (dV/dq, b) from a chain.
+
+    The same arithmetic, bit for bit, into preallocated arrays: ``work`` (n + 16, 3),
+    ``Jc`` (3, n), ``Iw`` (3, 3) and ``g`` (5,) scratch; ``M`` (n, n) and ``h``, ``D``,
+    ``dVdq``, ``b`` (n,) outputs.
+    """
+    nt = lengths.shape[0]
+    n = 5 * nt
+    Om = work[:n]
+    c = work[n]
+    t1 = work[n + 1]
+    t2 = work[n + 2]
+    v = work[n + 3]
+    w = work[n + 4]
+    Iww = work[n + 5]
+    Vcum = work[n + 6]
+    a_c = work[n + 7]
+    alpha = work[n + 8]
+    dv = work[n + 9]
+    dw = work[n + 10]
+    tw = work[n + 11]
+    Iwa = work[n + 12]
+    pa = work[n + 13]
+    pb = work[n + 14]
+    u = work[n + 15]
+    for i in range(n):
+        h[i] = 0.0
+        D[i] = 0.0
+        dVdq[i] = 0.0
+        b[i] = 0.0
+        for j in range(n):
+            M[i, j] = 0.0
+    acc0 = 0.0
+    acc1 = 0.0
+    acc2 = 0.0
+    for i in range(n):
+        acc0 += axes[i, 0] * qd[i]
+        acc1 += axes[i, 1] * qd[i]
+        acc2 += axes[i, 2] * qd[i]
+        Om[i, 0] = acc0
+        Om[i, 1] = acc1
+        Om[i, 2] = acc2
+    for k in range(1, nt + 1):
+        nk = 5 * k
+        _body_point(R, o, k, cent[k], c)
+        for j in range(nk):
+            _cross_into(axes[j, 0], axes[j, 1], axes[j, 2], c[0] - origins[j, 0],
+                        c[1] - origins[j, 1], c[2] - origins[j, 2], t1)
+            Jc[0, j] = t1[0]
+            Jc[1, j] = t1[1]
+            Jc[2, j] = t1[2]
+        for r in range(3):
+            for s in range(3):
+                Iw[r, s] = R[k, r, 0] * inertia[k, 0] * R[k, s, 0] \
+                    + R[k, r, 1] * inertia[k, 1] * R[k, s, 1] \
+                    + R[k, r, 2] * inertia[k, 2] * R[k, s, 2]
+        m = mass[k]
+        for a in range(nk):
+            for r in range(3):
+                Iwa[r] = Iw[r, 0] * axes[a, 0] + Iw[r, 1] * axes[a, 1] + Iw[r, 2] * axes[a, 2]
+            for bb in range(a, nk):
+                val = m * (Jc[0, a] * Jc[0, bb] + Jc[1, a] * Jc[1, bb] + Jc[2, a] * Jc[2, bb]) \
+                    + (axes[bb, 0] * Iwa[0] + axes[bb, 1] * Iwa[1] + axes[bb, 2] * Iwa[2])
+                M[a, bb] += val
+                if bb != a:
+                    M[bb, a] += val
+        for r in range(3):
+            v[r] = 0.0
+            Vcum[r] = 0.0
+            a_c[r] = 0.0
+            alpha[r] = 0.0
+        for j in range(nk):
+            for r in range(3):
+                v[r] += Jc[r, j] * qd[j]
+        for r in range(3):
+            w[r] = Om[nk - 1, r]
+        for r in range(3):
+            Iww[r] = Iw[r, 0] * w[0] + Iw[r, 1] * w[1] + Iw[r, 2] * w[2]
+        for i in range(nk):
+            for r in range(3):
+                Vcum[r] += Jc[r, i] * qd[i]
+            _cross_into(axes[i, 0], axes[i, 1], axes[i, 2], v[0] - Vcum[0], v[1] - Vcum[1],
+                        v[2] - Vcum[2], t1)
+            _cross_into(Om[i, 0], Om[i, 1], Om[i, 2], Jc[0, i], Jc[1, i], Jc[2, i], t2)
+            for r in range(3):
+                dv[r] = t1[r] + t2[r]
+            _cross_into(axes[i, 0], axes[i, 1], axes[i, 2], w[0] - Om[i, 0], w[1] - Om[i, 1],
+                        w[2] - Om[i, 2], dw)
+            for r in range(3):
+                a_c[r] += dv[r] * qd[i]
+                alpha[r] += dw[r] * qd[i]
+        _cross_into(w[0], w[1], w[2], Iww[0], Iww[1], Iww[2], t1)
+        for r in range(3):
+            tw[r] = (Iw[r, 0] * alpha[0] + Iw[r, 1] * alpha[1] + Iw[r, 2] * alpha[2]) + t1[r]
+        for j in range(nk):
+            h[j] += m * (Jc[0, j] * a_c[0] + Jc[1, j] * a_c[1] + Jc[2, j] * a_c[2]) \
+                + (axes[j, 0] * tw[0] + axes[j, 1] * tw[1] + axes[j, 2] * tw[2])
+    for s in range(sp_pair.shape[0]):
+        if sp_c[s] == 0.0:
+            continue
+        t = sp_pair[s]
+        _body_point(R, o, t, sp_a[s], pa)
+        _body_point(R, o, t + 1, sp_b[s], pb)
+        for r in range(3):
+            t2[r] = pb[r] - pa[r]
+        L = np.sqrt(t2[0] * t2[0] + t2[1] * t2[1] + t2[2] * t2[2])
+        for r in range(3):
+            u[r] = t2[r] / L
+        ddot = 0.0 * qd[0]
+        for jj in range(5):
+            j = 5 * t + jj
+            _cross_into(axes[j, 0], axes[j, 1], axes[j, 2], pb[0] - origins[j, 0],
+                        pb[1] - origins[j, 1], pb[2] - origins[j, 2], t1)
+            g[jj] = u[0] * t1[0] + u[1] * t1[1] + u[2] * t1[2]
+            ddot += g[jj] * qd[j]
+        for jj in range(5):
+            D[5 * t + jj] += sp_c[s] * ddot * g[jj]
+    for j in range(n):
+        Mqd = 0.0 * qd[0]
+        for i in range(n):
+            Mqd += M[j, i] * qd[i]
+        D[j] += jd[j] * qd[j] + cm * Mqd
+    # static terms (static_terms)
+    for k in range(1, nt + 1):
+        _body_point(R, o, k, cent[k], c)
+        for j in range(5 * k):
+            _cross_into(axes[j, 0], axes[j, 1], axes[j, 2], c[0] - origins[j, 0],
+                        c[1] - origins[j, 1], c[2] - origins[j, 2], t1)
+            dVdq[j] -= mass[k] * (t1[0] * gravity[0] + t1[1] * gravity[1]
+                                  + t1[2] * gravity[2])
+    _body_point(R, o, nt, cent[nt], c)
+    for j in range(n):
+        _cross_into(axes[j, 0], axes[j, 1], axes[j, 2], c[0] - origins[j, 0],
+                    c[1] - origins[j, 1], c[2] - origins[j, 2], t1)
+        b[j] = area * (t1[0] * R[nt, 0, 2] + t1[1] * R[nt, 1, 2] + t1[2] * R[nt, 2, 2])
+    for s in range(sp_pair.shape[0]):
+        t = sp_pair[s]
+        _body_point(R, o, t, sp_a[s], pa)
+        _body_point(R, o, t + 1, sp_b[s], pb)
+        for r in range(3):
+            t2[r] = pb[r] - pa[r]
+        L = np.sqrt(t2[0] * t2[0] + t2[1] * t2[1] + t2[2] * t2[2])
+        f = sp_k[s] * (L - sp_d0[s]) / L
+        for j in range(5 * t, 5 * t + 5):
+            _cross_into(axes[j, 0], axes[j, 1], axes[j, 2], pb[0] - origins[j, 0],
+                        pb[1] - origins[j, 1], pb[2] - origins[j, 2], t1)
+            dVdq[j] += f * (t2[0] * t1[0] + t2[1] * t1[1] + t2[2] * t1[2])
+    for j in range(n):
+        dVdq[j] += kq[j] * (q[j] - qrest[j])
+
+
+@njit(cache=True)
 def inverse_dynamics_batch(Q, V, A, P, lengths, cent, mass, inertia, gravity, sp_pair, sp_a,
                            sp_b, sp_k, sp_c, sp_d0, kq, qrest, jd, cm, area):
     """Generalized torque and momentum along a trajectory, full model (MODEL.md 4, 6).
 
     tau = M(q) a + h(q, v) + dV/dq(q) - P b(q) + D(q, v), i.e. tau = M qdd - Theta with
-    Theta = -h - dV/dq + P b - D, and p = M(q) v.
+    Theta = -h - dV/dq + P b - D, and p = M(q) v. The terms are those of
+    :func:`dynamic_terms` and :func:`static_terms`, bit for bit, computed without
+    allocating per sample.
 
     Parameters
     ----------
@@ -427,13 +598,28 @@ def inverse_dynamics_batch(Q, V, A, P, lengths, cent, mass, inertia, gravity, sp
     tau, p : (T, n)
     """
     T, n = Q.shape
+    N = lengths.shape[0] + 1
     tau = np.empty((T, n))
     p = np.empty((T, n))
+    R = np.empty((N, 3, 3))
+    o = np.empty((N, 3))
+    axes = np.empty((n, 3))
+    origins = np.empty((n, 3))
+    work = np.zeros((n + 16, 3))
+    Jc = np.empty((3, n))
+    Iw = np.empty((3, 3))
+    g = np.empty(5)
+    M = np.empty((n, n))
+    h = np.empty(n)
+    D = np.empty(n)
+    dVdq = np.empty(n)
+    b = np.empty(n)
     for k in range(T):
-        M, dTdq, h, D = dynamic_terms(Q[k], V[k], lengths, cent, mass, inertia, sp_pair, sp_a,
-                                      sp_b, sp_c, jd, cm)
-        dVdq, b = static_terms(Q[k], lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k,
-                               sp_d0, kq, qrest, area)
+        q = np.ascontiguousarray(Q[k])
+        chain_into(q, lengths, R, o, axes, origins)
+        _terms_into(q, V[k], R, o, axes, origins, lengths, cent, mass, inertia, gravity,
+                    sp_pair, sp_a, sp_b, sp_k, sp_c, sp_d0, kq, qrest, jd, cm, area, work, Jc,
+                    Iw, g, M, h, D, dVdq, b)
         for i in range(n):
             acc = 0.0
             mom = 0.0
@@ -447,11 +633,25 @@ def inverse_dynamics_batch(Q, V, A, P, lengths, cent, mass, inertia, gravity, sp
 
 @njit(cache=True)
 def markers_batch(Q, lengths, discs, local):
-    """Marker positions along a trajectory, (T, P, 3); NaN rows stay NaN."""
+    """Marker positions along a trajectory, (T, P, 3); NaN rows stay NaN.
+
+    The positions of :func:`points`, bit for bit, without allocating per sample.
+    """
     T = Q.shape[0]
-    out = np.full((T, discs.shape[0], 3), np.nan)
+    n = 5 * lengths.shape[0]
+    P = discs.shape[0]
+    out = np.full((T, P, 3), np.nan)
+    R = np.empty((lengths.shape[0] + 1, 3, 3))
+    o = np.empty((lengths.shape[0] + 1, 3))
+    axes = np.empty((n, 3))
+    origins = np.empty((n, 3))
+    x = np.empty(3 * P)
+    J = np.empty((0, n))
     for k in range(T):
         if np.all(np.isfinite(Q[k])):
-            x, _ = points(Q[k], lengths, discs, local)
-            out[k] = x
+            chain_into(np.ascontiguousarray(Q[k]), lengths, R, o, axes, origins)
+            points_into(R, o, axes, origins, discs, local, x, J, False)
+            for a in range(P):
+                for r in range(3):
+                    out[k, a, r] = x[3 * a + r]
     return out
