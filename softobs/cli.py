@@ -340,11 +340,18 @@ def simulate(scenario, robot, observer, tables_path, output, quiet):
 @click.option("--forces", "per_sample_forces", is_flag=True,
               help="Add the identified contact force per sample to estimates.csv.")
 @click.option("--quiet", is_flag=True, help="No progress bar or messages.")
+@click.option("--jobs", type=click.IntRange(min=0), default=1, show_default=True,
+              help="Run the logs in this many processes (0: one per core).")
+@click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
+              help="Send the logs to this dask.distributed scheduler (workers read the logs "
+                   "and write the results on a shared file system; pip install "
+                   "'softobs[dask]').")
 def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, model_name,
              measurement, method, pressure_unit, marker_unit, fmt, marker_map, output, force,
-             per_sample_forces, quiet):
+             per_sample_forces, quiet, jobs, dask_address):
     """Run the observer over marker logs and write one results folder per log."""
-    from softobs.app.pipeline import ReadOptions, run_log
+    from softobs.app.batch import Shared, run_many
+    from softobs.app.pipeline import ReadOptions
     from softobs.observe.observer import check_settings
 
     if pressure_path and len(logs) > 1:
@@ -365,30 +372,45 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
     read = ReadOptions(fmt=fmt, marker_map=marker_map, pressure_path=pressure_path,
                        pressure_unit=pressure_unit, marker_unit=marker_unit,
                        hold_pressure=hold_pressure)
+    shared = Shared(rcfg=rcfg, ocfg=ocfg, model=model, tables=tables, read=read,
+                    method=method, tables_path=tables_path, force=force,
+                    command=shlex.join(["softobs", *sys.argv[1:]]),
+                    configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
+                             "overrides": over}, tables_note=note,
+                    per_sample_forces=per_sample_forces)
     stages = {"read": 1, "estimated": 2, "written": 3}
+    n_done = [0]
     with _Progress("estimate", 3 * len(logs), quiet) as bar:
-        for n_done, (path, out) in enumerate(zip(logs, outs, strict=True)):
-            tic = time.perf_counter()
+        def progress(i, msg):             # one log in this process: its stages
+            if msg in stages:
+                bar.update(3 * n_done[0] + stages[msg])
+            else:
+                bar.say(msg, quiet)
 
-            def progress(msg, n_done=n_done):
-                if msg in stages:
-                    bar.update(3 * n_done + stages[msg])
-                else:
+        def done(i, res):
+            n_done[0] += 1
+            bar.update(3 * n_done[0])
+            if jobs != 1 or dask_address:   # in-process runs said their warnings already
+                for msg in res.messages:
                     bar.say(msg, quiet)
-
-            summary = run_log(
-                path, out, rcfg=rcfg, ocfg=ocfg, model=model, tables=tables, read=read,
-                method=method, tables_path=tables_path, force=force,
-                command=shlex.join(["softobs", *sys.argv[1:]]),
-                configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
-                         "overrides": over}, tables_note=note,
-                per_sample_forces=per_sample_forces, progress=progress).summary
-            line = (f"{path} -> {out}: {summary['samples']} samples, marker residual RMS "
-                    f"{summary['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm after the first "
-                    f"second, {summary['contacts']} contact(s), {time.perf_counter() - tic:.2f} s")
-            if "tau" in summary.get("errors_vs_truth", {}):
-                line += f", tau RMSE {summary['errors_vs_truth']['tau']['rmse']:.2e} N m"
+            if not res.ok:                   # listed at the end
+                return
+            s = res.summary
+            line = (f"{res.path} -> {res.out}: {s['samples']} samples, marker residual RMS "
+                    f"{s['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm after the first "
+                    f"second, {s['contacts']} contact(s), {res.seconds:.2f} s")
+            if "tau_rmse" in s:
+                line += f", tau RMSE {s['tau_rmse']:.2e} N m"
             bar.say(line, quiet)
+
+        results = run_many(shared, logs, outs, jobs=jobs, dask=dask_address, done=done,
+                           progress=progress)
+    failed = [r for r in results if not r.ok]
+    if failed:
+        for r in failed:
+            _say(f"failed: {r.path}: {r.error}")
+        raise click.ClickException(f"{len(failed)} of {len(logs)} logs failed: "
+                                   f"{', '.join(r.path for r in failed)}")
 
 
 LOG_SUFFIXES = (".csv.gz", ".csv", ".c3d", ".gz")

@@ -1,0 +1,266 @@
+"""Many logs through :func:`softobs.app.pipeline.run_log`: in this process, in a pool of
+processes (``--jobs N``) or on a dask.distributed cluster (``--dask ADDRESS``).
+
+The work of one log is :func:`run_one`, a module-level function of picklable values
+(:class:`Shared`, the log's path and its results folder), so the same call runs in a
+spawned process or on a dask worker. It never raises for a bad log: it returns a
+:class:`LogResult` with the error's message, so one failing log does not stop the
+others. The results written are the same bytes whichever way the logs are run (only
+``summary.json``'s timings and ``manifest.json``'s time stamp and command line differ,
+as between any two runs).
+
+With dask, the workers read the logs and write the results folders themselves, so they
+must see the same files at the same paths (a shared file system); relative paths are
+taken from the folder the command was started in.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from softobs.app.pipeline import ReadOptions, run_log
+from softobs.errors import SoftobsError
+
+__all__ = ["LogResult", "Shared", "run_many", "run_one"]
+
+
+@dataclass(frozen=True)
+class Shared:
+    """Everything every log of a run shares (the keywords of ``run_log``), picklable."""
+
+    rcfg: object
+    ocfg: object
+    model: object
+    tables: object
+    read: ReadOptions = ReadOptions()
+    method: str = "smo"
+    tables_path: str | None = None
+    force: bool = False
+    command: str = ""
+    configs: dict = field(default_factory=dict)
+    tables_note: str = ""
+    per_sample_forces: bool = False
+    cwd: str = ""      #: the folder relative paths are taken from (dask workers)
+
+
+@dataclass(frozen=True)
+class LogResult:
+    """What happened to one log: its summary's headline numbers or the error."""
+
+    path: str
+    out: str
+    error: str | None = None
+    messages: tuple = ()        #: 'Warning: ...' lines, in order
+    summary: dict | None = None  #: the headline fields of summary.json
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        """Whether the results folder was written."""
+        return self.error is None
+
+
+def _headline(summary: dict) -> dict:
+    keys = ("samples", "marker_residual_rms_after_1s_m", "contacts")
+    out = {k: summary[k] for k in keys if k in summary}
+    tau = summary.get("errors_vs_truth", {}).get("tau")
+    if tau is not None:
+        out["tau_rmse"] = tau["rmse"]
+    return out
+
+
+def _message(exc: Exception) -> str:
+    if isinstance(exc, SoftobsError):
+        return str(exc)
+    if isinstance(exc, OSError):
+        return f"{exc.filename or 'output'}: {exc.strerror or exc}"
+    return f"{type(exc).__name__}: {exc}"      # a bug: still only this log's
+
+
+def run_one(shared: Shared, path: str, out: str, progress: Callable | None = None,
+            catch: bool = True) -> LogResult:
+    """Run one log; errors become :attr:`LogResult.error` (unless ``catch`` is False).
+
+    Parameters
+    ----------
+    shared : Shared
+        The run's configs, model, tables and options.
+    path, out : str
+        The log and its results folder.
+    progress : callable, optional
+        Called with ``'read'``, ``'estimated'``, ``'written'`` and warnings as they come
+        (in this process only); the warnings are also returned.
+    catch : bool, optional
+        Return an error result instead of raising (KeyboardInterrupt always propagates).
+
+    Returns
+    -------
+    LogResult
+    """
+    messages = []
+
+    def tell(msg):
+        if msg.startswith("Warning: "):
+            messages.append(msg)
+        if progress is not None:
+            progress(msg)
+
+    here = os.getcwd()
+    moved = bool(shared.cwd) and os.path.abspath(shared.cwd) != here
+    tic = time.perf_counter()
+    try:
+        if moved:
+            os.chdir(shared.cwd)
+        run = run_log(path, out, rcfg=shared.rcfg, ocfg=shared.ocfg, model=shared.model,
+                      tables=shared.tables, read=shared.read, method=shared.method,
+                      tables_path=shared.tables_path, force=shared.force,
+                      command=shared.command, configs=shared.configs,
+                      tables_note=shared.tables_note,
+                      per_sample_forces=shared.per_sample_forces, progress=tell)
+    except Exception as exc:
+        if not catch:
+            raise
+        return LogResult(path, out, error=_message(exc), messages=tuple(messages),
+                         seconds=time.perf_counter() - tic)
+    finally:
+        if moved:
+            os.chdir(here)
+    return LogResult(path, out, messages=tuple(messages), summary=_headline(run.summary),
+                     seconds=time.perf_counter() - tic)
+
+
+_SHARED: list = []     # this worker process's (received, rebuilt) Shared pair
+
+
+def _in_worker(shared: Shared) -> Shared:
+    """The shared values with the model rebuilt from its config, once per process.
+
+    An unpickled model's arrays are writeable where the original's are read-only: a
+    different type for numba, which would compile its kernels anew in every worker.
+    The model built here is the original's twin (same arrays, same flags).
+    """
+    if _SHARED and _SHARED[0] is shared:
+        return _SHARED[1]
+    import dataclasses
+
+    from softobs.model.dynamics import Model
+
+    local = dataclasses.replace(shared, model=Model.from_config(shared.rcfg))
+    _SHARED[:] = [shared, local]
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:       # pragma: no cover - a dependency
+        return local
+    threadpool_limits(limits=1)       # one BLAS thread per worker process
+    return local
+
+
+def _init_worker(shared: Shared) -> None:
+    """Pool initializer: keep the run's shared values."""
+    _in_worker(shared)
+
+
+def _pool_one(path: str, out: str) -> LogResult:
+    return run_one(_SHARED[1], path, out)
+
+
+def _remote_one(shared: Shared, path: str, out: str) -> LogResult:
+    """:func:`run_one` on a dask worker."""
+    return run_one(_in_worker(shared), path, out)
+
+
+def run_many(shared: Shared, logs: Sequence[str], outs: Sequence[str], *, jobs: int = 1,
+             dask: str | None = None, done: Callable[[int, LogResult], None] | None = None,
+             progress: Callable[[int, str], None] | None = None) -> list[LogResult]:
+    """Run every log; return their results in the order of ``logs``.
+
+    Parameters
+    ----------
+    shared : Shared
+    logs, outs : sequences of str, the same length
+        The logs and their results folders.
+    jobs : int, optional
+        Processes to run them in (1: this process, one after the other; 0: one per core).
+    dask : str, optional
+        Address of a dask.distributed scheduler to send the logs to instead.
+    done : callable, optional
+        ``done(i, result)`` as each log finishes (in the order they finish).
+    progress : callable, optional
+        ``progress(i, msg)`` with log i's stages, in-process runs only.
+
+    Returns
+    -------
+    list of LogResult
+    """
+    n = len(logs)
+    results: list = [None] * n
+
+    def finish(i, res):
+        results[i] = res
+        if done is not None:
+            done(i, res)
+
+    if dask:
+        _run_dask(shared, logs, outs, dask, finish)
+        return results
+    if jobs == 0:
+        jobs = os.cpu_count() or 1
+    jobs = max(1, min(jobs, n))
+    if jobs == 1:
+        for i, (path, out) in enumerate(zip(logs, outs, strict=True)):
+            tell = None if progress is None else (lambda msg, i=i: progress(i, msg))
+            finish(i, run_one(shared, path, out, progress=tell, catch=n > 1))
+        return results
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # 'forkserver' (POSIX): workers fork from a fresh single-purpose server that has
+    # imported softobs once, so neither the imports nor this process's threads (BLAS,
+    # a progress bar) are repeated or inherited; 'spawn' elsewhere
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["softobs.app.batch"])
+    else:
+        ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
+                             initargs=(shared,)) as pool:
+        futures = {pool.submit(_pool_one, p, o): i
+                   for i, (p, o) in enumerate(zip(logs, outs, strict=True))}
+        for fut in as_completed(futures):
+            i = futures[fut]
+            try:
+                res = fut.result()
+            except Exception as exc:      # the worker died (memory, a signal)
+                res = LogResult(logs[i], outs[i], error=f"worker failed: {_message(exc)}")
+            finish(i, res)
+    return results
+
+
+def _run_dask(shared, logs, outs, address, finish) -> None:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise SoftobsError("--dask needs the dask.distributed package: "
+                           "pip install 'softobs[dask]'") from None
+    import dataclasses
+
+    shared = dataclasses.replace(shared, cwd=shared.cwd or os.getcwd())
+    try:
+        client = Client(address, timeout="20s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SoftobsError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
+    with client:
+        [handle] = client.scatter([shared], broadcast=True)
+        futures = {client.submit(_remote_one, handle, p, o, pure=False): i
+                   for i, (p, o) in enumerate(zip(logs, outs, strict=True))}
+        for fut in as_completed(futures):
+            i = futures[fut]
+            try:
+                res = fut.result()
+            except Exception as exc:      # the worker died or the task was lost
+                res = LogResult(logs[i], outs[i], error=f"dask worker failed: "
+                                                        f"{_message(exc)}")
+            finish(i, res)
