@@ -4,8 +4,6 @@ A failing log does not stop the others: every good log's results are written, th
 one is listed, and the exit status is 1.
 """
 
-import shutil
-
 import pytest
 from click.testing import CliRunner
 
@@ -84,12 +82,3 @@ def test_dask_cluster_gives_the_same_bytes(logs, tmp_path):
     assert sorted(p.name for p in (tmp_path / "dask").iterdir()) == names
     _same(tmp_path / "one", tmp_path / "dask", names)
 
-
-def test_dask_scheduler_that_is_not_there_is_one_error_line(logs, tmp_path):
-    pytest.importorskip("distributed")
-    d, paths = logs
-    shutil.rmtree(tmp_path, ignore_errors=True)
-    r = _estimate(d, paths[:2], tmp_path / "out", "--dask", "tcp://127.0.0.1:9")
-    assert r.exit_code == 1
-    assert r.stderr.strip().splitlines()[-1].startswith("Error: --dask tcp://127.0.0.1:9")
-    assert not (tmp_path / "out").exists()

@@ -1,0 +1,213 @@
+"""Speed and scale of ``softobs estimate`` (issue 17): prints one table.
+
+    python benchmarks/bench_speed.py [--repeat 5] [--minutes 60] [--cold] [--no-dask]
+
+- the whole ``softobs estimate data/experiment.csv.gz`` (50 s at 240 Hz, default settings,
+  tables computed in memory), warm numba cache: median wall and CPU time of the runs;
+- the nonlinear measurement per sample (in this process, median of the runs);
+- CSV output: the compiled formatter against pandas' writer with the same format;
+- 4 copies of the 50-s log with ``--jobs 2`` against ``--jobs 1`` (and identical bytes);
+- the same 4 logs through ``--dask`` on a local scheduler with 2 worker processes
+  (identical bytes), when dask.distributed is installed;
+- a log of ``--minutes`` minutes (the 50-s log tiled, made in a temporary folder):
+  wall time and peak resident memory of the command;
+- with ``--cold``: the first call with an empty numba cache (the compile time).
+
+Times are medians of ``--repeat`` runs; the machine's load is printed with them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+LOG = ROOT / "data" / "experiment.csv.gz"
+COMPARED = ("estimates.csv", "markers.csv", "contacts.csv")
+
+MEASURE = """
+import resource, subprocess, sys
+r = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL)
+print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+sys.exit(r.returncode)
+"""
+
+
+def softobs(*args, env=None) -> tuple[float, float]:
+    """Run the command line; (wall s, CPU s of the child)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    tic = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "softobs.cli", *map(str, args)], cwd=ROOT,
+                       capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - tic
+    if r.returncode != 0:
+        raise SystemExit(f"softobs {' '.join(map(str, args))} failed:\n{r.stderr}")
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
+
+
+def same_bytes(a: Path, b: Path, names) -> bool:
+    return all((a / n / f).read_bytes() == (b / n / f).read_bytes()
+               for n in names for f in COMPARED)
+
+
+def med(xs) -> float:
+    return statistics.median(xs)
+
+
+def whole(tmp: Path, repeat: int) -> list:
+    softobs("estimate", LOG, "-o", tmp / "warm", "--force", "--quiet")       # warm the cache
+    runs = [softobs("estimate", LOG, "-o", tmp / "warm", "--force", "--quiet")
+            for _ in range(repeat)]
+    return [("whole estimate, 50-s log (warm)", f"{med([w for w, _ in runs]):.2f} s wall, "
+             f"{med([c for _, c in runs]):.2f} s CPU", "<= 1.5 s")]
+
+
+def measurement(repeat: int) -> list:
+    import numpy as np
+
+    from softobs.config.parse import load_observer_config, load_robot_config
+    from softobs.io.readers import read_any
+    from softobs.model import switching
+    from softobs.model.dynamics import Model
+    from softobs.model.tables import compute_tables
+    from softobs.observe.measurement import measure_nonlinear
+
+    rcfg = load_robot_config(ROOT / "configs" / "robot.yaml")
+    ocfg = load_observer_config(ROOT / "configs" / "observer.yaml")
+    model = Model.from_config(rcfg)
+    tables = compute_tables(model, ocfg.operating_points_pa)
+    log = read_any(str(LOG), rcfg.marker_names)
+    sub = switching.sequence(tables.pressures, log.pressure, ocfg.hysteresis_pa)
+    measure_nonlinear(model, tables, log.markers, sub)
+    ts = []
+    for _ in range(repeat):
+        tic = time.process_time()
+        m = measure_nonlinear(model, tables, log.markers, sub)
+        ts.append(time.process_time() - tic)
+    per = med(ts) / max(int(np.count_nonzero(m.measured)), 1) * 1e6
+    return [("nonlinear measurement per sample", f"{per:.1f} us CPU", "<= 20 us")]
+
+
+def csv_speed(tmp: Path, repeat: int) -> list:
+    import pandas as pd
+
+    from softobs.atomic import csv_bytes
+
+    df = pd.read_csv(tmp / "warm" / "estimates.csv")
+    csv_bytes(df)
+    fast, slow = [], []
+    for _ in range(repeat):
+        tic = time.process_time()
+        a = csv_bytes(df)
+        fast.append(time.process_time() - tic)
+        tic = time.process_time()
+        b = csv_bytes(df, float_format=lambda x: "%.9g" % x)  # noqa: UP031 - pandas' path
+        slow.append(time.process_time() - tic)
+    mb = len(a) / 2**20
+    return [(f"CSV output (estimates.csv, {mb:.0f} MB)",
+             f"{mb / med(fast):.0f} MB/s, {med(slow) / med(fast):.1f}x pandas, "
+             f"{'identical' if a == b else 'DIFFERENT'} bytes", ">= 5x")]
+
+
+def many(tmp: Path, repeat: int, dask: bool) -> list:
+    logs = tmp / "logs"
+    logs.mkdir(exist_ok=True)
+    names = [f"exp{i}" for i in range(1, 5)]
+    for n in names:
+        (logs / f"{n}.csv.gz").write_bytes(LOG.read_bytes())
+    paths = [logs / f"{n}.csv.gz" for n in names]
+    softobs("precompute", "-o", tmp / "t.npz", "--quiet")
+    common = ["--tables", tmp / "t.npz", "--force", "--quiet"]
+    t1 = [softobs("estimate", *paths, "-o", tmp / "j1", *common)[0] for _ in range(repeat)]
+    t2 = [softobs("estimate", *paths, "-o", tmp / "j2", *common, "--jobs", "2")[0]
+          for _ in range(repeat)]
+    rows = [("4 logs, --jobs 2 against --jobs 1",
+             f"{med(t1):.2f} s -> {med(t2):.2f} s ({med(t1) / med(t2):.2f}x), "
+             f"{'identical' if same_bytes(tmp / 'j1', tmp / 'j2', names) else 'DIFFERENT'} "
+             f"bytes", ">= 1.5x, identical")]
+    if dask:
+        try:
+            from distributed import LocalCluster
+        except ImportError:
+            return rows + [("4 logs through --dask", "dask.distributed not installed", "")]
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                          host="127.0.0.1", dashboard_address=None) as cluster:
+            softobs("estimate", *paths, "-o", tmp / "dk", *common, "--dask",
+                    cluster.scheduler_address)                      # workers load the cache
+            td = [softobs("estimate", *paths, "-o", tmp / "dk", *common, "--dask",
+                          cluster.scheduler_address)[0] for _ in range(repeat)]
+        rows.append(("4 logs through --dask (2 local workers)",
+                     f"{med(td):.2f} s, " + ("identical" if same_bytes(tmp / "j1", tmp / "dk",
+                                                                       names)
+                                             else "DIFFERENT") + " bytes", "identical"))
+    return rows
+
+
+def long_log(tmp: Path, minutes: float) -> list:
+    from bench_scale import tiled_log
+
+    log = tmp / f"log_{minutes:g}min.csv"
+    n = tiled_log(minutes, log)
+    cmd = [sys.executable, "-c", MEASURE, sys.executable, "-m", "softobs.cli", "estimate",
+           str(log), "--tables", str(tmp / "t.npz"), "-o", str(tmp / "long"), "--force",
+           "--quiet"]
+    tic = time.perf_counter()
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    wall = time.perf_counter() - tic
+    if r.returncode != 0:
+        raise SystemExit(f"estimate failed on the {minutes:g}-min log: {r.stderr}")
+    peak = int(r.stdout.strip().splitlines()[-1]) / 1024.0
+    return [(f"{minutes:g}-min 240 Hz log ({n:,} samples)", f"{wall:.1f} s wall, "
+             f"{peak:.0f} MB peak RSS", "<= 60 s, <= 1 GB (60 min)")]
+
+
+def cold(tmp: Path) -> list:
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp / "numba-cache"))
+    w0, c0 = softobs("estimate", LOG, "-o", tmp / "cold", "--force", "--quiet", env=env)
+    w1, c1 = softobs("estimate", LOG, "-o", tmp / "cold", "--force", "--quiet", env=env)
+    return [("first call, empty numba cache", f"{w0:.1f} s wall, {c0:.1f} s CPU "
+             f"(then {w1:.1f} s wall, {c1:.1f} s CPU)", "")]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--minutes", type=float, default=60.0,
+                    help="length of the long log (0: skip it)")
+    ap.add_argument("--cold", action="store_true", help="also time an empty numba cache")
+    ap.add_argument("--no-dask", action="store_true")
+    args = ap.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        rows += whole(tmp, args.repeat)
+        rows += measurement(args.repeat)
+        rows += csv_speed(tmp, args.repeat)
+        rows += many(tmp, max(1, args.repeat // 2), not args.no_dask)
+        if args.minutes > 0:
+            rows += long_log(tmp, args.minutes)
+        if args.cold:
+            rows += cold(tmp)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"softobs estimate, speed and scale ({os.cpu_count()} cores, load average "
+          f"{load:.1f}; medians of {args.repeat} runs)\n")
+    print("| quantity | measured | target |")
+    print("|---|---|---|")
+    for name, value, target in rows:
+        print(f"| {name} | {value} | {target} |")
+
+
+if __name__ == "__main__":
+    main()
