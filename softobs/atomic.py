@@ -186,6 +186,17 @@ def _fast_columns(df: pd.DataFrame, float_format) -> list[str] | None:
     return specs
 
 
+#: rows formatted per call of the compiled formatter (its scratch arrays are ~40 bytes a cell)
+FORMAT_ROWS = 8192
+
+
+def csvfmt_precision(float_format) -> int:
+    """The precision the compiled formatter writes ``float_format`` with, else 0."""
+    from softobs import csvfmt
+
+    return csvfmt.supported(float_format)
+
+
 def _compiled(df: pd.DataFrame, specs: list[str], float_format: str) -> str | None:
     """The body through the compiled formatter (softobs.csvfmt), or None if it cannot."""
     from softobs import csvfmt
@@ -242,9 +253,15 @@ def csv_text(df: pd.DataFrame, *, float_format: str = "%.9g", header: bool = Tru
     head = ",".join(str(c) for c in df.columns) + "\n" if header else ""
     if len(df) == 0:
         return head
-    fast = _compiled(df, specs, float_format)
-    if fast is not None:
-        return head + fast
+    if csvfmt_precision(float_format):
+        parts = [head]
+        for i in range(0, len(df), FORMAT_ROWS):    # bounded scratch memory per block
+            fast = _compiled(df.iloc[i:i + FORMAT_ROWS], specs, float_format)
+            if fast is None:
+                break
+            parts.append(fast)
+        else:
+            return "".join(parts)
     cols = []
     for (_, col), spec in zip(df.items(), specs, strict=True):
         arr = col.to_numpy()
