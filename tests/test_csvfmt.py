@@ -28,7 +28,11 @@ def test_cells_equal_python_printf(P, rng):
     assert got[:-1] == [f"%.{P}g" % v for v in x.tolist()]
 
 
-def test_numeric_frames_equal_pandas_to_csv(rng):
+@pytest.mark.parametrize("piece", [700, 8192])
+def test_numeric_frames_equal_pandas_to_csv(rng, monkeypatch, piece):
+    import softobs.atomic as atomic
+
+    monkeypatch.setattr(atomic, "FORMAT_ROWS", piece)       # formatted in pieces or whole
     T = 3000
     df = pd.DataFrame({"time": 1.7e9 + np.arange(T) / 240.0,
                        "x": _awkward(rng, 2000)[:T],
