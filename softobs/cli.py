@@ -198,12 +198,22 @@ def _tables_for(model, rcfg, ocfg, bar):
         raise LimitError(f"{ocfg.source}: {exc}") from None
 
 
+def _given(ctx, name) -> bool:
+    """Whether option ``name`` was given on the command line (not its default)."""
+    return ctx.get_parameter_source(name) == click.core.ParameterSource.COMMANDLINE
+
+
 def resolve_tables(ctx, robot, observer, tables_path, quiet):
-    """Configs, model and tables for a run: from a tables file or computed in memory."""
-    from softobs.config.parse import parse_robot_config
+    """Configs, model and tables for a run: from a tables file or computed in memory.
+
+    With ``tables_path``, the robot and observer texts stored in the tables are used
+    unless ``--robot`` / ``--observer`` are given on the command line; a given robot must
+    equal the stored one and a given observer's operating points must match the tables'.
+    """
+    from softobs.config.parse import load_observer_config, parse_robot_config
     from softobs.model.tables import OperatingTables
 
-    robot_given = ctx.get_parameter_source("robot") == click.core.ParameterSource.COMMANDLINE
+    robot_given = _given(ctx, "robot")
     if tables_path:
         tables = OperatingTables.load(tables_path)
         if robot_given:
@@ -213,29 +223,36 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
                 raise DataError(f"{tables_path}: the tables were computed for another robot "
                                 f"config than {robot} (keys differ: {', '.join(diff[:6])}); "
                                 f"rerun 'softobs precompute --robot {robot}'")
+            robot_from = robot
         else:
             from softobs.model.dynamics import Model
 
             rcfg = parse_robot_config(tables.robot_yaml, f"{tables_path} (robot_yaml)")
             model = Model.from_config(rcfg)
-        # observer settings always come from --observer: the tables hold only the robot
-        # and the operating points, which must match
-        from softobs.config.parse import load_observer_config
+            robot_from = "the tables"
+        if _given(ctx, "observer") or not tables.observer_yaml.strip():
+            # an explicit observer config (or tables that carry none): its operating
+            # points must be the tables'
+            ocfg = load_observer_config(resolve(observer))
+            if len(ocfg.operating_points_pa) != tables.n_points or not np.allclose(
+                    ocfg.operating_points_pa, tables.pressures, rtol=1e-12, atol=1e-9):
+                raise DataError(f"{tables_path}: the tables' operating points "
+                                f"({', '.join(f'{p / PSI:g}' for p in tables.pressures)} psi)"
+                                f" differ from observer.operating_points in {ocfg.source}; "
+                                f"rerun 'softobs precompute'")
+            observer_from = observer
+        else:
+            from softobs.config.parse import parse_observer_config
 
-        ocfg = load_observer_config(resolve(observer))
-        if len(ocfg.operating_points_pa) != tables.n_points or not np.allclose(
-                ocfg.operating_points_pa, tables.pressures, rtol=1e-12, atol=1e-9):
-            raise DataError(f"{tables_path}: the tables' operating points "
-                            f"({', '.join(f'{p / PSI:g}' for p in tables.pressures)} psi)"
-                            f" differ from observer.operating_points in {ocfg.source}; "
-                            f"rerun 'softobs precompute'")
+            ocfg = parse_observer_config(tables.observer_yaml,
+                                         f"{tables_path} (observer_yaml)")
+            observer_from = "the tables"
         from softobs.model.tables import check_tables_match
 
         check_tables_match(tables, model, tables_path)
-        note = f"read from {tables_path}"
+        note = f"read from {tables_path} (robot: {robot_from}, observer: {observer_from})"
+        _say(f"tables: {note}", quiet)
     else:
-        from softobs.config.parse import load_observer_config
-
         rcfg, model = _load_robot(robot)
         ocfg = load_observer_config(resolve(observer))
         with _Progress("precompute", len(ocfg.operating_points_pa), quiet) as bar:
@@ -442,12 +459,19 @@ Examples:
                    "contacts found offline) or none (the observer's torque, as before).")
 @click.option("--quiet", is_flag=True,
               help="No progress bar or messages (warnings are still shown).")
+@click.option("--jobs", type=click.IntRange(min=0), default=1, show_default=True,
+              help="Run the logs in this many processes (0: one per core).")
+@click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
+              help="Send the logs to this dask.distributed scheduler (workers read the logs "
+                   "and write the results on a shared file system; pip install "
+                   "'softobs[dask]').")
 def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, model_name,
              measurement, method, pressure_unit, marker_unit, fmt, marker_map, output, force,
              per_sample_forces, markers_frame, force_residual, compress, parquet, quiet,
-             contacts=None):
+             jobs, dask_address, contacts=None):
     """Run the observer over marker logs and write one results folder per log."""
-    from softobs.app.pipeline import ReadOptions, run_log
+    from softobs.app.batch import Shared, run_many
+    from softobs.app.pipeline import ReadOptions
     from softobs.observe.observer import check_settings
 
     if pressure_path and len(logs) > 1:
@@ -479,89 +503,39 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
     read = ReadOptions(fmt=fmt, marker_map=marker_map, pressure_path=pressure_path,
                        pressure_unit=pressure_unit, marker_unit=marker_unit,
                        hold_pressure=hold_pressure)
-    stages = {"read": 1, "estimated": 2, "written": 3}
-    with _Progress("estimate", 3 * len(logs), quiet) as bar:
-        for n_done, (path, out) in enumerate(zip(logs, outs, strict=True)):
-            tic = time.perf_counter()
-
-            def progress(msg, n_done=n_done):
-                if msg in stages:
-                    bar.update(3 * n_done + stages[msg])
-                else:                         # warnings are shown even with --quiet
-                    bar.say(msg, quiet and not msg.startswith("Warning"))
-
-            try:
-                run = run_log(
-                    path, out, rcfg=rcfg, ocfg=ocfg, model=model, tables=tables, read=read,
+    shared = Shared(rcfg=rcfg, ocfg=ocfg, model=model, tables=tables, read=read,
                     method=method, tables_path=tables_path, force=force,
                     command=shlex.join(["softobs", *sys.argv[1:]]),
                     configs={"robot_yaml": rcfg.text, "observer_yaml": ocfg.text,
                              "overrides": over}, tables_note=note,
-                    per_sample_forces=per_sample_forces, progress=progress,
-                    markers_frame=markers_frame, force_residual=force_residual,
-                    table_format=table_format)
-            except SoftobsError as exc:
-                raise _after_earlier(exc, outs[:n_done]) from None
-            bar.say("\n".join(estimate_lines(path, out, run, time.perf_counter() - tic,
-                                              model.coord_names)), quiet)
+                    per_sample_forces=per_sample_forces, markers_frame=markers_frame,
+                    force_residual=force_residual, table_format=table_format)
+    stages = {"read": 1, "estimated": 2, "written": 3}
+    n_done = [0]
+    with _Progress("estimate", 3 * len(logs), quiet) as bar:
+        def progress(i, msg):             # one log in this process: its stages
+            if msg in stages:
+                bar.update(3 * n_done[0] + stages[msg])
+            else:                         # warnings are shown even with --quiet
+                bar.say(msg, quiet and not msg.startswith("Warning"))
 
+        def done(i, res):
+            n_done[0] += 1
+            bar.update(3 * n_done[0])
+            if jobs != 1 or dask_address:   # in-process runs said their warnings already
+                for msg in res.messages:     # warnings are shown even with --quiet
+                    bar.say(msg, quiet and not msg.startswith("Warning"))
+            if res.ok:                       # failures are listed at the end
+                bar.say("\n".join(res.lines), quiet)
 
-def estimate_lines(path, out, run, seconds: float, coords=None) -> list[str]:
-    """Format what ``estimate`` prints for one log.
-
-    A line with the numbers after the start-up skip (which is named), then one line per
-    contact: disc, point, |f|, interval.
-    """
-    s = run.summary
-    skip = s.get("startup_skip_s", 1.0)
-    line = (f"{path} -> {out}: {s['samples']} samples, marker residual RMS "
-            f"{s['marker_residual_rms_after_1s_m'] * 1e3:.3f} mm")
-    tau = s.get("errors_vs_truth", {}).get("tau", {}).get(f"rmse_after_{skip:g}s")
-    if tau is not None:
-        line += f", tau RMSE {tau:.2e} N m"
-    line += (f" (both after the first {skip:g} s), {s['contacts']} contact(s), "
-             f"{seconds:.2f} s")
-    if "registration" in s:
-        from softobs.io.registration import describe
-
-        line += f"; {describe(s['registration'])}"
-    lines = [line]
-    structured = getattr(run.contacts, "structured", None)
-    if structured is not None:               # the offline contact estimator's contacts
-        for k, c in enumerate(structured.contacts):
-            span = f"{c.start:.2f}-{c.end:.2f} s"
-            if c.kind != "point":
-                lines.append(f"  contact {k + 1}: {c.kind}, peak |tau| {c.peak_tau:.3g} N m, "
-                             f"{span}")
-                continue
-            lines.append(_point_line(k, c, span))
-        return lines
-    ident = list(run.contacts.identified)
-    for k, iv in enumerate(run.contacts.intervals):
-        span = f"{iv.start:.2f}-{iv.end:.2f} s"
-        if k < len(ident):
-            c = ident[k]
-            lines.append(_point_line(k, c, span))
-        else:
-            where = coords[iv.coord] if coords else f"coordinate {iv.coord + 1}"
-            lines.append(f"  contact {k + 1}: peak |tau| {iv.peak_tau:.3g} N m at {where}, "
-                         f"{span}")
-    return lines
-
-
-def _point_line(k: int, c, span: str) -> str:
-    """Format one identified point contact: disc, point, world x, y, z, |f|, interval."""
-    x, y, z = (1e3 * float(v) for v in c.point_world)
-    return (f"  contact {k + 1}: disc {c.disc}, {c.label} (x, y, z = {x:.1f}, {y:.1f}, "
-            f"{z:.1f} mm), |f| {c.magnitude:.3g} N +/- {c.magnitude_std:.2g}, {span}")
-
-
-def _after_earlier(exc: SoftobsError, written) -> SoftobsError:
-    """Make the error of a later log say that the earlier logs' results were kept."""
-    if not written:
-        return exc
-    return type(exc)(f"{exc} (stopped here; the results of the earlier log(s) are written "
-                     f"and kept: {', '.join(written)})")
+        results = run_many(shared, logs, outs, jobs=jobs, dask=dask_address, done=done,
+                           progress=progress)
+    failed = [r for r in results if not r.ok]
+    if failed:
+        for r in failed:
+            _say(f"failed: {r.path}: {r.error}")
+        raise click.ClickException(f"{len(failed)} of {len(logs)} logs failed: "
+                                   f"{', '.join(r.path for r in failed)}")
 
 
 LOG_SUFFIXES = (".csv.gz", ".csv", ".c3d", ".gz")

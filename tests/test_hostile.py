@@ -305,7 +305,7 @@ def test_single_outlier_cell_is_rejected_and_counted(tmp_path, good):
     assert summary["marker_residual_rms_m"] < 3 * clean["marker_residual_rms_m"]
 
 
-def test_multi_log_failure_keeps_the_first_and_says_so(tmp_path, good):
+def test_multi_log_failure_keeps_the_others_and_lists_it(tmp_path, good):
     g, _ = good
     shutil.copyfile(g / "log.csv", tmp_path / "a.csv")
     (tmp_path / "b.csv").write_text("time,pressure\n0,1\n")
@@ -314,8 +314,8 @@ def test_multi_log_failure_keeps_the_first_and_says_so(tmp_path, good):
                                   "--quiet"])
     assert r.exit_code == 1
     errors = [ln for ln in r.output.splitlines() if ln.startswith("Error: ")]
-    assert len(errors) == 1 and "b.csv" in errors[0] and "earlier" in errors[0]
-    assert str(tmp_path / "out" / "a") in errors[0]
+    assert len(errors) == 1 and "b.csv" in errors[0] and "1 of 2 logs failed" in errors[0]
+    assert any(ln.startswith(f"failed: {tmp_path / 'b.csv'}: ") for ln in r.output.splitlines())
     assert sorted(os.listdir(tmp_path / "out")) == ["a"]
     assert (tmp_path / "out" / "a" / "manifest.json").is_file()
 
