@@ -208,9 +208,15 @@ def _numbers(run, df, coords):
         true = df[[f"true_{key}_{c}" for c in coords]].to_numpy()
         return float(np.sqrt(np.mean((est - true) ** 2)))
 
-    forces = [c.row()["force"] for c in run.contacts.identified]
+    structured = run.contacts.structured            # the default contact estimator
+    if structured is not None:
+        forces = [c.magnitude for c in structured.contacts if c.kind == "point"]
+        tau = structured.tau
+    else:
+        forces = [c.row()["force"] for c in run.contacts.identified]
+        tau = run.est.tau
     assert len(forces) == 1, forces
-    return rmse(run.est.q, "q"), rmse(run.est.tau, "tau"), forces[0]
+    return rmse(run.est.q, "q"), rmse(tau, "tau"), forces[0]
 
 
 def _assert_targets(run, root_run, world):

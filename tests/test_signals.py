@@ -36,7 +36,8 @@ scenario:
 """
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-FILES = ["contacts.csv", "estimates.csv", "manifest.json", "markers.csv", "summary.json"]
+FILES = ["columns.json", "contacts.csv", "estimates.csv", "manifest.json", "markers.csv",
+         "summary.json"]
 
 # A real softobs process, optionally slowed at one point so a signal can be aimed there;
 # it prints the stage's name on stderr when it gets there.
@@ -54,11 +55,11 @@ if stage == "start":
 
 if stage == "computing":
     import softobs.observe.observer as obs
-    real = obs.measure_nonlinear
+    real = obs.measure
     def slowed(*a, **k):
         mark()
         return real(*a, **k)
-    obs.measure_nonlinear = slowed
+    obs.measure = slowed
 elif stage == "writing":
     import softobs.atomic as atomic
     real = atomic.write_csv_frames
