@@ -38,7 +38,7 @@ import pandas as pd
 
 from softobs import limits
 from softobs.errors import DataError, LimitError
-from softobs.io.text import check_time, to_float
+from softobs.io.text import check_time, read_bytes, to_float
 from softobs.units import LENGTH_UNITS, PRESSURE_UNITS, PSI
 
 __all__ = [
@@ -248,17 +248,9 @@ def read_log_text(path: str) -> str:
     """
     cap = int(limits.value("input_bytes"))
     _check_regular(path)
-    try:
-        with open(path, "rb") as fh:
-            raw = _read_capped(fh, cap, f"{path}: the file")
-    except FileNotFoundError:
-        raise DataError(
-            f"{path}: file not found (looked for {os.path.abspath(path)}); check the path"
-        ) from None
-    except IsADirectoryError:
-        raise DataError(f"{path}: is a folder, not a CSV log; give the log file") from None
-    except OSError as exc:
-        raise DataError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
+    raw = read_bytes(path, cap + 1)             # the file errors of every reader
+    if len(raw) > cap:
+        raise LimitError(limits.message("input_bytes", f"{path}: the file"))
 
     if raw[:2] == b"\x1f\x8b":
         try:
