@@ -6,7 +6,7 @@ SOFTOBS := $(BIN)/softobs
 STAMP   := $(VENV)/.installed
 SCENARIOS := case1 case2 case3 contact ramp_free experiment
 
-.PHONY: install test lint bench data reproduce reproduce-quick demo clean
+.PHONY: install test lint bench data reproduce reproduce-quick demo clean mutants
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -47,6 +47,11 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_observer.py
 	$(BIN)/python benchmarks/bench_identify.py
 	$(BIN)/python benchmarks/bench_methods.py
+
+# mutation testing of the core modules (docs/testing.md); CPU heavy, not in CI.
+# e.g. make mutants MUTANTS_ARGS="-m switching -m detect"
+mutants: $(STAMP)
+	$(BIN)/python tools/mutants.py $(MUTANTS_ARGS)
 
 clean:
 	rm -rf build .pytest_cache .ruff_cache

@@ -1,0 +1,482 @@
+"""Mutation testing of the numerical core: does the test suite notice a small wrong change?
+
+``make mutants`` (or ``python tools/mutants.py``) applies one small change at a time to a
+core module (an operator, a comparison, a constant, a sign, a boolean, max/min ...), runs
+the fast test subset chosen for that module against it, and counts the mutant *killed*
+when a test fails (or times out). It prints the kill rate per module and every surviving
+mutant. docs/testing.md explains the choices, the measured rates and the kept survivors.
+
+Why an own runner and not mutmut 3: mutmut mutates only function bodies through
+trampolines and skips decorated functions, so module-level thresholds (``LONG_GAP_S``)
+and the compiled (numba ``@njit``) loops such as the Levenberg-Marquardt iteration
+would never be mutated; its statistics pass also runs the whole suite. This runner works
+on the AST of one module, loads the mutated copy in place of the original through an
+import hook in a fresh interpreter (so numba compiles the mutated source, cached next to
+the copy), and keeps a time budget per module.
+
+Usage::
+
+    python tools/mutants.py                         # every core module, default budgets
+    python tools/mutants.py -m switching -m checks  # some modules (short names)
+    python tools/mutants.py --list -m detect        # the mutants, without running them
+    python tools/mutants.py --only detect:17        # one mutant, with the test output
+    python tools/mutants.py --budget 120 --jobs 2   # seconds per module, processes
+
+Results are written to ``build/mutants/<module>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import concurrent.futures as cf
+import importlib.abc
+import importlib.util
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "build" / "mutants"
+
+_OBSERVER_FAST = ("not (estimate_writes or estimate_refuses or separate_pressure or "
+                  "estimate_rejects or contacts_are_identified)")
+
+#: module (short name) -> (path, pytest arguments of its fast test subset, default budget s)
+#: The numba kernel files softobs/model/kernels.py and softobs/observe/smo_kernels.py are
+#: not mutated: every mutant recompiles the whole kernel file (30-60 s), and they are
+#: checked against finite differences, sympy and energy balances by tests/test_model.py,
+#: tests/test_symbolic.py and the observer tests.
+MODULES = {
+    "switching": ("softobs/model/switching.py", ["tests/test_switching.py"], 150),
+    "checks": ("softobs/io/checks.py", ["tests/test_checks.py"], 150),
+    "detect": ("softobs/contact/detect.py", ["tests/test_detect.py"], 150),
+    "measurement": ("softobs/observe/measurement.py", ["tests/test_measurement.py"], 180),
+    "observer": ("softobs/observe/observer.py",
+                 ["tests/test_linearized.py", "tests/test_observer.py", "-k", _OBSERVER_FAST],
+                 150),
+    "statics": ("softobs/model/statics.py",
+                ["tests/test_statics.py", "tests/test_tables.py"], 120),
+    "tables": ("softobs/model/tables.py", ["tests/test_tables.py"], 120),
+    "dynamics": ("softobs/model/dynamics.py", ["tests/test_model.py", "tests/test_tables.py"],
+                 150),
+    "identify": ("softobs/contact/identify.py",
+                 ["tests/test_identify.py", "-k", "not through_the_observer"], 150),
+}
+
+#: Mutants judged equivalent (no observable behaviour changes) or harmless, by
+#: (module, function, description); the reasons are in docs/testing.md. They are still
+#: run and listed, but left out of the kill rate.
+EQUIVALENT: dict[tuple[str, str, str], str] = {}
+
+PYTEST_ARGS = ["-x", "-q", "-p", "no:cacheprovider", "--no-header", "-p", "no:randomly"]
+NO_MUTATE = "pragma: no mutate"
+
+
+# --------------------------------------------------------------------------- mutations
+@dataclass
+class Mutant:
+    """One mutation site: id, line, enclosing function, what changes, and the verdict."""
+
+    id: str
+    index: int
+    line: int
+    function: str
+    description: str
+    source_line: str
+    status: str = "not run"      # killed | survived | timeout | error | not run
+    seconds: float = 0.0
+    equivalent: str = ""
+
+
+_BINOP_SWAP = {ast.Add: ast.Sub, ast.Sub: ast.Add, ast.Mult: ast.Div, ast.Div: ast.Mult,
+               ast.FloorDiv: ast.Div, ast.Pow: ast.Mult, ast.Mod: ast.FloorDiv,
+               ast.BitAnd: ast.BitOr, ast.BitOr: ast.BitAnd}
+_CMP_BOUNDARY = {ast.Lt: ast.LtE, ast.LtE: ast.Lt, ast.Gt: ast.GtE, ast.GtE: ast.Gt}
+_CMP_NEGATE = {ast.Lt: ast.GtE, ast.LtE: ast.Gt, ast.Gt: ast.LtE, ast.GtE: ast.Lt,
+               ast.Eq: ast.NotEq, ast.NotEq: ast.Eq, ast.Is: ast.IsNot, ast.IsNot: ast.Is,
+               ast.In: ast.NotIn, ast.NotIn: ast.In}
+_CALL_SWAP = {"max": "min", "min": "max", "argmax": "argmin", "argmin": "argmax",
+              "maximum": "minimum", "minimum": "maximum", "any": "all", "all": "any"}
+_SYM = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.FloorDiv: "//",
+        ast.Pow: "**", ast.Mod: "%", ast.BitAnd: "&", ast.BitOr: "|", ast.Lt: "<",
+        ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!=",
+        ast.Is: "is", ast.IsNot: "is not", ast.In: "in", ast.NotIn: "not in",
+        ast.And: "and", ast.Or: "or"}
+
+
+def _skipped_nodes(tree: ast.AST) -> set[int]:
+    """ids of nodes never mutated: docstrings, annotations, f-strings, raise statements."""
+    skip: set[int] = set()
+
+    def mark(node):
+        for sub in ast.walk(node):
+            skip.add(id(sub))
+
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list) and body and isinstance(body[0], ast.Expr) \
+                and isinstance(body[0].value, ast.Constant) \
+                and isinstance(body[0].value.value, str):
+            mark(body[0])
+        if isinstance(node, (ast.JoinedStr, ast.Raise)):
+            mark(node)                     # message text: what a user reads, not numbers
+        if isinstance(node, ast.AnnAssign) and node.annotation is not None:
+            mark(node.annotation)
+        if isinstance(node, ast.arg) and node.annotation is not None:
+            mark(node.annotation)
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            if node.returns is not None:
+                mark(node.returns)
+            for d in node.decorator_list:
+                mark(d)
+        if isinstance(node, ast.ImportFrom):
+            mark(node)
+    return skip
+
+
+def _functions(tree: ast.AST) -> dict[int, str]:
+    """id(node) -> qualified name of the enclosing function or class ('<module>')."""
+    owner: dict[int, str] = {}
+
+    def visit(node, name):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                sub = child.name if name == "<module>" else f"{name}.{child.name}"
+                owner[id(child)] = name
+                visit(child, sub)
+            else:
+                owner[id(child)] = name
+                visit(child, name)
+
+    visit(tree, "<module>")
+    return owner
+
+
+def _sites(tree: ast.AST, lines: list[str]):
+    """Yield (node, kind, payload, description) for every mutation, in a stable order."""
+    skip = _skipped_nodes(tree)
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        line = getattr(node, "lineno", None)
+        if line is not None and NO_MUTATE in lines[line - 1]:
+            continue
+        if isinstance(node, ast.BinOp) and type(node.op) in _BINOP_SWAP:
+            new = _BINOP_SWAP[type(node.op)]
+            yield node, "binop", new, f"{_SYM[type(node.op)]} -> {_SYM[new]}"
+        elif isinstance(node, ast.AugAssign) and type(node.op) in _BINOP_SWAP:
+            new = _BINOP_SWAP[type(node.op)]
+            yield node, "augassign", new, f"{_SYM[type(node.op)]}= -> {_SYM[new]}="
+        elif isinstance(node, ast.Compare):
+            for i, op in enumerate(node.ops):
+                if type(op) in _CMP_BOUNDARY:
+                    new = _CMP_BOUNDARY[type(op)]
+                    yield node, "compare", (i, new), f"{_SYM[type(op)]} -> {_SYM[new]}"
+                if type(op) in _CMP_NEGATE:
+                    new = _CMP_NEGATE[type(op)]
+                    yield node, "compare", (i, new), f"{_SYM[type(op)]} -> {_SYM[new]}"
+        elif isinstance(node, ast.BoolOp):
+            new = ast.Or if isinstance(node.op, ast.And) else ast.And
+            yield node, "boolop", new, f"{_SYM[type(node.op)]} -> {_SYM[new]}"
+        elif isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.Not)):
+            what = "-" if isinstance(node.op, ast.USub) else "not"
+            yield node, "unary", None, f"drop unary {what}"
+        elif isinstance(node, ast.Constant) and type(node.value) in (int, float, bool):
+            v = node.value
+            if isinstance(v, bool):
+                yield node, "const", (not v), f"{v} -> {not v}"
+            elif isinstance(v, int):
+                yield node, "const", v + 1, f"{v} -> {v + 1}"
+            elif v == 0.0:
+                yield node, "const", 1.0, f"{v!r} -> 1.0"
+            else:
+                yield node, "const", v * 2.0, f"{v!r} -> {v * 2.0!r}"
+        elif isinstance(node, ast.Call):
+            f = node.func
+            name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", None)
+            if name in _CALL_SWAP:
+                yield node, "call", _CALL_SWAP[name], f"{name}() -> {_CALL_SWAP[name]}()"
+        elif isinstance(node, ast.Break):
+            yield node, "break", None, "break -> continue"
+
+
+def _apply(node, kind, payload):
+    """Mutate ``node`` in place; returns a replacement node or None."""
+    if kind in ("binop", "augassign"):
+        node.op = payload()
+    elif kind == "compare":
+        i, new = payload
+        node.ops[i] = new()
+    elif kind == "boolop":
+        node.op = payload()
+    elif kind == "unary":
+        return node.operand
+    elif kind == "const":
+        node.value = payload
+    elif kind == "call":
+        if isinstance(node.func, ast.Attribute):
+            node.func.attr = payload
+        else:
+            node.func.id = payload
+    elif kind == "break":
+        return ast.Continue()
+    return None
+
+
+class _Replace(ast.NodeTransformer):
+    def __init__(self, target, new):
+        self.target, self.new = target, new
+
+    def generic_visit(self, node):
+        for field, old in ast.iter_fields(node):
+            if isinstance(old, list):
+                for i, item in enumerate(old):
+                    if item is self.target:
+                        old[i] = self.new
+            elif old is self.target:
+                setattr(node, field, self.new)
+        return super().generic_visit(node)
+
+
+def enumerate_mutants(short: str, path: Path) -> list[Mutant]:
+    """Every mutation site of one module, numbered in a stable order."""
+    text = path.read_text()
+    lines = text.splitlines()
+    tree = ast.parse(text)
+    owner = _functions(tree)
+    out = []
+    for k, (node, _kind, _payload, desc) in enumerate(_sites(tree, lines)):
+        line = node.lineno
+        out.append(Mutant(f"{short}:{k}", k, line, owner.get(id(node), "<module>"), desc,
+                          lines[line - 1].strip()))
+    return out
+
+
+def mutated_source(path: Path, index: int) -> str:
+    """The module's source with mutation number ``index`` applied."""
+    tree = ast.parse(path.read_text())
+    lines = path.read_text().splitlines()
+    for k, (node, kind, payload, _desc) in enumerate(_sites(tree, lines)):
+        if k == index:
+            new = _apply(node, kind, payload)
+            if new is not None:
+                ast.copy_location(new, node)
+                _Replace(node, new).visit(tree)
+            break
+    else:
+        raise IndexError(f"{path}: no mutant {index}")
+    return ast.unparse(ast.fix_missing_locations(tree)) + "\n"
+
+
+# --------------------------------------------------------------------------- child
+class _Hook(importlib.abc.MetaPathFinder):
+    """Load one module from the mutant's file instead of the package."""
+
+    def __init__(self, name: str, file: str):
+        self.name, self.file = name, file
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname == self.name:
+            return importlib.util.spec_from_file_location(fullname, self.file)
+        return None
+
+
+def child(module: str, file: str, pytest_args: list[str]) -> int:
+    """Run pytest with ``module`` imported from ``file`` (in this fresh interpreter)."""
+    sys.meta_path.insert(0, _Hook(module, file))
+    import pytest
+
+    return int(pytest.main(pytest_args))
+
+
+# --------------------------------------------------------------------------- runner
+def _module_name(path: str) -> str:
+    return path[:-3].replace("/", ".")
+
+
+def _env():
+    env = dict(os.environ)
+    for k in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+              "MKL_NUM_THREADS"):
+        env[k] = "1"
+    env["PYTHONDONTWRITEBYTECODE"] = "1"
+    return env
+
+
+def _run(cmd, timeout):
+    """(returncode or None on timeout, output, seconds); kills only its own process group."""
+    tic = time.perf_counter()
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+        return proc.returncode, out, time.perf_counter() - tic
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, _ = proc.communicate()
+        return None, out, time.perf_counter() - tic
+
+
+def run_mutant(short, m: Mutant, timeout: float, verbose=False) -> Mutant:
+    path, tests, _ = MODULES[short]
+    tmp = Path(tempfile.mkdtemp(prefix=f"{short}_{m.index}_", dir=OUT / "work"))
+    try:
+        file = tmp / Path(path).name
+        file.write_text(mutated_source(ROOT / path, m.index))
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--child",
+               _module_name(path), str(file), "--", *PYTEST_ARGS, *tests]
+        rc, out, secs = _run(cmd, timeout)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    m.seconds = round(secs, 2)
+    if rc is None:
+        m.status = "timeout"
+    elif rc == 0:
+        m.status = "survived"
+    elif rc == 1:
+        m.status = "killed"
+    else:                      # 2: interrupted/collection error (an import-time failure)
+        m.status = "killed" if rc in (2, 3) else "error"
+    if verbose:
+        print(out)
+    return m
+
+
+def baseline(short) -> float:
+    """Seconds of the unmutated test subset; refuses to go on if it fails."""
+    path, tests, _ = MODULES[short]
+    cmd = [sys.executable, "-m", "pytest", *PYTEST_ARGS, *tests]
+    rc, out, secs = _run(cmd, 900)
+    if rc != 0:
+        print(out)
+        raise SystemExit(f"{short}: the test subset fails without a mutation; fix it first")
+    return secs
+
+
+def run_module(short, budget, jobs, max_mutants, seed, only=None):
+    path, tests, default_budget = MODULES[short]
+    budget = default_budget if budget is None else budget
+    mutants = enumerate_mutants(short, ROOT / path)
+    for m in mutants:
+        m.equivalent = EQUIVALENT.get((short, m.function, m.description), "")
+    if only is not None:
+        chosen = [m for m in mutants if m.index == only]
+        timeout = 600.0
+    else:
+        base = baseline(short)
+        timeout = max(20.0, 3.0 * base + 10.0)
+        order = list(mutants)
+        random.Random(seed).shuffle(order)
+        chosen = order[:max_mutants] if max_mutants else order
+        print(f"{short}: {len(mutants)} mutants, test subset {base:.1f} s, timeout "
+              f"{timeout:.0f} s, budget {budget:.0f} s", flush=True)
+    (OUT / "work").mkdir(parents=True, exist_ok=True)
+    tic = time.perf_counter()
+    with cf.ThreadPoolExecutor(max_workers=jobs) as pool:
+        pending = {}
+        it = iter(chosen)
+        for m in it:
+            pending[pool.submit(run_mutant, short, m, timeout, only is not None)] = m
+            if len(pending) >= jobs:
+                break
+        while pending:
+            done, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+            for f in done:
+                m = pending.pop(f)
+                f.result()
+                if m.status == "survived":
+                    print(f"  survived {m.id} line {m.line} ({m.function}): {m.description}"
+                          f"   | {m.source_line}", flush=True)
+            if time.perf_counter() - tic < budget:
+                for m in it:
+                    pending[pool.submit(run_mutant, short, m, timeout, False)] = m
+                    if len(pending) >= jobs:
+                        break
+    elapsed = time.perf_counter() - tic
+    (OUT / f"{short}.json").write_text(json.dumps(
+        {"module": path, "tests": tests, "elapsed_s": round(elapsed, 1),
+         "mutants": [asdict(m) for m in mutants]}, indent=1))
+    return mutants, elapsed
+
+
+def summarize(results) -> str:
+    rows = [f"{'module':<12} {'mutants':>7} {'run':>5} {'killed':>6} {'timeout':>7} "
+            f"{'survived':>8} {'equiv.':>6} {'kill rate':>9} {'time s':>7}"]
+    tot = dict(run=0, killed=0, survived=0)
+    survivors = []
+    for short, (mutants, elapsed) in results.items():
+        run = [m for m in mutants if m.status != "not run"]
+        killed = sum(m.status in ("killed", "timeout") for m in run)
+        timeout = sum(m.status == "timeout" for m in run)
+        surv = [m for m in run if m.status in ("survived", "error")]
+        equiv = [m for m in surv if m.equivalent]
+        counted = len(run) - len(equiv)
+        rate = 100.0 * killed / counted if counted else float("nan")
+        rows.append(f"{short:<12} {len(mutants):>7} {len(run):>5} {killed:>6} {timeout:>7} "
+                    f"{len(surv):>8} {len(equiv):>6} {rate:>8.1f}% {elapsed:>7.0f}")
+        tot["run"] += counted
+        tot["killed"] += killed
+        survivors += surv
+    if tot["run"]:
+        rows.append(f"{'all':<12} {'':>7} {'':>5} {tot['killed']:>6} {'':>7} {'':>8} {'':>6} "
+                    f"{100.0 * tot['killed'] / tot['run']:>8.1f}%")
+    rows.append("")
+    rows.append("surviving mutants (equivalent ones marked [eq]):")
+    for m in survivors:
+        mark = " [eq]" if m.equivalent else ""
+        rows.append(f"  {m.id:<16} line {m.line:<4} {m.function:<28} {m.description:<22}"
+                    f"{mark} | {m.source_line}")
+    return "\n".join(rows)
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "--child":
+        module, file = argv[1], argv[2]
+        rest = argv[argv.index("--") + 1:]
+        sys.path.insert(0, str(ROOT))
+        raise SystemExit(child(module, file, rest))
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-m", "--module", action="append", choices=sorted(MODULES),
+                    help="short module name (repeatable); default all")
+    ap.add_argument("--budget", type=float, default=None,
+                    help="seconds per module (default: per-module, ~20 min in all)")
+    ap.add_argument("--jobs", type=int, default=2, help="parallel test processes")
+    ap.add_argument("--max", type=int, default=0, help="at most this many mutants per module")
+    ap.add_argument("--seed", type=int, default=19, help="order in which mutants are tried")
+    ap.add_argument("--list", action="store_true", help="list the mutants, run nothing")
+    ap.add_argument("--only", help="run one mutant, e.g. detect:17, showing the test output")
+    args = ap.parse_args(argv)
+    if args.only:
+        short, idx = args.only.split(":")
+        mutants, _ = run_module(short, None, 1, 0, args.seed, only=int(idx))
+        m = mutants[int(idx)]
+        print(f"{m.id} line {m.line} ({m.function}): {m.description} -> {m.status}")
+        return
+    names = args.module or list(MODULES)
+    if args.list:
+        for short in names:
+            for m in enumerate_mutants(short, ROOT / MODULES[short][0]):
+                print(f"{m.id:<16} line {m.line:<4} {m.function:<28} {m.description:<22} | "
+                      f"{m.source_line}")
+        return
+    results = {}
+    for short in names:
+        results[short] = run_module(short, args.budget, args.jobs, args.max, args.seed)
+    text = summarize(results)
+    print()
+    print(text)
+    (OUT / "summary.txt").write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
