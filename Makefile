@@ -6,7 +6,7 @@ SOFTOBS := $(BIN)/softobs
 STAMP   := $(VENV)/.installed
 SCENARIOS := case1 case2 case3 contact ramp_free experiment
 
-.PHONY: install test lint bench data reproduce reproduce-quick demo clean mutants
+.PHONY: install test lint bench data reproduce reproduce-quick demo clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -50,6 +50,7 @@ bench: $(STAMP)
 
 # mutation testing of the core modules (docs/testing.md); CPU heavy, not in CI.
 # e.g. make mutants MUTANTS_ARGS="-m switching -m detect"
+.PHONY: mutants
 mutants: $(STAMP)
 	$(BIN)/python tools/mutants.py $(MUTANTS_ARGS)
 
