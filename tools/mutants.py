@@ -133,10 +133,10 @@ def _skipped_nodes(tree: ast.AST) -> set[int]:
             mark(node.annotation)
         if isinstance(node, ast.arg) and node.annotation is not None:
             mark(node.annotation)
-        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            if node.returns is not None:
-                mark(node.returns)
-            for d in node.decorator_list:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.returns:
+            mark(node.returns)
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            for d in node.decorator_list:      # @dataclass(frozen=True), @njit(cache=True)
                 mark(d)
         if isinstance(node, ast.ImportFrom):
             mark(node)
@@ -198,11 +198,15 @@ def _sites(tree: ast.AST, lines: list[str]):
                 yield node, "const", v + 1, f"{v} -> {v + 1}"
             elif v == 0.0:
                 yield node, "const", 1.0, f"{v!r} -> 1.0"
-            else:
+            else:                              # a threshold doubled, and halved
                 yield node, "const", v * 2.0, f"{v!r} -> {v * 2.0!r}"
+                yield node, "const", v * 0.5, f"{v!r} -> {v * 0.5!r}"
         elif isinstance(node, ast.Call):
             f = node.func
             name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", None)
+            if name == "range" and len(node.args) == 1 \
+                    and not isinstance(node.args[0], ast.Constant):
+                yield node, "range1", None, "range(n) -> range(1)"   # a loop capped at one
             if name in _CALL_SWAP:
                 yield node, "call", _CALL_SWAP[name], f"{name}() -> {_CALL_SWAP[name]}()"
         elif isinstance(node, ast.Break):
@@ -227,6 +231,8 @@ def _apply(node, kind, payload):
             node.func.attr = payload
         else:
             node.func.id = payload
+    elif kind == "range1":
+        node.args = [ast.Constant(1)]
     elif kind == "break":
         return ast.Continue()
     return None
@@ -261,19 +267,42 @@ def enumerate_mutants(short: str, path: Path) -> list[Mutant]:
     return out
 
 
-def mutated_source(path: Path, index: int) -> str:
-    """The module's source with mutation number ``index`` applied."""
-    tree = ast.parse(path.read_text())
-    lines = path.read_text().splitlines()
-    for k, (node, kind, payload, _desc) in enumerate(_sites(tree, lines)):
-        if k == index:
-            new = _apply(node, kind, payload)
-            if new is not None:
-                ast.copy_location(new, node)
-                _Replace(node, new).visit(tree)
-            break
-    else:
-        raise IndexError(f"{path}: no mutant {index}")
+_JIT = ("njit", "jit")
+
+
+def _strip_jit(tree: ast.AST) -> None:
+    """Drop @njit/@jit from the module's functions: they run as Python in the copy.
+
+    A mutated file would otherwise be compiled afresh by numba for every mutant (about a
+    minute for the Levenberg-Marquardt loop); the kernels of other modules stay compiled.
+    """
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            keep = []
+            for d in node.decorator_list:
+                f = d.func if isinstance(d, ast.Call) else d
+                name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", None)
+                if name not in _JIT:
+                    keep.append(d)
+            node.decorator_list = keep
+
+
+def mutated_source(path: Path, index: int | None) -> str:
+    """The module's source with mutation number ``index`` applied (None: unmutated),
+    numba decorators removed (:func:`_strip_jit`)."""
+    text = path.read_text()
+    tree = ast.parse(text)
+    if index is not None:
+        for k, (node, kind, payload, _desc) in enumerate(_sites(tree, text.splitlines())):
+            if k == index:
+                new = _apply(node, kind, payload)
+                if new is not None:
+                    ast.copy_location(new, node)
+                    _Replace(node, new).visit(tree)
+                break
+        else:
+            raise IndexError(f"{path}: no mutant {index}")
+    _strip_jit(tree)
     return ast.unparse(ast.fix_missing_locations(tree)) + "\n"
 
 
@@ -326,17 +355,23 @@ def _run(cmd, timeout):
         return None, out, time.perf_counter() - tic
 
 
-def run_mutant(short, m: Mutant, timeout: float, verbose=False) -> Mutant:
+def _run_copy(short, index, timeout):
+    """Run the module's test subset with its copy (mutant ``index``, or None) imported."""
     path, tests, _ = MODULES[short]
-    tmp = Path(tempfile.mkdtemp(prefix=f"{short}_{m.index}_", dir=OUT / "work"))
+    (OUT / "work").mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f"{short}_{index}_", dir=OUT / "work"))
     try:
         file = tmp / Path(path).name
-        file.write_text(mutated_source(ROOT / path, m.index))
+        file.write_text(mutated_source(ROOT / path, index))
         cmd = [sys.executable, str(Path(__file__).resolve()), "--child",
                _module_name(path), str(file), "--", *PYTEST_ARGS, *tests]
-        rc, out, secs = _run(cmd, timeout)
+        return _run(cmd, timeout)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def run_mutant(short, m: Mutant, timeout: float, verbose=False) -> Mutant:
+    rc, out, secs = _run_copy(short, m.index, timeout)
     m.seconds = round(secs, 2)
     if rc is None:
         m.status = "timeout"
@@ -352,10 +387,8 @@ def run_mutant(short, m: Mutant, timeout: float, verbose=False) -> Mutant:
 
 
 def baseline(short) -> float:
-    """Seconds of the unmutated test subset; refuses to go on if it fails."""
-    path, tests, _ = MODULES[short]
-    cmd = [sys.executable, "-m", "pytest", *PYTEST_ARGS, *tests]
-    rc, out, secs = _run(cmd, 900)
+    """Seconds of the test subset on the unmutated copy; refuses to go on if it fails."""
+    rc, out, secs = _run_copy(short, None, 900)
     if rc != 0:
         print(out)
         raise SystemExit(f"{short}: the test subset fails without a mutation; fix it first")
@@ -379,7 +412,6 @@ def run_module(short, budget, jobs, max_mutants, seed, only=None):
         chosen = order[:max_mutants] if max_mutants else order
         print(f"{short}: {len(mutants)} mutants, test subset {base:.1f} s, timeout "
               f"{timeout:.0f} s, budget {budget:.0f} s", flush=True)
-    (OUT / "work").mkdir(parents=True, exist_ok=True)
     tic = time.perf_counter()
     with cf.ThreadPoolExecutor(max_workers=jobs) as pool:
         pending = {}
