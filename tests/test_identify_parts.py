@@ -1,0 +1,312 @@
+"""The pieces of contact identification, each against a computation written here (issue 19).
+
+Fast synthetic checks of what tests/test_identify.py exercises only as a whole: the
+noise model (its floor, shape, shrinkage, correlation time and fall-backs), the
+free-motion mask, the candidate sets, the batched least squares, the smoothing, the steady
+core, the rim profile, and ``identify`` on an estimate built by hand (no observer run).
+"""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from softobs.contact.detect import Interval, noise_floor
+from softobs.contact.identify import (
+    Candidates,
+    NoiseModel,
+    _as_noise,
+    _rim_profile,
+    _whitener,
+    centred_mean,
+    correlation_time,
+    fit_forces,
+    free_mask,
+    identify,
+    model_correlation,
+    noise_model,
+    point_candidates,
+    rim_candidates,
+    steady_core,
+    torque_signal,
+)
+from softobs.model.dynamics import rim_point
+from softobs.units import PSI
+
+RATE = 240.0
+
+
+@pytest.fixture(scope="module")
+def q3(tables):
+    return tables.q[2].copy()
+
+
+def estimate(model, q, tau_raw, tau=None, pressure=3.0 * PSI):
+    T = tau_raw.shape[0]
+    return SimpleNamespace(time=np.arange(T) / RATE, q=np.tile(q, (T, 1)), tau_raw=tau_raw,
+                           tau=tau_raw if tau is None else tau,
+                           pressure=np.full(T, pressure))
+
+
+# ----------------------------------------------------------------- the noise model
+def test_free_mask_excludes_the_start_and_the_widened_intervals():
+    t = np.arange(0.0, 5.0, 0.01)
+    ivs = [Interval(1.0, 1.5, 0.0, 0, 100, 150), Interval(3.0, 3.2, 0.0, 0, 300, 320)]
+    got = free_mask(t, ivs, before=0.1, after=0.5, skip=0.3)
+    expected = ((t >= 0.3) & ~((t >= 0.9) & (t <= 2.0)) & ~((t >= 2.9) & (t <= 3.7)))
+    np.testing.assert_array_equal(got, expected)
+    np.testing.assert_array_equal(free_mask(t, []), t >= 0.3)     # the defaults
+
+
+def test_noise_model_floor_is_the_robust_spread_of_free_motion(model, q3, rng):
+    T, n = 1200, model.n
+    tau = rng.normal(size=(T, n)) * np.linspace(1e-3, 3e-3, n)
+    tau[600:700] += 0.5                                            # a contact
+    est = estimate(model, q3, tau)
+    iv = Interval(600 / RATE, 699 / RATE, 0.5, 0, 600, 699)
+    nm = noise_model(model, est, [iv], shape="diagonal", corr_time=0.0)
+    free = free_mask(est.time, [iv])
+    x = tau[free]
+    mad = 1.4826 * np.median(np.abs(x - np.median(x, axis=0)), axis=0)
+    np.testing.assert_allclose(nm.floor, mad, rtol=1e-12)
+    np.testing.assert_allclose(nm.cov, np.diag(mad ** 2), rtol=1e-12)
+    assert nm.correlation_time == 0.0
+    # an explicit floor wins
+    nm = noise_model(model, est, [iv], shape="diagonal", floor=np.full(n, 2e-3),
+                     corr_time=0.1)
+    np.testing.assert_allclose(nm.floor, 2e-3) and nm.correlation_time == 0.1
+    with pytest.raises(ValueError, match="floor must have shape"):
+        noise_model(model, est, [iv], floor=np.ones(3))
+
+
+def test_noise_model_falls_back_to_the_detection_floor_when_little_is_free(model, q3, rng):
+    T = 240                                                        # 1 s
+    tau = rng.normal(size=(T, model.n)) * 1e-3
+    est = estimate(model, q3, tau)
+    iv = Interval(0.35, 0.4, 0.0, 0, 84, 96)                       # free: 0.9 s to 1 s
+    nm = noise_model(model, est, [iv], shape="diagonal")
+    assert 0 < free_mask(est.time, [iv]).sum() < 50
+    np.testing.assert_allclose(nm.floor, noise_floor(est.time, tau), rtol=1e-12)
+    # no correlation time from < 50 samples: the documented defaults
+    assert nm.correlation_time == 0.05
+    assert noise_model(model, est, [iv], shape="diagonal",
+                       signal="filtered").correlation_time == 0.5
+
+
+def test_noise_model_shape_is_the_shrunk_model_correlation(model, q3, rng):
+    T = 600
+    tau = rng.normal(size=(T, model.n)) * 1e-3
+    est = estimate(model, q3, tau, pressure=3.0 * PSI)
+    nm = noise_model(model, est, [], shrinkage=0.3, corr_time=0.0)
+    s = nm.floor
+    R = model_correlation(model, q3, 3.0 * PSI)
+    np.testing.assert_allclose(nm.cov, (0.7 * R + 0.3 * np.eye(model.n)) * np.outer(s, s),
+                               rtol=1e-10, atol=1e-18)
+    np.testing.assert_allclose(np.diag(nm.cov), s ** 2, rtol=1e-12)
+    for bad in (-0.1, 1.1):
+        with pytest.raises(ValueError, match="shrinkage must be in"):
+            noise_model(model, est, [], shrinkage=bad)
+    full = noise_model(model, est, [], shrinkage=1.0, corr_time=0.0)
+    np.testing.assert_allclose(full.cov, np.diag(s ** 2), rtol=1e-12)
+    with pytest.raises(ValueError, match="shape must be"):
+        noise_model(model, est, [], shape="round")
+
+
+def test_model_correlation_is_the_stiffness_through_the_measurement(model, q3):
+    K = model.stiffness(q3, 3.0 * PSI)
+    _, C1 = model.marker_jacobian(q3)
+    S = K @ np.linalg.inv(C1.T @ C1) @ K.T
+    d = np.sqrt(np.diag(S))
+    np.testing.assert_allclose(model_correlation(model, q3, 3.0 * PSI), S / np.outer(d, d),
+                               rtol=1e-8, atol=1e-10)
+
+
+def test_correlation_time_of_white_noise_is_about_one_sample(rng):
+    T = 20000
+    t = np.arange(T) / RATE
+    x = rng.normal(size=(T, 4))
+    tc = correlation_time(t, x, np.ones(T, bool))
+    assert tc == pytest.approx(1 / RATE, rel=0.2)
+    # too few samples, or only runs shorter than 10 samples: NaN
+    assert np.isnan(correlation_time(t[:49], x[:49], np.ones(49, bool)))
+    mask = np.zeros(T, bool)
+    mask[::10] = True                                              # many runs of one
+    assert np.isnan(correlation_time(t, x, mask))
+    # runs of >= 10 samples are used; masked-out samples are not
+    mask = np.zeros(T, bool)
+    mask[:5000] = True
+    y = x.copy()
+    y[5000:] = np.cumsum(y[5000:], axis=0)                         # a random walk, masked out
+    assert correlation_time(t, y, mask) == pytest.approx(1 / RATE, rel=0.3)
+
+
+def test_noise_model_helpers():
+    nm = NoiseModel(np.diag([4.0, 9.0]), 0.25)
+    np.testing.assert_allclose(nm.floor, [2.0, 3.0])
+    sc = nm.scaled(2.0)
+    np.testing.assert_allclose(sc.cov, np.diag([16.0, 36.0]))
+    assert sc.correlation_time == 0.25
+    assert nm.n_eff(1.0, 240) == 4.0                               # W / tau_c
+    assert nm.n_eff(10.0, 24) == 24.0                              # at most the samples
+    assert nm.n_eff(0.1, 24) == 1.0                                # at least one
+    np.testing.assert_allclose(nm.mean_cov(1.0, 240), nm.cov / 4.0)
+    assert NoiseModel(np.eye(2), 0.0).n_eff(1.0, 7) == 7.0
+    white = _as_noise(np.array([1.0, 2.0]), 2)
+    np.testing.assert_allclose(white.cov, np.diag([1.0, 4.0])) and white.correlation_time == 0
+    np.testing.assert_allclose(_as_noise(np.eye(2) * 3.0, 2).cov, np.eye(2) * 3.0)
+    assert _as_noise(nm, 2) is nm
+    with pytest.raises(ValueError, match="expected a NoiseModel"):
+        _as_noise(np.ones(3), 2)
+
+
+def test_whitener_inverts_the_covariance(rng):
+    A = rng.normal(size=(5, 5))
+    cov = A @ A.T + 0.1 * np.eye(5)
+    W = _whitener(cov)
+    np.testing.assert_allclose(W.T @ W, np.linalg.inv(cov), rtol=1e-8, atol=1e-10)
+    # a singular covariance: the null mode is floored, not infinite
+    W0 = _whitener(np.diag([1.0, 0.0]))
+    assert np.all(np.isfinite(W0)) and np.abs(W0).max() == pytest.approx(1e6)
+
+
+def test_torque_signal_choices():
+    est = SimpleNamespace(tau_raw=np.ones((2, 1)), tau=np.zeros((2, 1)))
+    assert torque_signal(est).sum() == 2.0 and torque_signal(est, "raw").sum() == 2.0
+    assert torque_signal(est, "filtered").sum() == 0.0
+    with pytest.raises(ValueError, match="signal must be one of"):
+        torque_signal(est, "both")
+
+
+# ----------------------------------------------------------------- candidates
+def test_rim_candidates_every_step_on_every_movable_disc(model):
+    c = rim_candidates(model, 30.0)
+    per = 12 + 1                                                   # 0, 30, ..., 330 + centre
+    assert len(c) == per * (model.n_discs - 1) and c.grid
+    np.testing.assert_array_equal(np.unique(c.disc), np.arange(1, model.n_discs))
+    d1 = c.disc == 1
+    np.testing.assert_allclose(c.rim_deg[d1][:12], np.arange(0.0, 360.0, 30.0))
+    assert np.isnan(c.rim_deg[d1][12]) and c.label[12] == "centre" and c.label[1] == "rim 30"
+    np.testing.assert_allclose(c.local[3], rim_point(model.radius[1], 90.0))
+    np.testing.assert_allclose(c.local[12], model.centroid[1])
+    only = rim_candidates(model, 90.0, centre=False, discs=[3])
+    assert len(only) == 4 and np.all(only.disc == 2) and not np.isnan(only.rim_deg).any()
+    for bad in (0.0, -1.0):
+        with pytest.raises(ValueError, match="step_deg must be > 0"):
+            rim_candidates(model, bad)
+    for disc in (1, model.n_discs + 1):
+        with pytest.raises(ValueError, match="not a movable disc"):
+            rim_candidates(model, discs=[disc])
+    rim_candidates(model, 90.0, discs=[2, model.n_discs])          # both ends are fine
+
+
+def test_point_candidates_and_subset(model):
+    pts = point_candidates(model, [
+        {"disc": 2, "rim_deg": 45.0, "height": 0.003},
+        {"disc": model.n_discs, "position": [0.001, 0.002, 0.003], "name": "tip"},
+    ])
+    assert pts.label == ("point 1", "tip") and not pts.grid
+    np.testing.assert_array_equal(pts.disc, [1, model.n_discs - 1])
+    np.testing.assert_allclose(pts.local[0], rim_point(model.radius[1], 45.0, 0.003))
+    np.testing.assert_allclose(pts.local[1], [0.001, 0.002, 0.003])
+    assert pts.rim_deg[0] == 45.0 and np.isnan(pts.rim_deg[1])
+    sub = pts.subset(np.array([False, True]))
+    assert len(sub) == 1 and sub.label == ("tip",) and sub.disc.tolist() == [model.n_discs - 1]
+    with pytest.raises(ValueError, match="not a movable"):
+        point_candidates(model, [{"disc": model.n_discs + 1, "rim_deg": 0.0}])
+    with pytest.raises(ValueError, match="at least one point"):
+        Candidates(np.array([], dtype=int), np.zeros((0, 3)), np.array([]), ())
+
+
+# ----------------------------------------------------------------- least squares, windows
+def test_fit_forces_is_batched_least_squares(rng):
+    A = rng.normal(size=(6, 15, 3))
+    b = rng.normal(size=15)
+    f, chi2, G = fit_forces(A, b)
+    for c in range(6):
+        ref, res, *_ = np.linalg.lstsq(A[c], b, rcond=None)
+        np.testing.assert_allclose(f[c], ref, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(chi2[c], np.sum((b - A[c] @ ref) ** 2), rtol=1e-10)
+        np.testing.assert_allclose(G[c], np.linalg.inv(A[c].T @ A[c]), rtol=1e-9)
+    # rank-deficient: the pseudo-inverse
+    A2 = A[:1].copy()
+    A2[0, :, 2] = A2[0, :, 0]
+    f2, _, G2 = fit_forces(A2, b)
+    np.testing.assert_allclose(G2[0], np.linalg.pinv(A2[0].T @ A2[0]), rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(f2[0], np.linalg.pinv(A2[0]) @ b, rtol=1e-8, atol=1e-12)
+    # one right-hand side per candidate
+    B = rng.normal(size=(6, 15))
+    fb, _, _ = fit_forces(A, B)
+    np.testing.assert_allclose(fb[4], np.linalg.lstsq(A[4], B[4], rcond=None)[0], rtol=1e-10)
+
+
+def test_centred_mean_against_a_loop(rng):
+    t = np.cumsum(rng.uniform(0.5, 1.5, 80)) / RATE                # irregular samples
+    x = rng.normal(size=(80, 2))
+    w = 0.05
+    got = centred_mean(t, x, w)
+    for k in range(80):
+        rows = np.abs(t - t[k]) <= w / 2 + 1e-12
+        np.testing.assert_allclose(got[k], x[rows].mean(axis=0), rtol=1e-12)
+    np.testing.assert_array_equal(centred_mean(t, x, 0.0), x)
+    np.testing.assert_array_equal(centred_mean(t[:1], x[:1], w), x[:1])
+
+
+def test_steady_core_falls_back_to_every_on_sample():
+    s = np.zeros((50, 2))
+    s[10:40] = np.linspace(1.0, 30.0, 30)[:, None]                 # a ramp: no plateau
+    core = steady_core(s, 0.01, tol=0.001)
+    on = np.linalg.norm(s, axis=1) >= 0.5 * np.percentile(np.linalg.norm(s, axis=1), 90)
+    assert on.sum() > 10
+    np.testing.assert_array_equal(core, on)            # no 3 samples near the median level
+    plateau = np.zeros((50, 2))
+    plateau[10:40] = 5.0
+    c = steady_core(plateau, 0.01)
+    np.testing.assert_array_equal(np.flatnonzero(c), np.arange(10, 40))
+
+
+def test_rim_profile_width_and_second_minimum():
+    th = np.arange(0.0, 360.0, 1.0)
+    d1 = (th - 100.0 + 180.0) % 360.0 - 180.0
+    d2 = (th - 250.0 + 180.0) % 360.0 - 180.0
+    chi2 = np.minimum(0.01 * d1 ** 2, 0.04 * d2 ** 2 + 3.0)
+    width, (alt, alt_c2) = _rim_profile(th, chi2, 100.0, 0.0)
+    assert width == 10.0                                           # chi2 <= 1 within +-10
+    assert alt == 250.0 and alt_c2 == 3.0
+    # shuffled input, a different separation: the alternative must be >= sep away
+    order = np.random.default_rng(0).permutation(th.size)
+    w2, (alt2, _) = _rim_profile(th[order], chi2[order], 100.0, 0.0, sep=200.0)
+    assert w2 == 10.0 and np.isnan(alt2)
+    assert _rim_profile(th[:2], chi2[:2], 0.0, 0.0) == (0.0, (pytest.approx(np.nan,
+                                                                            nan_ok=True),
+                                                              float("inf")))
+
+
+# ----------------------------------------------------------------- identify on an estimate
+def test_identify_an_estimate_built_by_hand(model, q3, rng):
+    """A 1-s contact on disc 4 in a 4-s record with white noise, noise model from the log."""
+    T = int(4 * RATE)
+    t = np.arange(T) / RATE
+    local = rim_point(model.radius[3], 222.0)
+    f = np.array([0.3, -0.6, 0.5])
+    on = (t >= 2.0) & (t < 3.0)
+    sigma = 2e-3
+    tau = on[:, None] * model.contact_torque(q3, 3, local, f)[None, :]
+    tau = tau + sigma * rng.normal(size=tau.shape)
+    est = estimate(model, q3, tau)
+    first, last = int(np.argmax(on)), int(np.flatnonzero(on)[-1])
+    iv = Interval(t[first + 5], t[last - 5], 1.0, 0, first + 5, last - 5)
+    assert identify(model, est, []) == []
+    (ce,) = identify(model, est, [iv])
+    assert ce.disc == 4 and ce.confidence > 0.9
+    assert np.linalg.norm(ce.force - f) < 0.05 * np.linalg.norm(f)
+    assert abs((ce.rim_deg - 222.0 + 180.0) % 360.0 - 180.0) < 3.0
+    assert (ce.start, ce.end) == (iv.start, iv.end)                # the detected interval
+    w0, w1 = ce.info["window"]
+    assert w0 < iv.start and w1 > iv.end                           # grown over the contact
+    assert ce.info["samples"] > 0.5 * RATE and ce.dof == model.n - 3
+    # with a given noise level and no growing: same answer, the detected window
+    (ce2,) = identify(model, est, [iv], noise=np.full(model.n, sigma), grow=None)
+    assert ce2.disc == 4 and ce2.info["window"] == (iv.start, iv.end)
+    assert np.linalg.norm(ce2.force - f) < 0.05 * np.linalg.norm(f)
+    with pytest.raises(ValueError, match="outside the record"):
+        identify(model, est, [Interval(0.0, 1.0, 0.0, 0, 0, T)], noise=np.ones(model.n))
