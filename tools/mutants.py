@@ -65,11 +65,14 @@ MODULES = {
                  150),
     "statics": ("softobs/model/statics.py",
                 ["tests/test_statics.py", "tests/test_tables.py"], 120),
-    "tables": ("softobs/model/tables.py", ["tests/test_tables.py"], 120),
-    "dynamics": ("softobs/model/dynamics.py", ["tests/test_model.py", "tests/test_tables.py"],
+    "tables": ("softobs/model/tables.py", ["tests/test_tables_parts.py", "tests/test_tables.py"],
+               120),
+    "dynamics": ("softobs/model/dynamics.py", ["tests/test_model_checks.py", "tests/test_model.py",
+                              "tests/test_tables.py"],
                  150),
     "identify": ("softobs/contact/identify.py",
-                 ["tests/test_identify.py", "-k", "not through_the_observer"], 150),
+                 ["tests/test_identify_parts.py", "tests/test_identify.py", "-k",
+                  "not through_the_observer"], 150),
 }
 
 #: Mutants judged equivalent (no observable behaviour changes) or harmless, by
