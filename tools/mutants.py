@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import ast
-import concurrent.futures as cf
 import importlib.abc
 import importlib.util
 import json
@@ -342,6 +341,9 @@ def _env():
               "MKL_NUM_THREADS"):
         env[k] = "1"
     env["PYTHONDONTWRITEBYTECODE"] = "1"
+    # the hypothesis plugin alone costs about 1 s of CPU per pytest session; the test
+    # subsets do not need any plugin
+    env["PYTEST_DISABLE_PLUGIN_AUTOLOAD"] = "1"
     return env
 
 
@@ -399,6 +401,151 @@ def baseline(short) -> float:
     return secs
 
 
+# --------------------------------------------------------------------------- fork server
+def _fork_target(mod, function: str):
+    """(top-level name, member or None) whose code a mutant of ``function`` changes, or
+    None when the mutant is at module or class-body level (those run in a fresh
+    interpreter with the import hook, so every importer sees the change)."""
+    parts = function.split(".")
+    if parts[0] == "<module>" or parts[0] not in vars(mod):
+        return None
+    top = vars(mod)[parts[0]]
+    if isinstance(top, type):
+        if len(parts) < 2 or parts[1] not in vars(top):
+            return None
+        return parts[0], parts[1]
+    return parts[0], None
+
+
+def _unwrap(obj):
+    if isinstance(obj, property):
+        return obj.fget
+    if isinstance(obj, (staticmethod, classmethod)):
+        return obj.__func__
+    return obj
+
+
+def _patch(mod, ns, target) -> None:
+    """Give the original function object the mutated code, so every reference to it
+    (``from module import f`` elsewhere) runs the mutant; a compiled (numba) function
+    is replaced by its mutated Python version in the module's namespace."""
+    import types
+
+    top, member = target
+    if member is None:
+        old, new = vars(mod)[top], ns[top]
+    else:
+        old, new = vars(vars(mod)[top])[member], vars(ns[top])[member]
+    old, new = _unwrap(old), _unwrap(new)
+    if isinstance(old, types.FunctionType) and isinstance(new, types.FunctionType):
+        old.__code__ = new.__code__
+        old.__defaults__ = new.__defaults__
+        old.__kwdefaults__ = new.__kwdefaults__
+    elif member is None:
+        setattr(mod, top, new)
+    else:
+        raise TypeError(f"cannot patch {top}.{member}")
+
+
+def _fork_child(mod, src: Path, index: int, target, tests) -> int:
+    import pytest
+
+    code = mutated_source(src, index)
+    ns = {"__name__": mod.__name__, "__file__": str(src), "__package__": mod.__package__}
+    exec(compile(code, f"<mutant {index} of {src.name}>", "exec"), ns)
+    _patch(mod, ns, target)
+    fd = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    return int(pytest.main([*PYTEST_ARGS, *tests]))
+
+
+def _status(rc) -> str:
+    if rc is None:
+        return "timeout"
+    if rc == 0:
+        return "survived"
+    if rc in (1, 2, 3) or rc < 0:      # failed, collection/import error, crash
+        return "killed"
+    return "error"
+
+
+def serve(short: str, indices: list[int], timeout: float, jobs: int, budget: float) -> None:
+    """Run mutants of one module, forking a warmed-up interpreter for each (results as
+    JSON lines on stdout). Module- and class-level mutants get a fresh interpreter."""
+    import importlib
+
+    path, tests, _ = MODULES[short]
+    sys.path.insert(0, str(ROOT))
+    import pytest  # noqa: F401  (imported once, before the forks)
+
+    import softobs.cli  # noqa: F401  (everything the tests import, compiled kernels loaded)
+
+    mod = importlib.import_module(_module_name(path))
+    src = ROOT / path
+    mutants = {m.index: m for m in enumerate_mutants(short, src)}
+    queue = list(indices)
+    running = {}                       # key -> (index, start, kind, handle)
+    tic = time.perf_counter()
+
+    def start(i):
+        target = _fork_target(mod, mutants[i].function)
+        t0 = time.perf_counter()
+        if target is None:
+            tmp = Path(tempfile.mkdtemp(prefix=f"{short}_{i}_", dir=OUT / "work"))
+            file = tmp / src.name
+            file.write_text(mutated_source(src, i))
+            cmd = [sys.executable, str(Path(__file__).resolve()), "--child",
+                   _module_name(path), str(file), "--", *PYTEST_ARGS, *tests]
+            proc = subprocess.Popen(cmd, cwd=ROOT, env=_env(), stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.DEVNULL, start_new_session=True)
+            running[("p", proc.pid)] = (i, t0, "fresh", (proc, tmp))
+            return
+        pid = os.fork()
+        if pid == 0:                   # the child: never returns
+            rc = 2
+            try:
+                rc = _fork_child(mod, src, i, target, tests)
+            except BaseException:      # an exception while applying it: a crash
+                rc = 2
+            finally:
+                os._exit(rc)
+        running[("f", pid)] = (i, t0, "fork", pid)
+
+    def finish(key, rc):
+        i, t0, kind, handle = running.pop(key)
+        if kind == "fresh":
+            shutil.rmtree(handle[1], ignore_errors=True)
+        print(json.dumps({"index": i, "status": _status(rc), "mode": kind,
+                          "seconds": round(time.perf_counter() - t0, 2)}), flush=True)
+
+    while queue or running:
+        while queue and len(running) < jobs and time.perf_counter() - tic < budget:
+            start(queue.pop(0))
+        if not running:
+            break
+        time.sleep(0.02)
+        for key in list(running):
+            i, t0, kind, handle = running[key]
+            late = time.perf_counter() - t0 > timeout
+            if kind == "fork":
+                pid, status = os.waitpid(handle, os.WNOHANG)
+                if pid:
+                    finish(key, os.waitstatus_to_exitcode(status))
+                elif late:
+                    os.kill(handle, signal.SIGKILL)
+                    os.waitpid(handle, 0)
+                    finish(key, None)
+            else:
+                proc = handle[0]
+                if proc.poll() is not None:
+                    finish(key, proc.returncode)
+                elif late:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait()
+                    finish(key, None)
+
+
 def run_module(short, budget, jobs, max_mutants, seed, only=None):
     path, tests, default_budget = MODULES[short]
     budget = default_budget if budget is None else budget
@@ -417,26 +564,23 @@ def run_module(short, budget, jobs, max_mutants, seed, only=None):
         print(f"{short}: {len(mutants)} mutants, test subset {base:.1f} s, timeout "
               f"{timeout:.0f} s, budget {budget:.0f} s", flush=True)
     tic = time.perf_counter()
-    with cf.ThreadPoolExecutor(max_workers=jobs) as pool:
-        pending = {}
-        it = iter(chosen)
-        for m in it:
-            pending[pool.submit(run_mutant, short, m, timeout, only is not None)] = m
-            if len(pending) >= jobs:
-                break
-        while pending:
-            done, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
-            for f in done:
-                m = pending.pop(f)
-                f.result()
-                if m.status == "survived":
-                    print(f"  survived {m.id} line {m.line} ({m.function}): {m.description}"
-                          f"   | {m.source_line}", flush=True)
-            if time.perf_counter() - tic < budget:
-                for m in it:
-                    pending[pool.submit(run_mutant, short, m, timeout, False)] = m
-                    if len(pending) >= jobs:
-                        break
+    if only is not None:
+        run_mutant(short, chosen[0], timeout, True)
+    elif chosen:
+        (OUT / "work").mkdir(parents=True, exist_ok=True)
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--serve", short,
+               ",".join(str(m.index) for m in chosen), str(timeout), str(jobs), str(budget)]
+        proc = subprocess.Popen(cmd, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, text=True)
+        for line in proc.stdout:
+            if not line.startswith("{"):
+                continue
+            r = json.loads(line)
+            m = mutants[r["index"]]
+            m.status, m.seconds = r["status"], r["seconds"]
+            if m.status == "survived":
+                print(f"  survived {m.id} line {m.line} ({m.function}): {m.description}"
+                      f"   | {m.source_line}", flush=True)
+        proc.wait()
     elapsed = time.perf_counter() - tic
     (OUT / f"{short}.json").write_text(json.dumps(
         {"module": path, "tests": tests, "elapsed_s": round(elapsed, 1),
@@ -481,6 +625,11 @@ def main(argv=None):
         rest = argv[argv.index("--") + 1:]
         sys.path.insert(0, str(ROOT))
         raise SystemExit(child(module, file, rest))
+    if argv and argv[0] == "--serve":
+        short, idx, timeout, jobs, budget = argv[1:6]
+        serve(short, [int(i) for i in idx.split(",")], float(timeout), int(jobs),
+              float(budget))
+        return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-m", "--module", action="append", choices=sorted(MODULES),
                     help="short module name (repeatable); default all")
