@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import concurrent.futures as cf
 import importlib.abc
 import importlib.util
 import json
@@ -97,6 +98,7 @@ class Mutant:
     source_line: str
     status: str = "not run"      # killed | survived | timeout | error | not run
     seconds: float = 0.0
+    mode: str = ""               # fork (code swapped in a forked interpreter) | fresh
     equivalent: str = ""
 
 
@@ -379,14 +381,7 @@ def _run_copy(short, index, timeout):
 def run_mutant(short, m: Mutant, timeout: float, verbose=False) -> Mutant:
     rc, out, secs = _run_copy(short, m.index, timeout)
     m.seconds = round(secs, 2)
-    if rc is None:
-        m.status = "timeout"
-    elif rc == 0:
-        m.status = "survived"
-    elif rc == 1:
-        m.status = "killed"
-    else:                      # 2: interrupted/collection error (an import-time failure)
-        m.status = "killed" if rc in (2, 3) else "error"
+    m.status = _status(rc)
     if verbose:
         print(out)
     return m
@@ -453,7 +448,19 @@ def _fork_child(mod, src: Path, index: int, target, tests) -> int:
     code = mutated_source(src, index)
     ns = {"__name__": mod.__name__, "__file__": str(src), "__package__": mod.__package__}
     exec(compile(code, f"<mutant {index} of {src.name}>", "exec"), ns)
-    _patch(mod, ns, target)
+    if target is not None:
+        _patch(mod, ns, target)
+    else:                              # the control run: every function re-compiled
+        for name, old in list(vars(mod).items()):
+            if getattr(old, "__module__", None) != mod.__name__ or name not in ns:
+                continue
+            if isinstance(old, type):
+                for member in vars(old):
+                    if member in vars(ns[name]) and callable(_unwrap(vars(old)[member])) \
+                            and hasattr(_unwrap(vars(old)[member]), "__code__"):
+                        _patch(mod, ns, (name, member))
+            elif callable(old):
+                _patch(mod, ns, (name, None))
     fd = os.open(os.devnull, os.O_WRONLY)
     os.dup2(fd, 1)
     os.dup2(fd, 2)
@@ -484,6 +491,17 @@ def serve(short: str, indices: list[int], timeout: float, jobs: int, budget: flo
     mod = importlib.import_module(_module_name(path))
     src = ROOT / path
     mutants = {m.index: m for m in enumerate_mutants(short, src)}
+    pid = os.fork()                    # control: the unmutated code through the same path
+    if pid == 0:
+        rc = 2
+        try:
+            rc = _fork_child(mod, src, None, None, tests)
+        finally:
+            os._exit(rc)
+    rc = os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
+    if rc != 0:
+        print(json.dumps({"control": rc}), flush=True)
+        return
     queue = list(indices)
     running = {}                       # key -> (index, start, kind, handle)
     tic = time.perf_counter()
@@ -575,12 +593,23 @@ def run_module(short, budget, jobs, max_mutants, seed, only=None):
             if not line.startswith("{"):
                 continue
             r = json.loads(line)
+            if "control" in r:
+                raise SystemExit(f"{short}: the test subset fails on the unmutated code run "
+                                 f"through the fork server (exit {r['control']})")
             m = mutants[r["index"]]
-            m.status, m.seconds = r["status"], r["seconds"]
+            m.status, m.seconds, m.mode = r["status"], r["seconds"], r["mode"]
+        proc.wait()
+        # a survivor of the fork server is run again in a fresh interpreter (the import
+        # hook: every importer sees the mutated module), so no survivor is an artefact
+        again = [m for m in chosen if m.mode == "fork" and m.status in ("survived", "error")]
+        with cf.ThreadPoolExecutor(max_workers=jobs) as pool:
+            for m in again:
+                m.mode = "fresh"
+            list(pool.map(lambda m: run_mutant(short, m, timeout), again))
+        for m in chosen:
             if m.status == "survived":
                 print(f"  survived {m.id} line {m.line} ({m.function}): {m.description}"
                       f"   | {m.source_line}", flush=True)
-        proc.wait()
     elapsed = time.perf_counter() - tic
     (OUT / f"{short}.json").write_text(json.dumps(
         {"module": path, "tests": tests, "elapsed_s": round(elapsed, 1),
