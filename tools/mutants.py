@@ -56,24 +56,24 @@ _OBSERVER_FAST = ("not (estimate_writes or estimate_refuses or separate_pressure
 #: checked against finite differences, sympy and energy balances by tests/test_model.py,
 #: tests/test_symbolic.py and the observer tests.
 MODULES = {
-    "switching": ("softobs/model/switching.py", ["tests/test_switching.py"], 150),
-    "checks": ("softobs/io/checks.py", ["tests/test_checks.py"], 150),
-    "detect": ("softobs/contact/detect.py", ["tests/test_detect.py"], 150),
-    "measurement": ("softobs/observe/measurement.py", ["tests/test_measurement.py"], 180),
+    "switching": ("softobs/model/switching.py", ["tests/test_switching.py"], 60),
+    "checks": ("softobs/io/checks.py", ["tests/test_checks.py"], 90),
+    "detect": ("softobs/contact/detect.py", ["tests/test_detect.py"], 90),
+    "measurement": ("softobs/observe/measurement.py", ["tests/test_measurement.py"], 150),
     "observer": ("softobs/observe/observer.py",
                  ["tests/test_observer_parts.py", "tests/test_linearized.py",
                   "tests/test_observer.py", "-k", _OBSERVER_FAST],
                  150),
     "statics": ("softobs/model/statics.py",
-                ["tests/test_statics.py", "tests/test_tables.py"], 120),
+                ["tests/test_statics.py", "tests/test_tables.py"], 100),
     "tables": ("softobs/model/tables.py", ["tests/test_tables_parts.py", "tests/test_tables.py"],
                120),
     "dynamics": ("softobs/model/dynamics.py", ["tests/test_model_checks.py", "tests/test_model.py",
                               "tests/test_tables.py"],
-                 150),
+                 200),
     "identify": ("softobs/contact/identify.py",
                  ["tests/test_identify_parts.py", "tests/test_identify.py", "-k",
-                  "not through_the_observer"], 150),
+                  "not through_the_observer"], 300),
 }
 
 #: Mutants judged equivalent (no observable behaviour changes) or harmless, by
