@@ -162,7 +162,7 @@ def test_pressure_below_and_above_the_range_with_duration_and_excursion():
 
 def test_pressure_warning_durations_use_each_samples_own_interval():
     """Irregular samples: a sample outside the range counts until the next sample."""
-    time = np.array([0.0, 0.5, 0.75, 2.0, 4.0])
+    time = 10.0 + np.array([0.0, 0.5, 0.75, 2.0, 4.0])            # a log not starting at 0
     P = np.array([2.0, 1.0, 1.0, 2.0, 1.0]) * PSI
     log = SimpleNamespace(path="x.csv", time=time, pressure=P, markers=np.zeros((5, 1, 3)),
                           marker_names=("m1",))
@@ -243,6 +243,8 @@ def test_marker_scale_beyond_a_factor_20_is_a_data_error(ratio):
     (1e-3, "mm", "m"),        # metre numbers read as millimetres
     (0.01, "cm", "m"),
     (0.04, "mm", "cm"),       # 0.04 x 1000 = 40: closest to a centimetre reading
+    (300.0, "m", "cm"),       # nearest in log scale: 3 (cm) beats 0.3 (mm) ...
+    (330.0, "m", "mm"),       # ... and 0.33 (mm) beats 3.3 (cm): the midpoint is 316
 ])
 def test_marker_scale_error_names_the_likely_unit(ratio, unit, hint):
     with pytest.raises(DataError) as exc:

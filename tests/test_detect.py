@@ -126,6 +126,19 @@ def test_peak_and_coordinate_of_an_interval_use_the_absolute_torque():
     assert (iv.first, iv.last, iv.coord, iv.peak_tau) == (300, 339, 1, 2.0)
 
 
+def test_the_peak_is_taken_inside_the_interval_only(rng):
+    """A loud but (in noise floors) small torque right after the contact is not its peak."""
+    T = 256 * 8
+    t = np.arange(T) * DT
+    tau = rng.normal(size=(T, 2)) * np.array([0.01, 0.1])
+    tau[1000:1100, 0] = 0.5                             # 50 floors on coordinate 0
+    tau[1100, 1] = 0.7                                  # 7 floors: below the release level
+    tau[999, 1] = 0.7
+    (iv,), _ = detect(t, tau, factor=15.0)
+    assert (iv.first, iv.last) == (1000, 1099)
+    assert iv.coord == 0 and iv.peak_tau == pytest.approx(0.5, abs=0.05)
+
+
 # ----------------------------------------------------------------- skip
 def test_skip_ignores_the_start_and_keeps_record_indices():
     t, tau = record()
@@ -163,11 +176,21 @@ def floor_by_windows(t, tau, window=0.5):
 
 
 def test_noise_floor_is_the_quiet_quarter_of_the_window_rms(rng):
-    T = 256 * 12                                        # 24 windows of 0.5 s
-    t = np.arange(T) * DT
-    loud = np.repeat(rng.uniform(0.5, 3.0, 24), 128)    # a different level per window
+    T = 128 * 28                                        # 28 windows of 0.5 s: the 25th
+    t = np.arange(T) * DT                               # percentile is the 7th (0-based 6)
+    loud = np.repeat(rng.uniform(0.5, 3.0, 28), 128)    # a different level per window
     tau = rng.normal(size=(T, 3)) * loud[:, None] * np.array([1.0, 0.1, 10.0])
     np.testing.assert_allclose(noise_floor(t, tau), floor_by_windows(t, tau), rtol=1e-12)
+    rms = np.sort(np.sqrt(np.mean(tau.reshape(28, 128, 3) ** 2, axis=1)), axis=0)
+    np.testing.assert_allclose(noise_floor(t, tau), rms[6], rtol=1e-12)
+    # a quiet log is floored at 1e-12
+    np.testing.assert_array_equal(noise_floor(t, np.zeros((T, 2))), [1e-12, 1e-12])
+
+
+def test_noise_floor_counts_windows_of_two_samples():
+    t = np.array([0.0, 0.1, 1.0, 1.1, 2.0, 2.1, 3.0, 3.1])  # four windows of two samples
+    tau = np.array([[1.0], [1.0], [2.0], [2.0], [3.0], [3.0], [4.0], [4.0]])
+    np.testing.assert_allclose(noise_floor(t, tau), [1.0])         # the quietest of four
 
 
 def test_noise_floor_with_single_sample_windows_is_the_overall_rms():

@@ -153,6 +153,7 @@ def test_lm_needs_several_iterations_from_a_far_start(robot, robot_tables, rng):
     assert err[0] > 1e-3                     # one iteration: still far
     assert err[1] > 1e-6                     # two: closer, not there
     assert err[-1] < 1e-10                   # the default budget converges
+    assert err[4] < 1e-10                    # quadratically: within 6 iterations
     assert all(b <= a * 1.0001 + 1e-14 for a, b in zip(err, err[1:], strict=False))
     # the smallest budget that converges is more than one iteration
     first_ok = next(i for i, e in enumerate(err) if e < 1e-9)
