@@ -220,3 +220,21 @@ def test_default_threshold_is_factor_noise_floors(rng):
     out, level = detect(t, tau, threshold=5.0)
     assert [round(iv.first, -2) for iv in out] == [3000] and out[0].coord == 2
     assert level["score"] == "max |tau_i|"
+
+
+def test_the_defaults_are_the_documented_ones(rng):
+    """factor 15, release 0.5, min_duration 0.05 s, skip 0: spelled out, the same answer."""
+    T = 256 * 12
+    t = np.arange(T) * DT
+    tau = rng.normal(size=(T, 2)) * np.array([0.01, 0.02])
+    tau[300:600, 0] += 0.3                              # ~30 floors, from 1.2 s
+    tau[420:430, 0] -= 0.3 - 0.1                        # a dip to ~10 floors: holds at 0.5
+    tau[480:490, 0] -= 0.3 - 0.05                       # ~5 floors: splits at 0.5 (not 0.25)
+    tau[1000:1008, 0] += 0.3                            # 7 samples, 0.027 s: too short
+    tau[1500:1530, 0] += 0.12                           # ~12 floors: below 15, above 7.5
+    tau[2000:2020, 0] += 0.3                            # 19 samples, 0.074 s
+    a, la = detect(t, tau)
+    b, lb = detect(t, tau, threshold=None, factor=15.0, release=0.5, min_duration=0.05,
+                   skip=0.0)
+    assert a == b and la == lb
+    assert [iv.first // 10 * 10 for iv in a] == [300, 490, 2000]

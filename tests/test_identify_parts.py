@@ -22,7 +22,9 @@ from softobs.contact.identify import (
     correlation_time,
     fit_forces,
     free_mask,
+    grow_interval,
     identify,
+    identify_interval,
     model_correlation,
     noise_model,
     point_candidates,
@@ -310,3 +312,48 @@ def test_identify_an_estimate_built_by_hand(model, q3, rng):
     assert np.linalg.norm(ce2.force - f) < 0.05 * np.linalg.norm(f)
     with pytest.raises(ValueError, match="outside the record"):
         identify(model, est, [Interval(0.0, 1.0, 0.0, 0, 0, T)], noise=np.ones(model.n))
+
+
+def test_the_defaults_are_the_documented_ones(model, q3, rng):
+    """Calling with the documented defaults spelled out gives the very same answer."""
+    T = int(3 * RATE)
+    t = np.arange(T) / RATE
+    local = rim_point(model.radius[2], 77.0)
+    on = (t >= 1.0) & (t < 2.0)
+    tau = on[:, None] * model.contact_torque(q3, 2, local, [0.4, 0.2, -0.5])[None, :]
+    tau = tau + 2e-3 * rng.normal(size=tau.shape)
+    first, last = int(np.argmax(on)), int(np.flatnonzero(on)[-1])
+    iv = Interval(t[first + 20], t[last - 20], 1.0, 0, first + 20, last - 20)
+    Q = np.tile(q3, (T, 1))
+    sigma = np.full(model.n, 2e-3)
+    a = identify_interval(model, t, Q, tau, iv, sigma)
+    b = identify_interval(model, t, Q, tau, iv, sigma, smooth=0.25, grow=2.5, core_tol=0.05,
+                          refine_deg=0.1)
+    np.testing.assert_array_equal(a.force, b.force)
+    assert a.rim_deg == b.rim_deg and a.info == b.info
+    assert grow_interval(t, tau, iv, sigma) == grow_interval(t, tau, iv, sigma, smooth=0.25,
+                                                             level=2.5)
+    est = estimate(model, q3, tau)
+    na = noise_model(model, est, [iv])
+    nb = noise_model(model, est, [iv], signal="raw", shape="model", shrinkage=0.3,
+                     before=0.1, after=0.5)
+    np.testing.assert_array_equal(na.cov, nb.cov)
+    assert na.correlation_time == nb.correlation_time
+    (ia,) = identify(model, est, [iv])
+    (ib,) = identify(model, est, [iv], signal="raw", smooth=0.25, grow=2.5)
+    np.testing.assert_array_equal(ia.force, ib.force)
+    ca, cb = rim_candidates(model), rim_candidates(model, 1.0, centre=True)
+    assert len(ca) == len(cb) == 361 * (model.n_discs - 1)
+    sv = np.column_stack([np.r_[np.linspace(0, 1, 20), np.ones(60) * 1.0,
+                                np.linspace(1, 0, 20)]] * 2) + 0.01 * rng.normal(size=(100, 2))
+    np.testing.assert_array_equal(steady_core(sv, 0.01), steady_core(sv, 0.01, tol=0.05))
+    # a slowly decorrelating noise: where the autocorrelation sum stops matters
+    x = np.zeros((4000, 2))
+    e = rng.normal(size=(4000, 2))
+    for k in range(1, 4000):
+        x[k] = 0.997 * x[k - 1] + e[k]
+    tt = np.arange(4000) / RATE
+    full = np.ones(4000, bool)
+    c_default = correlation_time(tt, x, full)
+    assert c_default == correlation_time(tt, x, full, max_lag=2.0)
+    assert c_default != correlation_time(tt, x, full, max_lag=1.0)

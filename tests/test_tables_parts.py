@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from softobs.errors import ComputationError
-from softobs.model.tables import check_point, natural_frequencies
+from softobs.model.tables import check_point, compute_tables, natural_frequencies
 from softobs.units import PSI
 
 
@@ -108,3 +108,10 @@ def test_tip_and_conditioning_columns(model, tables):
         assert tables.cond_C1[j] == pytest.approx(s[0] / s[-1], rel=1e-9)
         assert tables.smin_C1[j] == pytest.approx(s[-1], rel=1e-9)
         assert tables.cond_M[j] == pytest.approx(np.linalg.cond(tables.M[j]), rel=1e-9)
+
+
+def test_compute_tables_defaults_are_the_documented_ones(model, observer_cfg, tables):
+    """A 0.05-psi continuation step, a 1e-10 N m tolerance and 50 Newton iterations."""
+    explicit = compute_tables(model, observer_cfg.operating_points_pa, step=0.05 * PSI,
+                              tol=1e-10, max_iter=50)
+    assert explicit.to_bytes() == tables.to_bytes()
