@@ -145,8 +145,8 @@ def test_correlation_time_of_white_noise_is_about_one_sample(rng):
 def test_noise_model_helpers():
     nm = NoiseModel(np.diag([4.0, 9.0]), 0.25)
     np.testing.assert_allclose(nm.floor, [2.0, 3.0])
-    sc = nm.scaled(2.0)
-    np.testing.assert_allclose(sc.cov, np.diag([16.0, 36.0]))
+    sc = nm.scaled(3.0)
+    np.testing.assert_allclose(sc.cov, np.diag([36.0, 81.0]))
     assert sc.correlation_time == 0.25
     assert nm.n_eff(1.0, 240) == 4.0                               # W / tau_c
     assert nm.n_eff(10.0, 24) == 24.0                              # at most the samples
@@ -357,3 +357,57 @@ def test_the_defaults_are_the_documented_ones(model, q3, rng):
     c_default = correlation_time(tt, x, full)
     assert c_default == correlation_time(tt, x, full, max_lag=2.0)
     assert c_default != correlation_time(tt, x, full, max_lag=1.0)
+
+
+def test_identify_interval_outputs_are_consistent(model, q3, rng):
+    """Each reported quantity against its definition, recomputed from the others."""
+    T = int(2 * RATE)
+    t = np.arange(T) / RATE
+    local = rim_point(model.radius[2], 140.0)
+    f_true = np.array([-0.3, 0.5, 0.4])
+    tau = np.tile(model.contact_torque(q3, 2, local, f_true), (T, 1))
+    sigma = 3e-3
+    tau = tau + sigma * rng.normal(size=tau.shape)
+    iv = Interval(t[0], t[-1], 1.0, 0, 0, T - 1)
+    Q = np.tile(q3, (T, 1))
+    ce = identify_interval(model, t, Q, tau, iv, np.full(model.n, sigma), grow=None)
+    assert ce.disc == 3 and ce.dof == model.n - 3
+    assert ce.magnitude == pytest.approx(np.linalg.norm(ce.force), rel=1e-12)
+    np.testing.assert_allclose(ce.force_std, np.sqrt(np.diag(ce.force_cov)), rtol=1e-12)
+    u = ce.force / ce.magnitude
+    var_u = u @ ce.force_cov @ u
+    assert ce.magnitude_std == pytest.approx(np.sqrt(var_u), rel=1e-9)
+    assert ce.direction_std_deg == pytest.approx(
+        np.degrees(np.sqrt(np.trace(ce.force_cov) - var_u) / ce.magnitude), rel=1e-9)
+    assert ce.residual == pytest.approx(np.sqrt(ce.chi2), rel=1e-12)
+    assert ce.disc_chi2[3] == pytest.approx(ce.chi2, rel=1e-12)
+    others = {d: c for d, c in ce.disc_chi2.items() if d != 3}
+    assert ce.runner_up_disc == min(others, key=others.get)
+    assert ce.runner_up_chi2 == pytest.approx(others[ce.runner_up_disc], rel=1e-12)
+    assert ce.ratio == pytest.approx(np.sqrt((ce.chi2 + 1) / (ce.runner_up_chi2 + 1)), rel=1e-9)
+    assert ce.confidence == pytest.approx(1 - ce.ratio, abs=1e-12) and ce.confidence > 0.5
+    assert ce.point_confidence == pytest.approx(
+        1 - min(1.0, np.sqrt((ce.chi2 + 1) / (ce.alt_chi2 + 1))), abs=1e-12)
+    assert sum(ce.disc_probability.values()) == pytest.approx(1.0, rel=1e-12)
+    assert max(ce.disc_probability, key=ce.disc_probability.get) == 3
+    assert set(ce.disc_probability) == set(ce.disc_chi2) == {2, 3, 4}
+    x, _ = model.points(q3, [2], ce.point_local[None])
+    np.testing.assert_allclose(ce.point_world, x[0], rtol=1e-12)
+    np.testing.assert_allclose(ce.point_local, rim_point(model.radius[2], ce.rim_deg),
+                               atol=1e-12)
+    assert ce.label in (f"rim {ce.rim_deg:g}", f"rim {ce.rim_deg:.1f}")
+    assert 0.0 <= ce.rim_halfwidth_deg < 30.0
+    m = ce.info["samples"]
+    assert m == ce.core.size and ce.info["core_s"] == pytest.approx(m / RATE, rel=1e-9)
+    assert ce.info["n_eff"] == m                                   # white noise
+    assert np.all((ce.core >= iv.first) & (ce.core <= iv.last))
+    # the least-squares covariance at the point: (J diag(m / sigma^2) J^T)^-1, inflated
+    _, J = model.points(q3, [2], ce.point_local[None])
+    cov = np.linalg.inv(J[0] @ J[0].T * m / sigma ** 2) * max(1.0, ce.chi2 / ce.dof)
+    np.testing.assert_allclose(ce.force_cov_point, cov, rtol=1e-6)
+    # the averaged covariance is at least the point one
+    assert np.all(np.linalg.eigvalsh(ce.force_cov - ce.force_cov_point) > -1e-12)
+    np.testing.assert_allclose(ce.force, f_true, atol=5 * ce.force_std.max())
+    assert ce.time.shape == (T,) and ce.per_sample_force.shape == (T, 3)
+    np.testing.assert_allclose(np.median(ce.per_sample_force, axis=0), f_true,
+                               atol=10 * ce.force_std.max())
