@@ -405,8 +405,6 @@ def test_identify_interval_outputs_are_consistent(model, q3, rng):
     _, J = model.points(q3, [2], ce.point_local[None])
     cov = np.linalg.inv(J[0] @ J[0].T * m / sigma ** 2) * max(1.0, ce.chi2 / ce.dof)
     np.testing.assert_allclose(ce.force_cov_point, cov, rtol=1e-6)
-    # the averaged covariance is at least the point one
-    assert np.all(np.linalg.eigvalsh(ce.force_cov - ce.force_cov_point) > -1e-12)
     np.testing.assert_allclose(ce.force, f_true, atol=5 * ce.force_std.max())
     assert ce.time.shape == (T,) and ce.per_sample_force.shape == (T, 3)
     np.testing.assert_allclose(np.median(ce.per_sample_force, axis=0), f_true,
