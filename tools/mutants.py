@@ -56,24 +56,24 @@ _OBSERVER_FAST = ("not (estimate_writes or estimate_refuses or separate_pressure
 #: checked against finite differences, sympy and energy balances by tests/test_model.py,
 #: tests/test_symbolic.py and the observer tests.
 MODULES = {
-    "switching": ("softobs/model/switching.py", ["tests/test_switching.py"], 60),
-    "checks": ("softobs/io/checks.py", ["tests/test_checks.py"], 90),
-    "detect": ("softobs/contact/detect.py", ["tests/test_detect.py"], 90),
-    "measurement": ("softobs/observe/measurement.py", ["tests/test_measurement.py"], 150),
+    "switching": ("softobs/model/switching.py", ["tests/test_switching.py"], 45),
+    "checks": ("softobs/io/checks.py", ["tests/test_checks.py"], 60),
+    "detect": ("softobs/contact/detect.py", ["tests/test_detect.py"], 60),
+    "measurement": ("softobs/observe/measurement.py", ["tests/test_measurement.py"], 90),
     "observer": ("softobs/observe/observer.py",
                  ["tests/test_observer_parts.py", "tests/test_linearized.py",
                   "tests/test_observer.py", "-k", _OBSERVER_FAST],
-                 150),
+                 90),
     "statics": ("softobs/model/statics.py",
-                ["tests/test_statics.py", "tests/test_tables.py"], 100),
+                ["tests/test_statics.py", "tests/test_tables.py"], 60),
     "tables": ("softobs/model/tables.py", ["tests/test_tables_parts.py", "tests/test_tables.py"],
-               120),
+               75),
     "dynamics": ("softobs/model/dynamics.py", ["tests/test_model_checks.py", "tests/test_model.py",
                               "tests/test_tables.py"],
-                 200),
+                 100),
     "identify": ("softobs/contact/identify.py",
                  ["tests/test_identify_parts.py", "tests/test_identify.py", "-k",
-                  "not through_the_observer"], 300),
+                  "not through_the_observer"], 150),
 }
 
 #: Mutants judged equivalent (no observable behaviour changes) or harmless, by
@@ -663,7 +663,7 @@ def main(argv=None):
     ap.add_argument("-m", "--module", action="append", choices=sorted(MODULES),
                     help="short module name (repeatable); default all")
     ap.add_argument("--budget", type=float, default=None,
-                    help="seconds per module (default: per-module, ~20 min in all)")
+                    help="seconds per module (default: per module, about 12 min in all)")
     ap.add_argument("--jobs", type=int, default=2, help="parallel test processes")
     ap.add_argument("--max", type=int, default=0, help="at most this many mutants per module")
     ap.add_argument("--seed", type=int, default=19, help="order in which mutants are tried")
