@@ -5,6 +5,7 @@ after the kernels are compiled.
 """
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -91,7 +92,9 @@ def test_low_pass_without_a_time_constant_is_a_copy():
     x = np.arange(6.0).reshape(3, 2)
     t = np.array([0.0, 0.1, 0.3])
     for tau_f in (0.0, -1.0):
-        y = low_pass(t, x, tau_f)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")              # no division by a zero tau_f
+            y = low_pass(t, x, tau_f)
         np.testing.assert_array_equal(y, x)
         assert y is not x
     y = low_pass(t, x, 0.1)
