@@ -140,10 +140,11 @@ def test_continuation_walks_up_in_steps_of_at_most_step(robot, step_psi):
 
 def test_continuation_default_step_is_a_twentieth_of_a_psi(robot):
     rec = recording(robot)
-    continuation(rec, [0.5 * PSI])
+    continuation(rec, [0.5 * PSI, 0.52 * PSI])
     visited = sorted(set(rec.log))
-    assert len(visited) == 1 + 10
-    np.testing.assert_allclose(np.diff(visited), 0.05 * PSI, rtol=1e-9)
+    assert len(visited) == 1 + 10 + 1                  # a close second target: one step
+    np.testing.assert_allclose(np.diff(visited[:-1]), 0.05 * PSI, rtol=1e-9)
+    assert visited[-1] == 0.52 * PSI
 
 
 def test_continuation_with_zero_first_and_a_repeat_of_zero(robot):
@@ -157,7 +158,8 @@ def test_continuation_refuses_a_malformed_pressure_list(robot, bad):
         continuation(robot, np.array(bad, dtype=float))
 
 
-@pytest.mark.parametrize("psi", [[-0.1, 1.0], [1.0, 1.0], [2.0, 1.0], [0.0, 0.0]])
+@pytest.mark.parametrize("psi", [[-0.1, 1.0], [1.0, 1.0], [2.0, 1.0], [0.0, 0.0],
+                                 [1.0, 2.0, 2.0], [0.5, -0.1, 1.0]])
 def test_continuation_refuses_negative_or_non_increasing_pressures(robot, psi):
     with pytest.raises(ComputationError, match="strictly increasing"):
         continuation(robot, np.array(psi) * PSI)
