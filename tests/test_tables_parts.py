@@ -115,3 +115,27 @@ def test_compute_tables_defaults_are_the_documented_ones(model, observer_cfg, ta
     explicit = compute_tables(model, observer_cfg.operating_points_pa, step=0.05 * PSI,
                               tol=1e-10, max_iter=50)
     assert explicit.to_bytes() == tables.to_bytes()
+
+
+def test_the_marker_hint_names_the_rim_point_that_sees_the_lost_direction(model, tables):
+    """Every 45 degrees on every movable disc, the point whose motion along the unobserved
+    direction of C1 is largest."""
+    from softobs.model.dynamics import rim_point
+
+    q, M = tables.q[1], tables.M[1]
+    for drop in (0, 2):                                            # marker 1 or marker 3
+        rows = np.ones(tables.C1.shape[1], dtype=bool)
+        rows[3 * drop:3 * drop + 3] = False
+        C1 = tables.C1[1][rows]
+        v = np.linalg.svd(C1)[2][-1]
+        best = (0.0, 0, 0)
+        for k in range(1, model.n_discs):
+            for th in range(0, 360, 45):
+                _, J = model.points(q, [k], rim_point(model.radius[k], th)[None])
+                g = np.linalg.norm(J[0] @ v)
+                if g > best[0]:
+                    best = (g, k + 1, th)
+        with pytest.raises(ComputationError) as exc:
+            check_point(model, q, M, C1, "here")
+        assert str(exc.value).endswith(f"a marker on disc {best[1]} at rim {best[2]} deg "
+                                       f"would help")
