@@ -409,3 +409,66 @@ def test_identify_interval_outputs_are_consistent(model, q3, rng):
     assert ce.time.shape == (T,) and ce.per_sample_force.shape == (T, 3)
     np.testing.assert_allclose(np.median(ce.per_sample_force, axis=0), f_true,
                                atol=10 * ce.force_std.max())
+
+
+def test_isolation_over_a_point_set_against_a_direct_computation(model, q3, rng):
+    """chi^2 of every candidate, the disc posterior, the averaged covariance and the
+    alternative point, recomputed here from the core samples the estimate reports."""
+    pts = []
+    for disc in (2, 3, 4):
+        for th in (30.0, 150.0, 260.0):
+            pts.append({"disc": disc, "rim_deg": th, "name": f"d{disc}-{th:g}"})
+    cands = point_candidates(model, pts)
+    T = int(1.5 * RATE)
+    t = np.arange(T) / RATE
+    f_true = np.array([0.05, -0.08, 0.06])
+    true = cands.local[4]                                          # disc 3 at 150 deg
+    sigma = 4e-3
+    tau = np.tile(model.contact_torque(q3, 2, true, f_true), (T, 1))
+    tau = tau + sigma * rng.normal(size=tau.shape)
+    Q = np.tile(q3, (T, 1))
+    iv = Interval(t[0], t[-1], 1.0, 0, 0, T - 1)
+    ce = identify_interval(model, t, Q, tau, iv, np.full(model.n, sigma), cands, grow=None)
+    m = ce.core.size
+    tau_w = np.sqrt(m) / sigma * tau[ce.core].mean(axis=0)         # W = sqrt(m) / sigma I
+    chi2, F, G = [], [], []
+    for d, loc in zip(cands.disc, cands.local, strict=True):
+        _, J = model.points(q3, [d], loc[None])
+        A = np.sqrt(m) / sigma * J[0].T                            # (n, 3)
+        f, *_ = np.linalg.lstsq(A, tau_w, rcond=None)
+        chi2.append(float(np.sum((tau_w - A @ f) ** 2)))
+        F.append(f)
+        G.append(np.linalg.inv(A.T @ A))
+    chi2, F, G = np.array(chi2), np.array(F), np.array(G)
+    disc1 = cands.disc + 1
+    for d in (2, 3, 4):
+        assert ce.disc_chi2[d] == pytest.approx(chi2[disc1 == d].min(), rel=1e-6, abs=1e-9)
+    ev = {d: np.mean(np.exp(-0.5 * (chi2[disc1 == d] - chi2.min()))) for d in (2, 3, 4)}
+    tot = sum(ev.values())
+    for d in (2, 3, 4):
+        assert ce.disc_probability[d] == pytest.approx(ev[d] / tot, rel=1e-6, abs=1e-12)
+    best = int(np.argmin(chi2))
+    assert ce.label == cands.label[best] and ce.disc == disc1[best] == 3
+    np.testing.assert_allclose(ce.force, F[best], rtol=1e-6, atol=1e-9)
+    sel = disc1 == ce.disc
+    w = np.exp(-0.5 * (chi2[sel] - chi2[sel].min()))
+    w /= w.sum()
+    infl = max(1.0, chi2[best] / (model.n - 3))
+    dF = F[sel] - F[best]
+    cov = np.einsum("c,cij->ij", w, G[sel]) * infl + np.einsum("c,ci,cj->ij", w, dF, dF)
+    np.testing.assert_allclose(ce.force_cov, cov, rtol=1e-5, atol=1e-14)
+    np.testing.assert_allclose(ce.force_cov_point, G[best] * infl, rtol=1e-6, atol=1e-14)
+    on3 = np.flatnonzero(sel)
+    alt = on3[on3 != best][np.argmin(chi2[on3[on3 != best]])]
+    assert ce.alt_label == cands.label[alt] and ce.alt_rim_deg == cands.rim_deg[alt]
+    assert ce.alt_chi2 == pytest.approx(chi2[alt], rel=1e-6)
+    assert np.isnan(ce.rim_halfwidth_deg) and ce.rim_deg == 150.0
+
+
+@pytest.mark.parametrize("first, last", [(-1, 10), (20, 10), (0, 400)])
+def test_identify_interval_refuses_samples_outside_the_record(model, q3, first, last):
+    T = 300
+    t = np.arange(T) / RATE
+    with pytest.raises(ValueError, match="outside the record of 300 samples"):
+        identify_interval(model, t, np.tile(q3, (T, 1)), np.zeros((T, model.n)),
+                          Interval(0.0, 1.0, 0.0, 0, first, last), np.ones(model.n))
