@@ -80,6 +80,12 @@ def test_gap_message_counts_the_long_gaps_and_names_the_first_and_longest():
     assert "first at t = 0.250 s" in msg
 
 
+def test_longest_gap_is_first_to_last_missing_sample():
+    """775 missing samples span 774 / 1024 = 0.7559 s: printed 0.76 (0.75 if one short)."""
+    out = checks.gap_warnings(gap_log([(100, 775), (1200, 600)]))
+    assert len(out) == 1 and "the longest 0.76 s" in out[0] and " 2 time(s)" in out[0]
+
+
 def test_every_marker_is_checked_on_its_own():
     log = gap_log([(10, 600)], n_markers=3, marker=0)
     log.markers[1000:1700, 2, :] = np.nan
@@ -231,7 +237,7 @@ def test_marker_scale_within_a_factor_20_passes(ratio):
     assert checks.check_marker_scale(scaled_log(0.125 * ratio), scale_tables(), "m") is None
 
 
-@pytest.mark.parametrize("ratio", [20.0, 20.5, 1 / 20.5, 1000.0, 1e-3])
+@pytest.mark.parametrize("ratio", [20.0, 1 / 20, 20.5, 1 / 20.5, 1000.0, 1e-3])
 def test_marker_scale_beyond_a_factor_20_is_a_data_error(ratio):
     with pytest.raises(DataError, match=r"run.csv: the markers are .* times this robot's"):
         checks.check_marker_scale(scaled_log(0.125 * ratio), scale_tables(), "m")

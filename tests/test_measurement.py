@@ -223,3 +223,20 @@ def test_linear_and_nonlinear_agree_to_first_order(robot, robot_tables, rng):
     assert diffs[-1] > 0
     for a, b in zip(diffs, diffs[1:], strict=False):
         assert 3.0 < a / b < 5.0                               # quadratic
+
+
+def test_lm_default_start_is_the_first_measured_samples_operating_point(robot, robot_tables,
+                                                                         rng):
+    """With no iteration allowed, the measurement is the start: q_j of the subsystem of
+    the first measured sample (not of the first sample)."""
+    tb = robot_tables
+    Q = np.stack([far_pose(tb, 2, rng, scale=0.05) for _ in range(3)])
+    Y = robot.markers_batch(Q).copy()
+    Y[0] = np.nan
+    sub = np.array([0, 2, 1])
+    meas = measure_nonlinear(robot, tb, Y, sub, max_iter=0)
+    np.testing.assert_array_equal(meas.measured, [False, True, True])
+    np.testing.assert_array_equal(meas.q[1], tb.q[2])
+    np.testing.assert_array_equal(meas.q[2], tb.q[2])             # warm start: the previous
+    full = measure_nonlinear(robot, tb, Y, sub)
+    np.testing.assert_allclose(full.q[1:], Q[1:], rtol=0, atol=1e-10)

@@ -189,6 +189,20 @@ def test_tip_normal_and_angle(small):
     expected = np.degrees(np.arccos(R[-1][2, 2]))
     assert m.tip_angle_deg(m.rest) == pytest.approx(expected, rel=1e-12)
     assert m.tip_angle_deg(np.zeros(m.n)) == pytest.approx(0.0, abs=1e-6)
+    angles = []
+    for b in np.linspace(0.2, 1.6, 15):                            # bent up to backwards
+        q = np.zeros(m.n)
+        q[1::5] = b
+        q[3::5] = b
+        R, _ = m.frames(q)
+        angles.append(m.tip_angle_deg(q))
+        assert angles[-1] == pytest.approx(np.degrees(np.arccos(R[-1][2, 2])), abs=1e-9)
+    assert max(angles) > 150.0
+
+
+def test_integer_coordinates_are_read_as_floats(small):
+    q = np.zeros(small.n, dtype=np.int64)
+    np.testing.assert_array_equal(small.markers(q), small.markers(np.zeros(small.n)))
 
 
 def test_marker_stacking_and_batch(small, rng):

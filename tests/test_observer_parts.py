@@ -110,3 +110,30 @@ def test_divergence_messages_name_the_cause(observer_cfg):
     msg = str(_diverged(exp, 1.5, 9))
     assert "more substeps" in msg and "at t = 1.5 s (sample 10)" in msg
     assert "check the gains" in str(_diverged(imp, 2.0, 0))
+
+
+def test_the_first_samples_set_the_start(model, tables, observer_cfg):
+    """Initial q^ from the first sample's subsystem (or its first measurement), and in the
+    torque form p^ = M_j0 qdot^ at the start; p^ is M_j qdot^ throughout."""
+    T = 12
+    t = np.arange(T) / 240.0
+    P = np.full(T, tables.pressures[2])
+    P[0] = tables.pressures[1]                                     # sample 0 in subsystem 1
+    Q = tables.q[2] + 1e-4 * np.arange(T)[:, None]                 # every sample different
+    Y = model.markers_batch(Q)
+    qd0 = np.linspace(0.01, 0.02, 15)
+    base = dataclasses.replace(observer_cfg, measurement="linear", initial_qd=tuple(qd0))
+    est = run_observer(model, tables, dataclasses.replace(base, initial_q="operating_point"),
+                       t, P, Y)
+    assert est.subsystem[0] == 1 and est.subsystem[1] == 2
+    np.testing.assert_array_equal(est.q[0], tables.q[1])
+    est = run_observer(model, tables, dataclasses.replace(base, initial_q="measurement"),
+                       t, P, Y)
+    np.testing.assert_array_equal(est.q[0], est.q_meas[0])
+    torque = dataclasses.replace(base, form="scaled", parameterization="torque",
+                                 model="frozen", method="explicit", initial_q="operating_point")
+    est = run_observer(model, tables, torque, t, P, Y)
+    np.testing.assert_allclose(est.p[0], tables.M[1] @ qd0, rtol=1e-12)
+    for k in range(T):
+        np.testing.assert_allclose(est.p[k], tables.M[est.subsystem[k]] @ est.qd[k],
+                                   rtol=1e-9, atol=1e-15)

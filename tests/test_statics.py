@@ -163,3 +163,23 @@ def test_continuation_refuses_a_malformed_pressure_list(robot, bad):
 def test_continuation_refuses_negative_or_non_increasing_pressures(robot, psi):
     with pytest.raises(ComputationError, match="strictly increasing"):
         continuation(robot, np.array(psi) * PSI)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SoftGuess(Model):
+    """A model whose stiffness (Newton's Jacobian) is a third of the true one."""
+
+    def stiffness(self, q, pressure):
+        return super().stiffness(q, pressure) / 3.0
+
+
+def test_backtracking_tames_an_overlong_newton_step(robot):
+    """With K / 3 the full step goes three times too far and raises the residual: only
+    the line search (accept a step only if it lowers the residual) makes it converge."""
+    kw = {f.name: getattr(robot, f.name) for f in dataclasses.fields(Model)}
+    soft = SoftGuess(**kw)
+    eq = continuation(robot, [1.5 * PSI])[0]
+    q0 = eq.q + 0.01 * np.cos(np.arange(robot.n))
+    got = solve_equilibrium(soft, eq.pressure, q0, max_iter=200)
+    np.testing.assert_allclose(got.q, eq.q, rtol=0, atol=1e-8)
+    assert got.iterations > 10                                     # linear, not quadratic

@@ -137,6 +137,12 @@ def test_sequence_without_hysteresis_is_the_nearest_rule(rng):
                                   [0, 1, 2])
 
 
+def test_a_small_band_is_a_band():
+    """Half a pascal of hysteresis already delays the switch (no threshold on h)."""
+    sub = switching.sequence(PRESSURES, [MID[0] - 10.0, MID[0] + 0.25, MID[0] + 0.75], 0.5)
+    np.testing.assert_array_equal(sub, [0, 0, 1])
+
+
 def test_sequence_starts_at_the_nearest_subsystem():
     """The first sample is the nearest point, even inside another point's band."""
     for P0, j0 in ((MID[0] + 10.0, 1), (MID[0] - 10.0, 0), (5200.0, 3)):
