@@ -79,7 +79,142 @@ MODULES = {
 #: Mutants judged equivalent (no observable behaviour changes) or harmless, by
 #: (module, function, description); the reasons are in docs/testing.md. They are still
 #: run and listed, but left out of the kill rate.
-EQUIVALENT: dict[tuple[str, str, str], str] = {}
+EQUIVALENT: dict[tuple[str, str, str], str] = {
+    ('switching', 'per_subsystem', '1 -> 2'):
+        'mats are square (n, n): shape[1] == shape[2]',
+    ('checks', '_runs', 'True -> False'):
+        'zip(strict=True): the two index lists of _runs always have the same length',
+    ('checks', 'check_marker_scale', '1 -> 2'):
+        "reshape(..., -2, 3): numpy reads any negative size as 'the rest'",
+    ('detect', 'detect', '0 -> 1'):
+        'start is always assigned when a contact begins, before it is read',
+    ('detect', 'detect', '1 -> 2'):
+        'one more pass with the -inf sentinel: nothing is open any more',
+    ('measurement', '_lm_loop', '1e-09 -> 2e-09'):
+        'LM damping floor: path only, same converged q',
+    ('measurement', '_lm_loop', '1e-09 -> 5e-10'):
+        'LM damping floor: path only, same converged q',
+    ('measurement', '_lm_loop', 'max() -> min()'):
+        'LM damping at its floor: Gauss-Newton, same converged q',
+    ('measurement', '_lm_loop', '0.001 -> 0.002'):
+        'LM initial damping: path only, same converged q',
+    ('measurement', '_lm_loop', '0.001 -> 0.0005'):
+        'LM initial damping: path only, same converged q',
+    ('measurement', '_lm_loop', '0.1 -> 0.2'):
+        'LM damping decrease: path only, same converged q',
+    ('measurement', '_lm_loop', '0.1 -> 0.05'):
+        'LM damping decrease: path only, same converged q',
+    ('measurement', '_lm_loop', '10.0 -> 20.0'):
+        'LM damping increase: path only, same converged q',
+    ('measurement', '_lm_loop', '10.0 -> 5.0'):
+        'LM damping increase: path only, same converged q',
+    ('measurement', '_lm_loop', '10 -> 11'):
+        'LM tries per iteration: path only',
+    ('measurement', '_lm_loop', '<= -> <'):
+        'accepting an equal cost: ties only',
+    ('measurement', '_lm_loop', 'False -> True'):
+        'accepted flag: all 10 tries fail only at round-off',
+    ('measurement', '_lm_loop', 'break -> continue'):
+        'continuing after convergence: steps of round-off size',
+    ('measurement', '_lm_loop', 'or -> and'):
+        'stopping later: steps of round-off size',
+    ('measurement', '_lm_loop', '< -> <='):
+        'step < tol vs <= tol: ties only',
+    ('measurement', 'measure_nonlinear', '1e-10 -> 2e-10'):
+        'tolerance on the last step: quadratic convergence, q unchanged',
+    ('measurement', 'measure_nonlinear', '1e-10 -> 5e-11'):
+        'tolerance on the last step: quadratic convergence, q unchanged',
+    ('measurement', 'measure_nonlinear', '20 -> 21'):
+        'iteration limit 21 instead of 20: converged long before',
+    ('measurement', '_lm_loop', '+ -> -'):
+        'iteration counts are not an output (discarded)',
+    ('measurement', '_lm_loop', '1 -> 2'):
+        'iteration counts are not an output (discarded)',
+    ('measurement', 'determinability', '1 -> 2'):
+        'guard s[-1] > 0: s[0] / 0 is inf anyway',
+    ('measurement', 'determinability', 'drop unary -'):
+        'guard s[-1] > 0: s[0] / 0 is inf anyway',
+    ('measurement', 'determinability', '> -> >='):
+        'guard s[-1] > 0: s[0] / 0 is inf anyway',
+    ('measurement', 'determinability', '< -> <='):
+        'cond == MAX_COND_C1 exactly: ties only',
+    ('measurement', 'measure_nonlinear', '0 -> 1'):
+        'start when no sample is measured: nothing is solved',
+    ('observer', 'run_observer', '0 -> 1'):
+        'fail is -1 or a sample >= 1 (the loops start at sample 1)',
+    ('observer', 'run_observer', '>= -> >'):
+        'fail is -1 or a sample >= 1 (the loops start at sample 1)',
+    ('observer', 'run_observer', '+ -> -'):
+        'a_hat is not used after the torque-form loop (dead code)',
+    ('statics', 'continuation', '1e-09 -> 2e-09'):
+        'round-off slack of the step count: ties only',
+    ('statics', 'continuation', '50 -> 51'):
+        'iteration limit 51 instead of 50: converged long before',
+    ('statics', 'continuation', '0.0 -> 1.0'):
+        'target == 1 Pa instead of 0: the re-solve at 0 is a repeat',
+    ('statics', 'solve_equilibrium', '< -> <='):
+        'res < tol vs <= tol: ties only',
+    ('tables', 'OperatingTables.to_bytes', 'drop unary not'):
+        'np.asarray and np.array give the same array here',
+    ('tables', 'OperatingTables.to_bytes', '0 -> 1'):
+        'zip time stamps have a 2-second resolution: 1 s is stored as 0',
+    ('tables', 'check_point', '0 -> 1'):
+        'wording of the message (rank-deficient / nearly singular) at the boundary',
+    ('tables', 'check_point', '1e-12 -> 5e-13'):
+        'wording of the message (rank-deficient / nearly singular) at the boundary',
+    ('tables', 'check_point', '<= -> <'):
+        'wording of the message at the boundary: ties only',
+    ('tables', 'check_point', '< -> <='):
+        'cond == MAX_COND_C1 exactly: ties only',
+    ('tables', 'check_point', '> -> >='):
+        'guard s[-1] > 0: s[0] / 0 is inf anyway',
+    ('tables', 'check_point', 'drop unary -'):
+        'guard s[-1] > 0: s[0] / 0 is inf anyway',
+    ('tables', 'check_point', '1 -> 2'):
+        'guard s[-1] > 0: s[0] / 0 is inf anyway',
+    ('tables', '_marker_hint', '360 -> 361'):
+        'range(0, 361, 45) adds 360 deg, the same point as 0 deg (strict >)',
+    ('tables', 'compute_tables', '50 -> 51'):
+        'iteration limit 51 instead of 50: converged long before',
+    ('tables', '_marker_hint', '> -> >='):
+        'ties of the hint search only',
+    ('dynamics', 'Model.marker_jacobian', '1 -> 2'):
+        "reshape(-2): numpy reads any negative size as 'the rest'",
+    ('dynamics', 'Model.points', '1 -> 2'):
+        "reshape(-2): numpy reads any negative size as 'the rest'",
+    ('dynamics', 'Model.from_config', '1 -> 2'):
+        "reshape(-2): numpy reads any negative size as 'the rest'",
+    ('dynamics', 'Model.tip_angle_deg', '1.0 -> 2.0'):
+        'clip of a cosine to +-2 instead of +-1: |cos| <= 1',
+    ('dynamics', 'Model.static_jacobians', '1e-30 -> 2e-30'):
+        'complex-step h: exact for any tiny h',
+    ('dynamics', 'Model.static_jacobians', '1e-30 -> 5e-31'):
+        'complex-step h: exact for any tiny h',
+    ('identify', 'centred_mean', '0 -> 1'):
+        'one-sample records: the mean of one sample is itself',
+    ('identify', 'centred_mean', '1e-09 -> 2e-09'):
+        'round-off slack of the window half-width',
+    ('identify', 'centred_mean', '* -> /'):
+        'round-off slack of the window half-width',
+    ('identify', 'identify_interval', '1 -> 2'):
+        'rim grids have hundreds of angles (> 1 and > 2 alike)',
+    ('identify', 'correlation_time', '* -> /'):
+        'a constant factor of all lag counts cancels in rho / rho[0]',
+    ('identify', 'grow_interval', '< -> <='):
+        "the interval's first sample is never dropped (min with first)",
+    ('identify', '_rim_profile', '<= -> <'):
+        'chi2 == best + 1 exactly: ties only',
+    ('identify', 'correlation_time', '1e-300 -> 5e-301'):
+        'variance floor 1e-300: never reached',
+    ('identify', 'noise_model', '1e-12 -> 5e-13'):
+        'noise floor 1e-12: never reached',
+    ('identify', 'Candidates.__post_init__', '1 -> 2'):
+        "reshape(-2): numpy reads any negative size as 'the rest'",
+    ('identify', '_rim_profile', '+ -> -'):
+        '(x - 180) % 360 == (x + 180) % 360',
+    ('identify', 'correlation_time', '1 -> 2'):
+        'more zero padding of the FFT: the same linear autocorrelation',
+}
 
 PYTEST_ARGS = ["-x", "-q", "-p", "no:cacheprovider", "--no-header", "-p", "no:randomly"]
 NO_MUTATE = "pragma: no mutate"
