@@ -423,7 +423,7 @@ def test_isolation_over_a_point_set_against_a_direct_computation(model, q3, rng)
     t = np.arange(T) / RATE
     f_true = np.array([0.05, -0.08, 0.06])
     true = cands.local[4]                                          # disc 3 at 150 deg
-    sigma = 4e-3
+    sigma = 0.05                                                   # the discs nearly tie
     tau = np.tile(model.contact_torque(q3, 2, true, f_true), (T, 1))
     tau = tau + sigma * rng.normal(size=tau.shape)
     Q = np.tile(q3, (T, 1))
@@ -447,8 +447,9 @@ def test_isolation_over_a_point_set_against_a_direct_computation(model, q3, rng)
     tot = sum(ev.values())
     for d in (2, 3, 4):
         assert ce.disc_probability[d] == pytest.approx(ev[d] / tot, rel=1e-6, abs=1e-12)
+    assert 1e-3 < max(p for d, p in ce.disc_probability.items() if d != ce.disc) < 0.5
     best = int(np.argmin(chi2))
-    assert ce.label == cands.label[best] and ce.disc == disc1[best] == 3
+    assert ce.label == cands.label[best] and ce.disc == disc1[best]
     np.testing.assert_allclose(ce.force, F[best], rtol=1e-6, atol=1e-9)
     sel = disc1 == ce.disc
     w = np.exp(-0.5 * (chi2[sel] - chi2[sel].min()))
@@ -462,7 +463,7 @@ def test_isolation_over_a_point_set_against_a_direct_computation(model, q3, rng)
     alt = on3[on3 != best][np.argmin(chi2[on3[on3 != best]])]
     assert ce.alt_label == cands.label[alt] and ce.alt_rim_deg == cands.rim_deg[alt]
     assert ce.alt_chi2 == pytest.approx(chi2[alt], rel=1e-6)
-    assert np.isnan(ce.rim_halfwidth_deg) and ce.rim_deg == 150.0
+    assert np.isnan(ce.rim_halfwidth_deg) and ce.rim_deg == cands.rim_deg[best]
 
 
 @pytest.mark.parametrize("first, last", [(-1, 10), (20, 10), (0, 400)])
