@@ -184,7 +184,7 @@ def test_noise_floor_is_the_quiet_quarter_of_the_window_rms(rng):
     rms = np.sort(np.sqrt(np.mean(tau.reshape(28, 128, 3) ** 2, axis=1)), axis=0)
     np.testing.assert_allclose(noise_floor(t, tau), rms[6], rtol=1e-12)
     # the windows start at the first sample, wherever the clock starts
-    np.testing.assert_allclose(noise_floor(t + 100.25, tau), rms[6], rtol=1e-12)
+    np.testing.assert_allclose(noise_floor(t + 100.1, tau), rms[6], rtol=1e-12)
     # a quiet log is floored at 1e-12
     np.testing.assert_array_equal(noise_floor(t, np.zeros((T, 2))), [1e-12, 1e-12])
 
