@@ -42,6 +42,14 @@ def _rms(x) -> float:
     return float(np.sqrt(np.mean(np.sum(np.square(x), axis=1)))) if len(x) else math.nan
 
 
+def _reported(est, ana) -> np.ndarray:
+    """Return the torque ``softobs estimate`` reports as tau_*, (T, n) N m.
+
+    The structured contact estimate when the config asks for it, else the observer's.
+    """
+    return est.tau if ana.structured is None else ana.structured.tau
+
+
 def evaluate(rcfg, ocfg, contact_log, free_log, force, disc: int, *, skip: float = 1.0,
              tables=None) -> dict:
     """Held-out numbers of one robot config.
@@ -82,14 +90,16 @@ def evaluate(rcfg, ocfg, contact_log, free_log, force, disc: int, *, skip: float
     tau = _truth_tau(contact_log, coords)
     steady = steady_mask(contact_log.time, tau)
     c_rms = _rms(tau[steady])
-    err = est.tau[steady] - tau[steady]
+    ana = analyse(model, est, ocfg)            # what `softobs estimate` reports
+    err = _reported(est, ana)[steady] - tau[steady]
     out = {"contact_rms": c_rms, "tau_error": _rms(err) / c_rms,
            "tau_bias": float(np.linalg.norm(err.mean(axis=0))) / c_rms}
-    ana = analyse(model, est, ocfg)
     on = np.linalg.norm(tau, axis=1) > 0
     t_on, t_off = contact_log.time[on][0], contact_log.time[on][-1]
     best, overlap = None, 0.0
-    for c in ana.identified:
+    found = (ana.identified if ana.structured is None else
+             [c for c in ana.structured.contacts if c.kind == "point"])
+    for c in found:
         ov = min(c.end, t_off) - max(c.start, t_on)
         if ov > overlap:
             best, overlap = c, ov
@@ -106,6 +116,6 @@ def evaluate(rcfg, ocfg, contact_log, free_log, force, disc: int, *, skip: float
     est_f = run_observer(model, tables, ocfg, free_log.time, free_log.pressure,
                          free_log.markers)
     sel = est_f.time >= est_f.time[0] + skip
-    out["false_tau"] = _rms(est_f.tau[sel])
+    out["false_tau"] = _rms(_reported(est_f, analyse(model, est_f, ocfg))[sel])
     out["false_ratio"] = out["false_tau"] / c_rms
     return out
