@@ -16,6 +16,7 @@ import pytest
 
 from softobs.errors import DataError
 from softobs.io import checks
+from softobs.series import true_runs
 from softobs.units import PSI
 
 DT = 1.0 / 1024.0           # binary-exact sample interval: durations compare exactly
@@ -117,8 +118,8 @@ def test_no_gaps_no_warning():
 
 def test_runs_of_a_mask():
     m = np.array([1, 1, 0, 0, 1, 0, 1, 1, 1], dtype=bool)
-    assert [(int(a), int(b)) for a, b in checks._runs(m)] == [(0, 2), (4, 5), (6, 9)]
-    assert checks._runs(np.zeros(5, dtype=bool)) == []
+    assert [(int(a), int(b)) for a, b in true_runs(m)] == [(0, 2), (4, 5), (6, 9)]
+    assert true_runs(np.zeros(5, dtype=bool)) == []
 
 
 # ----------------------------------------------------------------- pressure range
@@ -218,16 +219,21 @@ def test_a_fully_measured_well_conditioned_estimate_gives_no_warning():
 
 
 # ----------------------------------------------------------------- marker scale
+# the check compares distances between markers (the same in any frame): marker i sits at
+# `size` along axis i, so the two markers are size * sqrt(2) apart in the robot and the log
 def scale_tables(ref=0.125, n_points=3, n_markers=2):
-    y = np.zeros((n_points, 3 * n_markers))
-    y[:, 0::3] = ref                                  # every marker at distance ref
-    return SimpleNamespace(y=y, n_points=n_points)
+    y = np.zeros((n_points, n_markers, 3))
+    for i in range(n_markers):
+        y[:, i, i % 3] = ref
+    return SimpleNamespace(y=y.reshape(n_points, -1), n_points=n_points,
+                           marker_names=tuple(f"m{i + 1}" for i in range(n_markers)))
 
 
 def scaled_log(distance, T=20):
     log = make_log(T=T)
     log.markers[:] = 0.0
-    log.markers[:, :, 2] = distance
+    for i in range(log.markers.shape[1]):
+        log.markers[:, i, i % 3] = distance
     log.markers[3, 0, :] = np.nan                     # missing markers are ignored
     return log
 
@@ -256,7 +262,7 @@ def test_marker_scale_error_names_the_likely_unit(ratio, unit, hint):
     with pytest.raises(DataError) as exc:
         checks.check_marker_scale(scaled_log(0.125 * ratio), scale_tables(), unit)
     msg = str(exc.value)
-    assert f"with --marker-unit {unit};" in msg
+    assert f"with --marker-unit {unit} (a marker unit error);" in msg
     assert msg.endswith(f"use --marker-unit {hint}")
     assert f"{ratio:.3g} times" in msg
 
