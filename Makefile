@@ -48,6 +48,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_identify.py
 	$(BIN)/python benchmarks/bench_methods.py
 	$(BIN)/python benchmarks/bench_calibrate.py
+	$(BIN)/python benchmarks/bench_contacts.py
 	$(BIN)/python benchmarks/bench_speed.py --cold
 
 # calibrate the shipped lab robot from its four logs; before/after numbers on the held-out logs
