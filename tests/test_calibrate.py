@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
+import re
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -162,9 +164,10 @@ def _free_log(path, nominal, names=None, duration=2.0):
     pd.DataFrame(cols).to_csv(path, index=False)
 
 
-def _run(tmp_path, cal_text, robot_text=None):
+def _run(tmp_path, cal_text, robot_text=None, extra=()):
     (tmp_path / "CAL.yaml").write_text(cal_text)
-    args = ["calibrate", str(tmp_path / "CAL.yaml"), "-o", str(tmp_path / "out" / "cal.yaml")]
+    args = ["calibrate", str(tmp_path / "CAL.yaml"), "-o", str(tmp_path / "out" / "cal.yaml"),
+            *extra]
     if robot_text:
         (tmp_path / "robot.yaml").write_text(robot_text)
         args += ["--robot", str(tmp_path / "robot.yaml")]
@@ -242,8 +245,13 @@ def test_cli_writes_a_config_every_command_accepts(tmp_path, nominal):
             cols[f"{name}_{axis}"] = Y[:, 3 * i + a]
     pd.DataFrame(cols).to_csv(tmp_path / "sweep.csv", index=False)
     res = _run(tmp_path, "calibration:\n  logs:\n    - log: sweep.csv\n"
-               "  parameters: [joint_stiffness, rest, markers]\n")
+               "  parameters: [joint_stiffness, rest, markers]\n",
+               extra=("--report", str(tmp_path / "out" / "report")))
     assert res.exit_code == 0, res.output
+    # the --report page and every figure it shows
+    page = (tmp_path / "out" / "report" / "index.html").read_text()
+    shown = re.findall(r"<img[^>]* src=['\"]([^'\"]+)['\"]", page)
+    assert shown and all((tmp_path / "out" / "report" / src).is_file() for src in shown)
     out = parse_robot_config((tmp_path / "out" / "cal.yaml").read_text())
     assert np.abs(np.array(out.rest) - cfg.rest).max() < 0.01
     assert out.springs[0] == cfg.springs[0]            # not listed: nominal

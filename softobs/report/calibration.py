@@ -14,14 +14,13 @@
 from __future__ import annotations
 
 import html
-import io
 import json
 import os
 from pathlib import Path
 
 import numpy as np
 
-from softobs.atomic import atomic_write_bytes, atomic_write_text
+from softobs.atomic import atomic_write_text
 from softobs.calibrate.damping import load_torque
 from softobs.calibrate.fit import equilibrium, fit
 from softobs.calibrate.holds import load_points
@@ -30,17 +29,11 @@ from softobs.errors import ComputationError
 from softobs.model.dynamics import Model
 from softobs.model.tables import compute_tables
 from softobs.observe.observer import run_observer
-from softobs.report.plots import _figure, _rc
+from softobs.report.plots import _rc, new_figure, save_figure
 from softobs.resources import shipped
 from softobs.units import PSI
 
 __all__ = ["build_calibration_report", "holdout_check", "torque_check"]
-
-
-def _png(fig, path) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, dpi=120, format="png", metadata={"Software": "softobs"})
-    atomic_write_bytes(path, buf.getvalue())
 
 
 def torque_check(calib, ocfg, skip: float = 1.0) -> list[dict]:
@@ -90,7 +83,7 @@ def holdout_check(calib) -> list[dict]:
 def _fig_residuals(calib, path):
     res = calib.result
     with _rc():
-        fig = _figure((7.0, 3.0))
+        fig = new_figure((7.0, 3.0))
         ax = fig.add_subplot(1, 1, 1)
         for i, spec in enumerate(calib.cal.logs):
             idx = [k for k, h in enumerate(calib.holds) if h.log == i]
@@ -103,7 +96,7 @@ def _fig_residuals(calib, path):
         ax.set_ylabel("marker RMS at the hold (mm)")
         ax.set_title("Static holds: marker residual before (nominal) and after calibration")
         ax.legend(ncols=2, fontsize=6)
-        _png(fig, path)
+        save_figure(fig, path, dpi=120)
 
 
 def _fig_parameters(calib, path):
@@ -111,7 +104,7 @@ def _fig_parameters(calib, path):
     fitted = [p for p in rep if p["fitted"]]
     groups = list(dict.fromkeys(p["group"] for p in fitted))
     with _rc():
-        fig = _figure((7.0, 1.9 * len(groups)))
+        fig = new_figure((7.0, 1.9 * len(groups)))
         for g, group in enumerate(groups):
             ax = fig.add_subplot(len(groups), 1, g + 1)
             ps = [p for p in fitted if p["group"] == group]
@@ -134,12 +127,12 @@ def _fig_parameters(calib, path):
             ax.set_xticks(x, [p["name"] for p in ps], rotation=90, fontsize=5)
             if g == 0:
                 ax.legend(fontsize=6)
-        _png(fig, path)
+        save_figure(fig, path, dpi=120)
 
 
 def _fig_bars(rows, key_a, key_b, ylabel, title, path, scale=1e3):
     with _rc():
-        fig = _figure((7.0, 2.6))
+        fig = new_figure((7.0, 2.6))
         ax = fig.add_subplot(1, 1, 1)
         x = np.arange(len(rows))
         ax.bar(x - 0.2, [scale * r[key_a] for r in rows], 0.4, label=key_a)
@@ -149,7 +142,7 @@ def _fig_bars(rows, key_a, key_b, ylabel, title, path, scale=1e3):
         ax.set_ylabel(ylabel)
         ax.set_title(title)
         ax.legend()
-        _png(fig, path)
+        save_figure(fig, path, dpi=120)
 
 
 def _table(header, rows) -> str:
