@@ -14,6 +14,7 @@ import pytest
 from click.testing import CliRunner
 
 from softobs.cli import main
+from tests.cli_checks import outcome_message
 from tests.conftest import CONFIGS
 
 SCENARIO = """
@@ -264,15 +265,7 @@ def test_bad_input(tmp_path, good, name, setup, status, fragments):
     args = setup(tmp_path, good)
     before = sorted(p.name for p in tmp_path.iterdir())
     r = CliRunner().invoke(main, args)
-    assert r.exit_code == status, r.output
-    assert "Traceback" not in r.output
-    lines = [ln for ln in r.output.splitlines() if ln.strip()]
-    if status == 1:
-        errors = [ln for ln in lines if ln.startswith("Error: ")]
-        assert len(errors) == 1 and lines[-1] == errors[0], r.output
-        message = errors[0]
-    else:
-        message = r.output
+    message = outcome_message(r, status)
     for frag in fragments:
         assert frag in message, (frag, message)
     # nothing was written: no new file or folder (in particular no out/ or out.npz)

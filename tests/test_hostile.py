@@ -19,6 +19,7 @@ import pytest
 from click.testing import CliRunner
 
 from softobs.cli import main
+from tests.cli_checks import outcome_message
 from tests.conftest import CONFIGS
 
 SCENARIO = """
@@ -257,17 +258,10 @@ def test_hostile(tmp_path, good, monkeypatch, name, setup, status, fragments):
     before = _snapshot(tmp_path)
     res_before = _snapshot(g)
     r = CliRunner().invoke(main, args)
-    assert r.exit_code == status, r.output
     assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
-    assert "Traceback" not in r.output
-    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    message = outcome_message(r, status)
     if status == 1:
-        errors = [ln for ln in lines if ln.startswith("Error: ")]
-        assert len(errors) == 1 and lines[-1] == errors[0], r.output
-        message = errors[0]
         assert ".tmp" not in message        # the user's names, never a temp file's
-    else:
-        message = r.output
     for frag in fragments:
         assert frag in message, (frag, message)
     assert _snapshot(tmp_path) == before     # nothing added, removed or changed
