@@ -388,18 +388,18 @@ def simulate(scenario, robot, observer, tables_path, output, force, quiet):
     from softobs.sim.scenario import load_scenario, run_scenario
 
     scen = load_scenario(resolve(scenario))
-    refuse_existing(output or f"build/logs/{scen.name}.csv.gz", force, "log file")
+    if output is None:          # a name from data never leaves build/logs (issue 13)
+        from softobs.atomic import safe_name
+
+        output = os.path.join("build", "logs", f"{safe_name(scen.name, 'scenario')}.csv.gz")
+    refuse_existing(output, force, "log file")          # the path that is written
+    _check_outputs((output, "-o"))
     ctx = click.get_current_context()
     if scen.truth == "lpv":
         _, _, model, tables, _ = resolve_tables(ctx, robot, observer, tables_path, quiet)
     else:
         _, model = _load_robot(robot)
         tables = None
-    if output is None:          # a name from data never leaves build/logs (issue 13)
-        from softobs.atomic import safe_name
-
-        output = os.path.join("build", "logs", f"{safe_name(scen.name, 'scenario')}.csv.gz")
-    _check_outputs((output, "-o"))
     tic = time.perf_counter()
     with _Progress(f"simulate {scen.name}", scen.duration, quiet) as bar:
         df = run_scenario(scen, model, tables, progress=bar.update)

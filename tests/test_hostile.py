@@ -280,6 +280,10 @@ def test_names_from_data_stay_inside_the_output_folder(tmp_path, good, monkeypat
     assert len(made) == 3 and all("/" not in m and not m.startswith(".") for m in made)
     assert sorted(os.listdir(tmp_path)) == ["build", "s.yaml"]
     assert not (tmp_path / "abs").exists() and not (tmp_path.parent / "escaped.csv.gz").exists()
+    # the overwrite rule looks at the sanitised path, the one that is written
+    r = CliRunner().invoke(main, ["simulate", "s.yaml", "--tables", str(g / "t.npz"),
+                                  "--quiet"])
+    assert r.exit_code == 1 and "exists; pass --force" in r.output, r.output
 
 
 def test_single_outlier_cell_is_rejected_and_counted(tmp_path, good):
