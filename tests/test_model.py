@@ -195,6 +195,19 @@ def test_static_jacobians_match_finite_differences(model, rng):
     assert rel_err(model.stiffness(q, P), -fd(lambda x: model.residual(x, P), q)) < 1e-6
 
 
+def test_static_batch_is_the_per_sample_statics_bit_for_bit(model, rng):
+    """static_batch = dV/dq - P b of static(), and the inverse dynamics at rest."""
+    Q = model.rest + 0.3 * rng.standard_normal((7, model.n))
+    P = rng.uniform(0.0, 3.0 * PSI, 7)
+    S = model.static_batch(Q, P)
+    expected = np.array([model.static(q)[0] - p * model.static(q)[1]
+                         for q, p in zip(Q, P, strict=True)])
+    assert S.shape == (7, model.n)
+    np.testing.assert_array_equal(S, expected)
+    zero = np.zeros_like(Q)
+    np.testing.assert_array_equal(S, model.inverse_dynamics(Q, zero, zero, P)[0])
+
+
 def test_damping_is_dissipative_and_linear_in_qd(model, rng):
     q, qd = random_state(model, rng)
     D1 = model.terms(q, qd).D

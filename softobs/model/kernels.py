@@ -425,6 +425,52 @@ def _body_point(R, o, k, p, out):
 
 
 @njit(cache=True)
+def _static_into(q, R, o, axes, origins, lengths, cent, mass, gravity, sp_pair, sp_a, sp_b,
+                 sp_k, sp_d0, kq, qrest, area, sw, dVdq, b):
+    """:func:`static_terms` (dV/dq, b) from a chain, into preallocated arrays.
+
+    The same arithmetic, bit for bit (MODEL.md 3, 5): ``sw`` (5, 3) scratch; ``dVdq``
+    and ``b`` (n,) outputs, overwritten.
+    """
+    nt = lengths.shape[0]
+    n = 5 * nt
+    c = sw[0]
+    t1 = sw[1]
+    t2 = sw[2]
+    pa = sw[3]
+    pb = sw[4]
+    for i in range(n):
+        dVdq[i] = 0.0
+        b[i] = 0.0
+    for k in range(1, nt + 1):
+        _body_point(R, o, k, cent[k], c)
+        for j in range(5 * k):
+            _cross_into(axes[j, 0], axes[j, 1], axes[j, 2], c[0] - origins[j, 0],
+                        c[1] - origins[j, 1], c[2] - origins[j, 2], t1)
+            dVdq[j] -= mass[k] * (t1[0] * gravity[0] + t1[1] * gravity[1]
+                                  + t1[2] * gravity[2])
+    _body_point(R, o, nt, cent[nt], c)
+    for j in range(n):
+        _cross_into(axes[j, 0], axes[j, 1], axes[j, 2], c[0] - origins[j, 0],
+                    c[1] - origins[j, 1], c[2] - origins[j, 2], t1)
+        b[j] = area * (t1[0] * R[nt, 0, 2] + t1[1] * R[nt, 1, 2] + t1[2] * R[nt, 2, 2])
+    for s in range(sp_pair.shape[0]):
+        t = sp_pair[s]
+        _body_point(R, o, t, sp_a[s], pa)
+        _body_point(R, o, t + 1, sp_b[s], pb)
+        for r in range(3):
+            t2[r] = pb[r] - pa[r]
+        L = np.sqrt(t2[0] * t2[0] + t2[1] * t2[1] + t2[2] * t2[2])
+        f = sp_k[s] * (L - sp_d0[s]) / L
+        for j in range(5 * t, 5 * t + 5):
+            _cross_into(axes[j, 0], axes[j, 1], axes[j, 2], pb[0] - origins[j, 0],
+                        pb[1] - origins[j, 1], pb[2] - origins[j, 2], t1)
+            dVdq[j] += f * (t2[0] * t1[0] + t2[1] * t1[1] + t2[2] * t1[2])
+    for j in range(n):
+        dVdq[j] += kq[j] * (q[j] - qrest[j])
+
+
+@njit(cache=True)
 def _terms_into(q, qd, R, o, axes, origins, lengths, cent, mass, inertia, gravity, sp_pair,
                 sp_a, sp_b, sp_k, sp_c, sp_d0, kq, qrest, jd, cm, area, work, Jc, Iw, g, M, h,
                 D, dVdq, b):
@@ -456,8 +502,6 @@ def _terms_into(q, qd, R, o, axes, origins, lengths, cent, mass, inertia, gravit
     for i in range(n):
         h[i] = 0.0
         D[i] = 0.0
-        dVdq[i] = 0.0
-        b[i] = 0.0
         for j in range(n):
             M[i, j] = 0.0
     acc0 = 0.0
@@ -551,32 +595,8 @@ def _terms_into(q, qd, R, o, axes, origins, lengths, cent, mass, inertia, gravit
             Mqd += M[j, i] * qd[i]
         D[j] += jd[j] * qd[j] + cm * Mqd
     # static terms (static_terms)
-    for k in range(1, nt + 1):
-        _body_point(R, o, k, cent[k], c)
-        for j in range(5 * k):
-            _cross_into(axes[j, 0], axes[j, 1], axes[j, 2], c[0] - origins[j, 0],
-                        c[1] - origins[j, 1], c[2] - origins[j, 2], t1)
-            dVdq[j] -= mass[k] * (t1[0] * gravity[0] + t1[1] * gravity[1]
-                                  + t1[2] * gravity[2])
-    _body_point(R, o, nt, cent[nt], c)
-    for j in range(n):
-        _cross_into(axes[j, 0], axes[j, 1], axes[j, 2], c[0] - origins[j, 0],
-                    c[1] - origins[j, 1], c[2] - origins[j, 2], t1)
-        b[j] = area * (t1[0] * R[nt, 0, 2] + t1[1] * R[nt, 1, 2] + t1[2] * R[nt, 2, 2])
-    for s in range(sp_pair.shape[0]):
-        t = sp_pair[s]
-        _body_point(R, o, t, sp_a[s], pa)
-        _body_point(R, o, t + 1, sp_b[s], pb)
-        for r in range(3):
-            t2[r] = pb[r] - pa[r]
-        L = np.sqrt(t2[0] * t2[0] + t2[1] * t2[1] + t2[2] * t2[2])
-        f = sp_k[s] * (L - sp_d0[s]) / L
-        for j in range(5 * t, 5 * t + 5):
-            _cross_into(axes[j, 0], axes[j, 1], axes[j, 2], pb[0] - origins[j, 0],
-                        pb[1] - origins[j, 1], pb[2] - origins[j, 2], t1)
-            dVdq[j] += f * (t2[0] * t1[0] + t2[1] * t1[1] + t2[2] * t1[2])
-    for j in range(n):
-        dVdq[j] += kq[j] * (q[j] - qrest[j])
+    _static_into(q, R, o, axes, origins, lengths, cent, mass, gravity, sp_pair, sp_a, sp_b,
+                 sp_k, sp_d0, kq, qrest, area, work[n:n + 5], dVdq, b)
 
 
 @njit(cache=True)
@@ -641,10 +661,20 @@ def static_batch(Q, P, lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k, 
     Q : (T, n) coordinates; P : (T,) Pa
     """
     T, n = Q.shape
+    N = lengths.shape[0] + 1
     out = np.empty((T, n))
+    R = np.empty((N, 3, 3))
+    o = np.empty((N, 3))
+    axes = np.empty((n, 3))
+    origins = np.empty((n, 3))
+    sw = np.zeros((5, 3))
+    dVdq = np.empty(n)
+    b = np.empty(n)
     for k in range(T):
-        dVdq, b = static_terms(Q[k], lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k,
-                               sp_d0, kq, qrest, area)
+        q = np.ascontiguousarray(Q[k])
+        chain_into(q, lengths, R, o, axes, origins)
+        _static_into(q, R, o, axes, origins, lengths, cent, mass, gravity, sp_pair, sp_a,
+                     sp_b, sp_k, sp_d0, kq, qrest, area, sw, dVdq, b)
         for i in range(n):
             out[k, i] = dVdq[i] - P[k] * b[i]
     return out
