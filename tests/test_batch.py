@@ -82,3 +82,50 @@ def test_dask_cluster_gives_the_same_bytes(logs, tmp_path):
     assert sorted(p.name for p in (tmp_path / "dask").iterdir()) == names
     _same(tmp_path / "one", tmp_path / "dask", names)
 
+
+
+WARM_CHECK = """
+import sys
+import numba.core.dispatcher as d
+
+loaded = []
+orig = d.Dispatcher._compile_for_args
+
+
+def counted(self, *a, **k):
+    loaded.append(self.py_func.__name__)
+    return orig(self, *a, **k)
+
+
+d.Dispatcher._compile_for_args = counted
+from softobs.app.batch import Shared, run_one
+from softobs.app.warm import warm
+from softobs.model.tables import OperatingTables
+from softobs.config.parse import parse_observer_config, parse_robot_config
+from softobs.model.dynamics import Model
+
+tables = OperatingTables.load(sys.argv[1])
+rcfg = parse_robot_config(tables.robot_yaml, "robot")
+shared = Shared(rcfg=rcfg, ocfg=parse_observer_config(tables.observer_yaml, "observer"),
+                model=Model.from_config(rcfg), tables=tables)
+assert warm(shared)
+before = len(loaded)
+res = run_one(shared, sys.argv[2], sys.argv[3])
+assert res.ok, res.error
+print("warmed:", sorted(set(loaded[:before])))
+print("loaded after:", loaded[before:])
+"""
+
+
+def test_warm_loads_every_kernel_a_log_calls(logs, tmp_path):
+    """After warm(), a real log loads no kernel: forked workers start with them all."""
+    import subprocess
+    import sys
+
+    d, paths = logs
+    r = subprocess.run([sys.executable, "-c", WARM_CHECK, str(d / "t.npz"), str(paths[0]),
+                        str(tmp_path / "out")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    lines = dict(line.split(": ", 1) for line in r.stdout.strip().splitlines())
+    assert "_lm_loop" in lines["warmed"] and "static_batch" in lines["warmed"]
+    assert lines["loaded after"] == "[]"

@@ -212,17 +212,51 @@ def _in_worker(shared: Shared) -> Shared:
 
     local = dataclasses.replace(shared, model=Model.from_config(shared.rcfg))
     _SHARED[:] = [shared, local]
+    _one_blas_thread()
+    return local
+
+
+def _one_blas_thread() -> None:
+    """Limit this worker process to one BLAS thread (the processes share the cores)."""
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:       # pragma: no cover - a dependency
-        return local
-    threadpool_limits(limits=1)       # one BLAS thread per worker process
-    return local
+        return
+    threadpool_limits(limits=1)
 
 
 def _init_worker(shared: Shared) -> None:
     """Pool initializer: keep the run's shared values."""
     _in_worker(shared)
+
+
+def _init_forked(shared: Shared) -> None:
+    """Pool initializer of a forked worker: the parent's model and kernels are its own."""
+    _SHARED[:] = [shared, shared]
+    _one_blas_thread()
+
+
+def _context():
+    """Choose the processes' start method: (multiprocessing context, whether it forks).
+
+    On Linux the workers fork from this process once :func:`softobs.app.warm.warm` has
+    loaded its kernels, so they start at once; this process has no threads of its own at
+    that point (the pool starts its manager thread after the workers). Elsewhere
+    (macOS, where a fork of a process using system libraries is unsafe, and Windows)
+    'forkserver' where available, workers forking from a fresh server that has imported
+    softobs once, else 'spawn'.
+    """
+    import multiprocessing
+    import sys
+
+    methods = multiprocessing.get_all_start_methods()
+    if sys.platform.startswith("linux") and "fork" in methods:
+        return multiprocessing.get_context("fork"), True
+    if "forkserver" in methods:
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["softobs.app.batch"])
+        return ctx, False
+    return multiprocessing.get_context("spawn"), False
 
 
 def _pool_one(path: str, out: str) -> LogResult:
@@ -276,18 +310,16 @@ def run_many(shared: Shared, logs: Sequence[str], outs: Sequence[str], *, jobs: 
             tell = None if progress is None else (lambda msg, i=i: progress(i, msg))
             finish(i, run_one(shared, path, out, progress=tell, catch=n > 1))
         return results
-    import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    # 'forkserver' (POSIX): workers fork from a fresh single-purpose server that has
-    # imported softobs once, so neither the imports nor this process's threads (BLAS,
-    # a progress bar) are repeated or inherited; 'spawn' elsewhere
-    if "forkserver" in multiprocessing.get_all_start_methods():
-        ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["softobs.app.batch"])
-    else:
-        ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
+    ctx, forked = _context()
+    if forked:
+        # the kernels load here, once; the forked workers inherit them, and the model
+        from softobs.app.warm import warm
+
+        warm(shared)
+    init = _init_forked if forked else _init_worker
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=init,
                              initargs=(shared,)) as pool:
         futures = {pool.submit(_pool_one, p, o): i
                    for i, (p, o) in enumerate(zip(logs, outs, strict=True))}
