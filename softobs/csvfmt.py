@@ -30,24 +30,43 @@ def supported(float_format) -> int:
     return p if 1 <= p <= 15 else 0
 
 
+#: the exponents k of the table of 10^k that :func:`_digits` looks up: |x| in
+#: [1e-290, 1e290] and P <= 15 need P - 1 - e in [-291, 305] (e -1 and +1 beyond)
+POW_LO, POW_HI = -310, 310
+
+
 @njit(cache=True)
-def _digits(x, P, tol):
-    """(n, e, ok): |x| ~ n 10^(e - P + 1) with 10^(P-1) <= n < 10^P, round-half-even."""
+def _powers():
+    """Return 10.0 ** k for k = POW_LO..POW_HI, shape (POW_HI - POW_LO + 1,).
+
+    The same arithmetic as ``10.0 ** k`` at each cell, looked up instead of computed.
+    """
+    out = np.empty(POW_HI - POW_LO + 1)
+    for i in range(out.shape[0]):
+        k = POW_LO + i
+        out[i] = 10.0 ** k
+    return out
+
+
+@njit(cache=True)
+def _digits(x, P, tol, p10, lo, hi):
+    """(n, e, ok): |x| ~ n 10^(e - P + 1) with 10^(P-1) <= n < 10^P, round-half-even.
+
+    ``p10`` is :func:`_powers`; ``lo``, ``hi`` are 10^(P-1) and 10^P.
+    """
     a = abs(x)
     if a < 1e-290 or a > 1e290:
         return 0, 0, False
     e = int(np.floor(np.log10(a)))
-    lo = 10.0 ** (P - 1)
-    hi = 10.0 ** P
     for _ in range(3):
-        y = a * 10.0 ** (P - 1 - e)
+        y = a * p10[P - 1 - e - POW_LO]
         if y < lo:
             e -= 1
         elif y >= hi:
             e += 1
         else:
             break
-    y = a * 10.0 ** (P - 1 - e)
+    y = a * p10[P - 1 - e - POW_LO]
     f = np.floor(y)
     frac = y - f
     if abs(frac - 0.5) < tol or y < lo or y >= hi:
@@ -81,12 +100,14 @@ def _put_int(buf, pos, v):
 
 
 @njit(cache=True)
-def _put_g(buf, pos, neg, n, e, P):
-    """Write %.<P>g of (-1)^neg n 10^(e-P+1), trailing zeros stripped."""
-    dig = np.empty(P, np.uint8)
+def _put_g(buf, pos, neg, n, e, P, dig):
+    """Write %.<P>g of (-1)^neg n 10^(e-P+1), trailing zeros stripped (``dig``: (P,) scratch)."""
+    u = np.uint64(n)            # unsigned: division by 10 without floor corrections
+    ten = np.uint64(10)
     for i in range(P - 1, -1, -1):
-        dig[i] = 48 + n % 10
-        n //= 10
+        qt = u // ten
+        dig[i] = 48 + (u - qt * ten)
+        u = qt
     k = P
     while k > 1 and dig[k - 1] == 48:
         k -= 1
@@ -141,12 +162,15 @@ def _scan(V, kinds, P, tol):
     N = np.zeros((T, C), np.int64)
     E = np.zeros((T, C), np.int64)
     ok = np.ones((T, C), np.bool_)
+    p10 = _powers()
+    lo = 10.0 ** (P - 1)
+    hi = 10.0 ** P
     for t in range(T):
         for c in range(C):
             x = V[t, c]
             if kinds[c] != 0 or x != x or x == 0.0 or abs(x) == np.inf:
                 continue
-            n, e, good = _digits(x, P, tol)
+            n, e, good = _digits(x, P, tol, p10, lo, hi)
             N[t, c] = n
             E[t, c] = e
             ok[t, c] = good
@@ -158,6 +182,7 @@ def _write(V, N, E, kinds, P, text, toff, ntext, width):
     """Assemble the bytes of the lines; text cells copied from ``text[toff[i]:toff[i + 1]]``."""
     T, C = V.shape
     buf = np.empty(T * (C * width + 1) + text.shape[0] + 16, np.uint8)
+    dig = np.empty(P, np.uint8)
     pos = 0
     for t in range(T):
         j = 0
@@ -193,7 +218,7 @@ def _write(V, N, E, kinds, P, text, toff, ntext, width):
                 buf[pos + 2] = 102
                 pos += 3
             else:
-                pos = _put_g(buf, pos, x < 0, N[t, c], E[t, c], P)
+                pos = _put_g(buf, pos, x < 0, N[t, c], E[t, c], P, dig)
         buf[pos] = 10             # '\n'
         pos += 1
     return buf[:pos]

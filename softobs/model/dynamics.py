@@ -342,20 +342,9 @@ class Model:
         """Exact d(dV/dq)/dq (n, n) and db/dq (n, n) by complex step.
 
         The kernels are generic in dtype, so dV/dq(q + i h e_j) gives column j to
-        round-off with h = 1e-30 (no subtractive cancellation).
+        round-off with h = 1e-30 (no subtractive cancellation); compiled, in one call.
         """
-        q = self._q(q)
-        h = 1e-30
-        H = np.empty((self.n, self.n))
-        B = np.empty((self.n, self.n))
-        args = self._static_args()
-        for j in range(self.n):
-            qc = q.astype(complex)
-            qc[j] += 1j * h
-            dV, b = kernels.static_terms(qc, *args, self.pressure_area)
-            H[:, j] = dV.imag / h
-            B[:, j] = b.imag / h
-        return H, B
+        return kernels.static_jacobians(self._q(q), *self._static_args(), self.pressure_area)
 
     def stiffness(self, q, pressure) -> np.ndarray:
         """K = -dr/dq = d2V/dq2 - P db/dq, (n, n); not symmetric (follower force)."""

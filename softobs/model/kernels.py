@@ -311,6 +311,39 @@ def static_terms(q, lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k, sp_
 
 
 @njit(cache=True)
+def static_jacobians(q, lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k, sp_d0, kq,
+                     qrest, area):
+    """Exact d(dV/dq)/dq and db/dq, (n, n) each, by complex step (MODEL.md 5).
+
+    :func:`static_terms` is generic in dtype, so dV/dq(q + i h e_j) gives column j to
+    round-off with h = 1e-30 (no subtractive cancellation).
+
+    Parameters
+    ----------
+    q : (n,) float
+
+    Returns
+    -------
+    H, B : (n, n)
+    """
+    n = q.shape[0]
+    h = 1e-30
+    H = np.empty((n, n))
+    B = np.empty((n, n))
+    qc = np.empty(n, np.complex128)
+    for j in range(n):
+        for i in range(n):
+            qc[i] = q[i]
+        qc[j] += 1j * h
+        dV, b = static_terms(qc, lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k,
+                             sp_d0, kq, qrest, area)
+        for i in range(n):
+            H[i, j] = dV[i].imag / h
+            B[i, j] = b[i].imag / h
+    return H, B
+
+
+@njit(cache=True)
 def dynamic_terms(q, qd, lengths, cent, mass, inertia, sp_pair, sp_a, sp_b, sp_c, jd, cm):
     """Velocity-dependent terms of the equations of motion (MODEL.md 3-4).
 
