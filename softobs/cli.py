@@ -752,5 +752,46 @@ def calib_summary(calib) -> str:
     return "\n".join(lines)
 
 
+def run(argv=None) -> None:
+    """Run the ``softobs`` command line and end the process: the console script.
+
+    Once the command is done, its output flushed and the exit handlers run (``atexit``:
+    multiprocessing's, logging's), the process ends with :func:`os._exit`, skipping the
+    interpreter's teardown: destroying every module (numba's compiled code, scipy,
+    pandas) takes 0.2-0.4 s and nothing in it matters once the results are on disk.
+    While another thread still runs, or when a stream cannot be flushed (a closed pipe),
+    the ordinary exit is taken instead. ``main`` itself (tests, ``CliRunner``) is
+    unchanged.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+    """
+    import atexit
+    import threading
+
+    try:
+        main.main(args=argv)          # standalone mode: always ends in SystemExit
+        status = 0
+    except SystemExit as exc:
+        status = exc.code
+    if status is None:
+        status = 0
+    elif not isinstance(status, int):
+        click.echo(str(status), err=True)
+        status = 1
+    finish = getattr(atexit, "_run_exitfuncs", None)
+    if finish is None or threading.active_count() > 1:
+        sys.exit(status)
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        sys.exit(status)
+    finish()
+    os._exit(status)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    main()
+    run()

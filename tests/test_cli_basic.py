@@ -215,3 +215,25 @@ def test_unknown_option_is_a_usage_error(run, tmp_path):
     assert "No such option" in res.stderr and "--bogus" in res.stderr
     assert not out.exists()
     assert run("no-such-command").exit_code == 2
+
+
+@pytest.mark.parametrize("args, status, first", [
+    (["--version"], 0, "softobs, version"),
+    (["estimate", "no-such-log.csv", "-o", "out", "--quiet"], 1,
+     "Error: no-such-log.csv: file not found"),
+    (["estimate", "--no-such-option"], 2, "Usage: "),
+])
+def test_console_script_ends_with_the_command_status(tmp_path, args, status, first):
+    """run() (the console script) exits with the command's status and all its output."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", "from softobs.cli import run; run()", *args],
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == status, r.stderr
+    text = r.stdout if status == 0 else r.stderr
+    assert first in text
+    if status == 1:
+        assert text.strip().splitlines()[-1].startswith(first)
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "out").exists()
