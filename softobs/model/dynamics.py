@@ -36,6 +36,13 @@ def rim_point(radius: float, theta_deg: float, height: float = 0.0) -> np.ndarra
     return np.array([radius * np.sin(th), radius * (1.0 - np.cos(th)), height])
 
 
+def _frozen(value, dtype=float) -> np.ndarray:
+    """Return a read-only C-contiguous copy of ``value`` (the model's own arrays' type)."""
+    arr = np.array(value, dtype=dtype, order="C", copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
 def _as(name: str, value, shape: tuple, dtype=float) -> np.ndarray:
     """Normalise one array once and check its shape (python-control's ``_ssmatrix``)."""
     arr = np.array(value, dtype=dtype, copy=True)
@@ -145,8 +152,10 @@ class Model:
         # rest lengths: NaN means "the length in the rest pose" (MODEL.md 3)
         rest_len = np.array(self.spring_rest, dtype=float).reshape(S)
         if np.any(np.isnan(rest_len)):
-            xa, _ = kernels.points(self.rest, self.lengths, self.spring_pair, self.spring_a)
-            xb, _ = kernels.points(self.rest, self.lengths, self.spring_pair + 1, self.spring_b)
+            q = self._q(self.rest)
+            ends = _frozen(self.spring_pair + 1, np.int64)
+            xa, _ = kernels.points(q, self.lengths, self.spring_pair, self.spring_a)
+            xb, _ = kernels.points(q, self.lengths, ends, self.spring_b)
             d0 = np.linalg.norm(xb - xa, axis=1)
             rest_len = np.where(np.isnan(rest_len), d0, rest_len)
         set_(self, "spring_rest", _as("spring_rest", rest_len, (S,)))
@@ -210,12 +219,18 @@ class Model:
 
     # ------------------------------------------------------------------ kinematics
     def _q(self, q, name="q") -> np.ndarray:
+        """Check q's shape; a contiguous, writeable float (or complex) array for the kernels.
+
+        Writeable always: a read-only array is another type for numba, whose kernels would
+        then be loaded twice.
+        """
         q = np.asarray(q)
         if q.shape != (self.n,):
             raise ValueError(f"Model: {name} must have shape ({self.n},), got {q.shape}")
         if not np.iscomplexobj(q):
             q = q.astype(float, copy=False)
-        return np.ascontiguousarray(q)
+        q = np.ascontiguousarray(q)
+        return q if q.flags.writeable else q.copy()
 
     def frames(self, q):
         """Disc frames at q: R (N, 3, 3), o (N, 3) (MODEL.md 1)."""
@@ -232,8 +247,8 @@ class Model:
 
         ``discs`` (P,) are 0-based disc indices, ``local`` (P, 3) disc-frame coordinates.
         """
-        discs = np.ascontiguousarray(np.atleast_1d(discs), dtype=np.int64)
-        local = np.ascontiguousarray(np.reshape(local, (-1, 3)), dtype=float)
+        discs = _frozen(np.atleast_1d(discs), np.int64)      # read-only, as the model's own
+        local = _frozen(np.reshape(local, (-1, 3)))
         if discs.shape[0] != local.shape[0]:
             raise ValueError("Model.points: discs and local must have the same length")
         return kernels.points(self._q(q), self.lengths, discs, local)

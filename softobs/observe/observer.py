@@ -240,7 +240,8 @@ def low_pass(t, x, tau_f: float, zero_phase: bool = False):
     alpha = 1.0 - np.exp(-np.diff(np.asarray(t, dtype=float)) / tau_f)
     y = smo_kernels.first_order_filter(np.ascontiguousarray(x, dtype=float), alpha)
     if zero_phase:
-        y = smo_kernels.first_order_filter(np.ascontiguousarray(y[::-1]), alpha[::-1])[::-1]
+        y = smo_kernels.first_order_filter(np.ascontiguousarray(y[::-1]),
+                                           np.ascontiguousarray(alpha[::-1]))[::-1]
     return y
 
 
