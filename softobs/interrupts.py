@@ -25,7 +25,8 @@ import os
 import signal
 import threading
 
-__all__ = ["Hangup", "Interrupt", "Terminate", "deferred", "exit_at_once", "exit_status", "handled"]
+__all__ = ["Hangup", "Interrupt", "Terminate", "as_worker", "deferred", "exit_at_once",
+           "exit_status", "handled", "stop_workers"]
 
 
 class Interrupt(KeyboardInterrupt):
@@ -51,6 +52,12 @@ _EXCEPTIONS = {cls.signum: cls for cls in (Interrupt, Terminate, Hangup)}
 #: the signals that end a run
 STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP")
                      if hasattr(signal, n))
+
+#: the signal a pool's parent sends its workers to stop their logs (POSIX; see as_worker)
+STOP_WORKER = getattr(signal, "SIGUSR1", None)
+
+#: the signals deferred() holds back: the stop signals and a worker's own
+_HELD = STOP_SIGNALS + ((STOP_WORKER,) if STOP_WORKER is not None else ())
 
 
 def exit_status(exc: BaseException) -> int:
@@ -184,7 +191,7 @@ def deferred():
     got: list[int] = []
     old = {}
     try:
-        for s in STOP_SIGNALS:
+        for s in _HELD:
             old[s] = signal.signal(s, lambda signum, _frame: got.append(signum))
         yield
     finally:
@@ -197,3 +204,47 @@ def deferred():
                 handler(signum, None)
             elif handler == signal.SIG_DFL:
                 signal.raise_signal(signum)
+
+
+def as_worker(running, stopped) -> None:
+    """Make this process a worker of a pool whose parent handles the stop signals.
+
+    SIGINT, SIGTERM and SIGHUP are ignored here: a Ctrl-C at a terminal reaches every
+    process of the group, and the parent decides (it stops the pool with
+    :func:`stop_workers`). :data:`STOP_WORKER` then calls ``stopped()`` (so the worker
+    starts no further log) and raises :class:`Interrupt` while ``running()`` is true (a
+    log is being run; delivered when it is safe, as inside :func:`handled`), so that
+    log's clean-up runs once.
+
+    Parameters
+    ----------
+    running : callable
+        ``running() -> bool``: whether the worker is running a log now.
+    stopped : callable
+        ``stopped() -> None``: called when the stop signal arrives.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for s in STOP_SIGNALS:
+        with contextlib.suppress(ValueError, OSError):
+            signal.signal(s, signal.SIG_IGN)
+    if STOP_WORKER is None:
+        return
+
+    def _stop(_signum, frame):
+        stopped()
+        if running():
+            _raise_later(int(signal.SIGINT), frame)
+
+    signal.signal(STOP_WORKER, _stop)
+
+
+def stop_workers() -> None:
+    """Send :data:`STOP_WORKER` to every child process (the workers of :func:`as_worker`)."""
+    import multiprocessing
+
+    if STOP_WORKER is None:
+        return
+    for child in multiprocessing.active_children():
+        with contextlib.suppress(OSError):       # already gone
+            os.kill(child.pid, STOP_WORKER)

@@ -60,6 +60,20 @@ if stage == "computing":
         mark()
         return real(*a, **k)
     obs.measure = slowed
+elif stage == "computing-slow":        # each log waits 2 s before its measurement
+    import softobs.observe.observer as obs
+    real = obs.measure
+    def slowed(*a, **k):
+        mark(); time.sleep(2.0)
+        return real(*a, **k)
+    obs.measure = slowed
+elif stage == "worker-start":          # each worker waits 1 s once it is set up
+    import softobs.app.batch as batch
+    real_init = batch._init_forked
+    def slowed_init(shared):
+        real_init(shared)
+        mark(); time.sleep(1.0)
+    batch._init_forked = slowed_init
 elif stage == "writing":
     import softobs.atomic as atomic
     real = atomic.write_csv_frames
@@ -234,3 +248,46 @@ def test_interrupt_in_python_code_aborts_with_130(tmp_path, monkeypatch):
     r = CliRunner().invoke(main, ["info"])
     assert r.exit_code == 130 and r.output.strip().endswith("Aborted!"), r.output
     assert not list(Path(tmp_path).iterdir())
+
+
+@pytest.mark.parametrize("stage, sig, group", [
+    ("computing-slow", signal.SIGINT, True), ("computing-slow", signal.SIGTERM, False),
+    ("worker-start", signal.SIGINT, True), ("worker-start", signal.SIGHUP, False)])
+def test_interrupt_of_logs_run_in_processes(setup, tmp_path, stage, sig, group):
+    """--jobs 2: a Ctrl-C (to the group) or a kill (of the command alone) stops every log.
+
+    The running logs clean up, the waiting ones never start: no results folder, no
+    staging folder, no traceback, exit status 128 + the signal, no process left.
+    """
+    d, args, _, _ = setup
+    logs = []
+    for i in range(4):
+        logs.append(tmp_path / f"log{i}.csv")
+        logs[-1].write_bytes((d / "log.csv").read_bytes())
+    out = tmp_path / "many"
+    jargs = ["estimate", *map(str, logs), "--tables", str(d / "t.npz"), "-o", str(out),
+             "--quiet", "--jobs", "2"]
+    env = dict(os.environ, SIGTEST_STAGE=stage)
+
+    def session():
+        os.setsid()
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    p = subprocess.Popen([sys.executable, "-c", SHIM, *jargs], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, env=env, text=True, preexec_fn=session)
+    head = p.stderr.readline()                  # a worker has reached the stage
+    assert head == f"STAGE {stage}\n", head
+    time.sleep(0.3)
+    if group:
+        os.killpg(p.pid, sig)
+    else:
+        p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 128 + int(sig), err
+    assert "Traceback" not in err and err.strip().splitlines()[-1] == "Aborted!", err
+    with pytest.raises(ProcessLookupError):     # the workers end with the command
+        for _ in range(100):
+            os.killpg(p.pid, 0)
+            time.sleep(0.1)
+    assert not out.exists() or not list(out.iterdir())    # no log went on running
+    assert not [n for n in os.listdir(tmp_path) if n.startswith(".")]

@@ -227,13 +227,26 @@ def _one_blas_thread() -> None:
 
 def _init_worker(shared: Shared) -> None:
     """Pool initializer: keep the run's shared values."""
+    _as_worker()
     _in_worker(shared)
 
 
 def _init_forked(shared: Shared) -> None:
     """Pool initializer of a forked worker: the parent's model and kernels are its own."""
+    _as_worker()
     _SHARED[:] = [shared, shared]
     _one_blas_thread()
+
+
+#: this worker process's state: running a log now, told to stop (its stop signal's)
+_WORKER = {"running": False, "stopped": False}
+
+
+def _as_worker() -> None:
+    from softobs import interrupts
+
+    interrupts.as_worker(lambda: _WORKER["running"],
+                         lambda: _WORKER.__setitem__("stopped", True))
 
 
 def _context():
@@ -260,7 +273,13 @@ def _context():
 
 
 def _pool_one(path: str, out: str) -> LogResult:
-    return run_one(_SHARED[1], path, out)
+    if _WORKER["stopped"]:          # the run was interrupted: a log queued here stays undone
+        return LogResult(path, out, error="not run: the run was interrupted")
+    _WORKER["running"] = True
+    try:
+        return run_one(_SHARED[1], path, out)
+    finally:
+        _WORKER["running"] = False
 
 
 def _remote_one(shared: Shared, path: str, out: str) -> LogResult:
@@ -321,16 +340,33 @@ def run_many(shared: Shared, logs: Sequence[str], outs: Sequence[str], *, jobs: 
     init = _init_forked if forked else _init_worker
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=init,
                              initargs=(shared,)) as pool:
-        futures = {pool.submit(_pool_one, p, o): i
-                   for i, (p, o) in enumerate(zip(logs, outs, strict=True))}
-        for fut in as_completed(futures):
-            i = futures[fut]
-            try:
-                res = fut.result()
-            except Exception as exc:      # the worker died (memory, a signal)
-                res = LogResult(logs[i], outs[i], error=f"worker failed: {_message(exc)}")
-            finish(i, res)
+        try:
+            futures = {pool.submit(_pool_one, p, o): i
+                       for i, (p, o) in enumerate(zip(logs, outs, strict=True))}
+            for fut in as_completed(futures):
+                i = futures[fut]
+                try:
+                    res = fut.result()
+                except Exception as exc:      # the worker died (memory, a signal)
+                    res = LogResult(logs[i], outs[i], error=f"worker failed: {_message(exc)}")
+                finish(i, res)
+        except KeyboardInterrupt:      # Ctrl-C, kill, hang-up (softobs.interrupts)
+            _stop_workers(pool)
+            raise
     return results
+
+
+def _stop_workers(pool) -> None:
+    """Stop a pool on an interrupt: the running logs stop, no further log starts.
+
+    Each running log gets one stop (the workers ignore the terminal's signals, see
+    :func:`softobs.interrupts.as_worker`) and cleans up its staging folder as a run in
+    one process does; the waiting logs are cancelled.
+    """
+    from softobs import interrupts
+
+    interrupts.stop_workers()
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _run_dask(shared, logs, outs, address, finish) -> None:
