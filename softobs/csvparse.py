@@ -1,0 +1,242 @@
+"""A compiled reader of plain numeric CSV text, value for value pandas' ``read_csv``.
+
+:func:`parse_columns` turns the data lines of a CSV (no quotes; every line with the
+same number of fields) into float64 columns, without pandas. Each cell is a number
+(``[+-]digits[.digits][e[+-]digits]``, at least one digit before the exponent), empty,
+or one of the NaN tokens pandas is given (:data:`NA_TOKENS`); anything else, and any
+infinite value, makes it return None, so that the caller reads the file the general way
+(and reports the bad cell as it always did).
+
+The values are correctly rounded, as pandas' parser's are: a cell of at most 19
+significant digits whose value is ``m 10^k`` with ``m <= 2^53`` and ``|k| <= 22`` is
+``m * 10^k`` or ``m / 10^-k`` in one rounding (both operands exact: Clinger's fast
+path); the few others (17-digit reprs, large exponents) are converted by Python's
+``float``. A column of integers only (no point, no exponent; missing cells allowed) is
+integer-typed in pandas, where ``-0`` reads as ``0``: so it does here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["NA_TOKENS", "parse_columns"]
+
+#: the cells read as missing (NaN), besides the empty cell: those softobs passes to
+#: pandas as ``na_values`` (``softobs.io.logs``)
+NA_TOKENS = ("nan", "NaN", "NAN", "-nan", "-NaN", "+nan", "+NaN")
+
+#: cell codes of the kernel
+NUMBER, MISSING, PYTHON, OTHER = 0, 1, 2, 3
+
+_TWO53 = 2 ** 53
+
+
+def _tokens() -> tuple[np.ndarray, np.ndarray]:
+    raw = [t.encode("ascii") for t in NA_TOKENS]
+    off = np.zeros(len(raw) + 1, np.int64)
+    np.cumsum([len(t) for t in raw], out=off[1:])
+    return np.frombuffer(b"".join(raw), np.uint8).copy(), off
+
+
+@njit(cache=True)
+def _is_token(buf, s, e, tok, toff):
+    for i in range(toff.shape[0] - 1):
+        n = toff[i + 1] - toff[i]
+        if n != e - s:
+            continue
+        same = True
+        for j in range(n):
+            if buf[s + j] != tok[toff[i] + j]:
+                same = False
+                break
+        if same:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _cell(buf, s, n, p10, tok, toff):
+    """Parse the cell starting at byte s: (code, value, integer-like, end).
+
+    ``end`` is the position of the comma or newline after the cell (or n).
+    """
+    i = s
+    neg = False
+    if i < n and (buf[i] == 43 or buf[i] == 45):          # '+', '-'
+        neg = buf[i] == 45
+        i += 1
+    m = np.uint64(0)
+    sig = 0              # significant digits taken into m
+    ndig = 0             # mantissa digits seen
+    frac = 0             # fraction digits taken into m
+    integer = True
+    while i < n:
+        d = np.int64(buf[i]) - 48
+        if d < 0 or d > 9:
+            break
+        if sig > 0 or d != 0:
+            sig += 1
+        if sig <= 19:
+            m = m * np.uint64(10) + np.uint64(d)
+        ndig += 1
+        i += 1
+    if i < n and buf[i] == 46:                            # '.'
+        integer = False
+        i += 1
+        while i < n:
+            d = np.int64(buf[i]) - 48
+            if d < 0 or d > 9:
+                break
+            if sig > 0 or d != 0:
+                sig += 1
+            if sig <= 19:
+                m = m * np.uint64(10) + np.uint64(d)
+                frac += 1
+            ndig += 1
+            i += 1
+    k = 0
+    good = ndig > 0
+    if good and i < n and (buf[i] == 101 or buf[i] == 69):    # 'e', 'E'
+        integer = False
+        i += 1
+        eneg = False
+        if i < n and (buf[i] == 43 or buf[i] == 45):
+            eneg = buf[i] == 45
+            i += 1
+        nexp = 0
+        while i < n:
+            d = np.int64(buf[i]) - 48
+            if d < 0 or d > 9:
+                break
+            if k < 100000:
+                k = k * 10 + d
+            nexp += 1
+            i += 1
+        good = nexp > 0
+        if eneg:
+            k = -k
+    if i < n and buf[i] != 44 and buf[i] != 10:           # more text in the cell
+        e = i
+        while e < n and buf[e] != 44 and buf[e] != 10:
+            e += 1
+        if ndig == 0 and _is_token(buf, s, e, tok, toff):
+            return MISSING, 0.0, False, e
+        return OTHER, 0.0, False, e
+    if i == s:
+        return MISSING, 0.0, False, i                     # an empty cell
+    if not good or (integer and ndig > 18):               # beyond int64: pandas' rules
+        return OTHER, 0.0, False, i
+    if sig > 19:
+        return PYTHON, 0.0, integer, i
+    k -= frac
+    if m == 0:
+        return NUMBER, (-0.0 if neg else 0.0), integer, i
+    if m > np.uint64(_TWO53) or k < -22 or k > 22:
+        return PYTHON, 0.0, integer, i
+    x = float(m)
+    x = x * p10[k] if k >= 0 else x / p10[-k]
+    return NUMBER, (-x if neg else x), integer, i
+
+
+@njit(cache=True)
+def _parse(buf, nf, want, nk, T, p10, tok, toff):
+    """Cells of the wanted fields: (values (T, nk), integer columns (nk,), slow, ok).
+
+    ``slow`` (S, 4): row, column, start and end byte of the cells left to Python's
+    ``float``. ``ok`` is False at the first cell that is neither a number nor missing,
+    or when the lines do not hold T x nf fields.
+    """
+    values = np.full((T, nk), np.nan)
+    integer = np.ones(nk, np.bool_)
+    slow = np.empty((16, 4), np.int64)
+    ns = 0
+    n = buf.shape[0]
+    pos = 0
+    for t in range(T):
+        for f in range(nf):
+            s = pos
+            c = want[f]
+            if c < 0:                                     # a field not read: skip it
+                while pos < n and buf[pos] != 44 and buf[pos] != 10:
+                    pos += 1
+                code, x, isint = NUMBER, 0.0, False
+            else:
+                code, x, isint, pos = _cell(buf, s, n, p10, tok, toff)
+            e = pos
+            last = f == nf - 1
+            if pos < n:
+                if (buf[pos] == 10) != last:
+                    return values, integer, slow[:ns], False
+                pos += 1
+            elif not (last and t == T - 1):
+                return values, integer, slow[:ns], False
+            if c < 0:
+                continue
+            if code == MISSING:
+                if nf == 1 and e == s:                     # a blank line: pandas skips it
+                    return values, integer, slow[:ns], False
+                continue
+            if code == OTHER:
+                return values, integer, slow[:ns], False
+            if not isint:
+                integer[c] = False
+            if code == NUMBER:
+                values[t, c] = x
+                continue
+            if ns == slow.shape[0]:                  # grow the list of slow cells
+                more = np.empty((2 * ns, 4), np.int64)
+                more[:ns] = slow
+                slow = more
+            slow[ns, 0] = t
+            slow[ns, 1] = c
+            slow[ns, 2] = s
+            slow[ns, 3] = e
+            ns += 1
+    return values, integer, slow[:ns], pos >= n
+
+
+def parse_columns(body: bytes, n_fields: int, fields, n_rows: int):
+    """Read columns of a plain numeric CSV body, or None where pandas must read it.
+
+    Parameters
+    ----------
+    body : bytes
+        The data lines, one per sample (no header, no blank lines).
+    n_fields : int
+        Fields per line (the header's).
+    fields : sequence of int
+        The 0-based fields to read, in the order of the result's columns.
+    n_rows : int
+        Number of lines T.
+
+    Returns
+    -------
+    numpy.ndarray or None
+        Shape (T, len(fields)), float64, NaN where missing; None when a cell is not a
+        number, a value is infinite, or the lines do not hold ``n_rows`` x ``n_fields``
+        fields (and for a body with quotes).
+    """
+    fields = [int(f) for f in fields]
+    if b'"' in body or n_rows < 1 or len(set(fields)) != len(fields):
+        return None
+    want = np.full(n_fields, -1, np.int64)
+    for c, f in enumerate(fields):
+        if not 0 <= f < n_fields:
+            raise ValueError(f"parse_columns: field {f} is not in 0..{n_fields - 1}")
+        want[f] = c
+    buf = np.frombuffer(body, np.uint8)
+    p10 = np.array([10.0 ** k for k in range(23)])          # exact: 10^22 < 2^53 5^22
+    tok, toff = _tokens()
+    values, integer, slow, ok = _parse(buf, n_fields, want, len(fields), n_rows, p10, tok,
+                                       toff)
+    if not ok:
+        return None
+    if slow.shape[0]:                          # beyond the exact fast path: Python's float
+        values[slow[:, 0], slow[:, 1]] = [float(body[a:b]) for a, b in slow[:, 2:].tolist()]
+    if np.isinf(values).any():
+        return None
+    for c in np.nonzero(integer)[0]:
+        col = values[:, c]
+        col[col == 0.0] = 0.0                # an integer column: -0 is 0
+    return values
