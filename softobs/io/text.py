@@ -11,11 +11,14 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from softobs.errors import DataError
+
+if TYPE_CHECKING:      # pandas is imported where a cell needs it, not with the module
+    import pandas as pd
 
 #: Cells read as a missing sample (besides an empty or blank cell), compared lower-case.
 NAN_TOKENS = ("nan", "-nan", "+nan")
@@ -137,6 +140,8 @@ def to_float(series: pd.Series) -> tuple[np.ndarray, np.ndarray, Callable[[int],
     raw : callable
         Row -> the cell's text, for messages.
     """
+    import pandas as pd
+
     dtype = series.dtype
     if (
         pd.api.types.is_numeric_dtype(dtype)
@@ -187,5 +192,7 @@ def numbers(cells: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
     bad : ndarray of bool, shape (T,)
         The non-numeric or infinite cells.
     """
+    import pandas as pd
+
     values, bad, _ = to_float(pd.Series(list(cells), dtype=object))
     return values, bad

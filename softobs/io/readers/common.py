@@ -14,7 +14,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import pandas as pd
 
 from softobs.errors import DataError
 from softobs.io.text import numbers
@@ -123,6 +122,8 @@ class Table:
         todo = sorted({j for j in js if j not in self._cache})
         if not todo or not self.where:
             return
+        import pandas as pd  # for export files only: not imported with softobs
+
         try:
             df = pd.read_csv(
                 io.StringIO(self.body), header=None, names=list(range(self.width)),
