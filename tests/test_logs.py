@@ -797,3 +797,26 @@ def test_fuzz_bytes(fuzz_dir, data, gz):
     with open(path, "wb") as fh:
         fh.write(gzip.compress(HEADER.encode() + b"\n" + data) if gz else data)
     _try(path)
+
+
+def test_gunzip_reads_every_member_and_refuses_damage_and_bombs():
+    """The one-call gzip reader: as the gzip module on good data, an error on bad."""
+    import gzip as gz
+    import zlib
+
+    from softobs.errors import LimitError
+    from softobs.io.logs import _gunzip
+
+    a, b = gz.compress(b"time,pressure\n"), gz.compress(b"0,1\n")
+    assert _gunzip(a + b, 100, "x") == gz.decompress(a + b)
+    assert _gunzip(a + b"\0" * 7, 100, "x") == b"time,pressure\n"    # zero padding
+    with pytest.raises(EOFError):
+        _gunzip(a[:-3], 100, "x")                                    # truncated
+    with pytest.raises(zlib.error):
+        _gunzip(a[:-1] + bytes([a[-1] ^ 1]), 100, "x")              # length/CRC
+    with pytest.raises(zlib.error):
+        _gunzip(a + b"trailing text", 100, "x")
+    bomb = gz.compress(b"0" * 10_000)
+    assert len(_gunzip(bomb, 10_000, "x")) == 10_000
+    with pytest.raises(LimitError):
+        _gunzip(bomb, 9_999, "x")

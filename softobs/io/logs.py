@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import csv
 import difflib
-import gzip
 import io
 import math
 import os
@@ -218,16 +217,29 @@ def _short(value: object) -> str:
     return repr(s)
 
 
-def _read_capped(fh, cap: int, subject: str) -> bytes:
-    """At most `cap` bytes from a binary handle; LimitError if there are more."""
-    buf = bytearray()
-    while True:
-        chunk = fh.read(min(1 << 24, cap + 1 - len(buf)))
-        if not chunk:
-            return bytes(buf)
-        buf += chunk
-        if len(buf) > cap:
+def _gunzip(raw: bytes, cap: int, subject: str) -> bytes:
+    """Decompress gzip data (every member, as ``gzip`` does) to at most ``cap`` bytes.
+
+    One call into zlib per member, its output bounded: a gzip bomb stops with a
+    LimitError as soon as the text exceeds ``cap``. Corrupt data (a bad header, a CRC
+    or length mismatch) is ``zlib.error``; data that ends inside a member, EOFError.
+    """
+    out: list[bytes] = []
+    total = 0
+    data = raw
+    while data:
+        d = zlib.decompressobj(wbits=31)           # 31: a gzip header and trailer
+        chunk = d.decompress(data, cap + 1 - total)
+        total += len(chunk)
+        out.append(chunk)
+        if total > cap:
             raise LimitError(limits.message("input_bytes", subject))
+        if not d.eof:
+            if d.unconsumed_tail:                  # output bounded exactly at the cap
+                raise LimitError(limits.message("input_bytes", subject))
+            raise EOFError("compressed file ended before the end-of-stream marker")
+        data = d.unused_data.lstrip(b"\x00")       # zero padding after a member, as gzip
+    return b"".join(out)
 
 
 def _check_regular(path: str) -> None:
@@ -254,8 +266,7 @@ def read_log_text(path: str) -> str:
 
     if raw[:2] == b"\x1f\x8b":
         try:
-            with gzip.GzipFile(fileobj=io.BytesIO(raw), mode="rb") as gz:
-                raw = _read_capped(gz, cap, f"{path}: the decompressed text")
+            raw = _gunzip(raw, cap, f"{path}: the decompressed text")
         except (OSError, EOFError, zlib.error) as exc:
             raise DataError(
                 f"{path}: gzip-compressed but corrupt or truncated ({exc}); "
