@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 
 from softobs.app.pipeline import run_log
-from softobs.errors import SoftobsError
 from softobs.units import PSI
 
 __all__ = ["synthetic_log", "warm"]
@@ -84,6 +83,6 @@ def warm(shared) -> bool:
                     per_sample_forces=shared.per_sample_forces,
                     markers_frame=shared.markers_frame, force_residual=True,
                     table_format=shared.table_format)
-        except SoftobsError:
+        except Exception:    # noqa: BLE001 - best effort: the real logs report any error
             return False
     return True
