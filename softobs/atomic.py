@@ -23,16 +23,20 @@ import re
 import secrets
 import shutil
 import types
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from softobs import limits
 from softobs.errors import DataError
 from softobs.interrupts import deferred as deferred_signals
 
+if TYPE_CHECKING:        # pandas is imported only where a DataFrame is written
+    import pandas as pd
+
 __all__ = [
     "ResultsFolder",
+    "Table",
     "check_writable",
     "clean_stale",
     "safe_name",
@@ -335,6 +339,251 @@ def _gzip_bytes(data: bytes) -> bytes:
     return buf.getvalue()
 
 
+#: column kinds of a :class:`Table`
+FLOAT, INT, BOOL, TEXT, OTHER = "float", "int", "bool", "text", "other"
+
+
+def _text_values(values) -> tuple | None:
+    """Return `values` as a tuple of str/None if every item is a str, None or NaN, else None."""
+    out = []
+    for v in values:
+        if v is None or isinstance(v, str):
+            out.append(v)
+        elif isinstance(v, float) and v != v:
+            out.append(None)
+        else:
+            return None
+    return tuple(out)
+
+
+def _column(name: str, values) -> tuple[str, object]:
+    """Return (kind, stored column) for the values of one column (see :class:`Table`)."""
+    if not isinstance(values, np.ndarray):
+        if isinstance(values, (str, bytes)) or not hasattr(values, "__iter__"):
+            values = [values]                   # a scalar: refused as not 1-D below
+            shape = ()
+        else:
+            values = list(values)
+            text = _text_values(values)
+            if text is not None:
+                return TEXT, text
+            shape = None
+        try:
+            arr = (np.array(values, dtype=object) if any(isinstance(v, str) for v in values)
+                   else np.asarray(values))
+        except ValueError:
+            arr, shape = None, "ragged"
+        if shape is not None:
+            raise ValueError(f"Table column {name!r}: expected a 1-D column, shape "
+                             f"(n_rows,); got {'a scalar' if shape == () else 'ragged rows'}")
+    else:
+        arr = values
+    if arr.ndim != 1:
+        raise ValueError(f"Table column {name!r}: expected a 1-D column, shape (n_rows,); "
+                         f"got shape {arr.shape}")
+    if arr.dtype.kind == "U":
+        return TEXT, tuple(arr.tolist())
+    if arr.dtype.kind == "O":
+        text = _text_values(arr.tolist())
+        if text is not None:
+            return TEXT, text
+    kind = {"f": FLOAT, "i": INT, "u": INT, "b": BOOL}.get(arr.dtype.kind, OTHER)
+    if kind == OTHER and arr.dtype.kind != "O":
+        arr = arr.astype(object)
+    if arr.flags.writeable:
+        arr = arr.view()
+        arr.flags.writeable = False
+    return kind, arr
+
+
+def _infer(values: list) -> object:
+    """Return one column's values as pandas infers them from records (see Table.from_rows).
+
+    Only ints -> int64; ints or floats, with None or NaN -> float64 (None as NaN); only
+    bools -> bool; str with None or NaN -> text; nothing but None -> text of None; any
+    other mixture -> an object array (its CSV is then written by pandas).
+    """
+    seen = set()
+    for v in values:
+        if v is None:
+            seen.add("none")
+        elif isinstance(v, (bool, np.bool_)):
+            seen.add("bool")
+        elif isinstance(v, (int, np.integer)):
+            seen.add("int")
+        elif isinstance(v, (float, np.floating)):
+            seen.add("nan" if v != v else "float")
+        elif isinstance(v, str):
+            seen.add("str")
+        else:
+            seen.add("other")
+    if not seen or seen <= {"none"}:
+        return [None] * len(values)
+    if seen <= {"str", "none", "nan"}:
+        return values
+    if seen == {"bool"}:
+        return np.array(values, dtype=bool)
+    if seen == {"int"}:
+        try:
+            return np.array(values, dtype=np.int64)
+        except OverflowError:
+            return np.array(values, dtype=object)
+    if seen <= {"int", "float", "none", "nan"}:
+        return np.array([np.nan if v is None else v for v in values], dtype=np.float64)
+    return np.array(values, dtype=object)
+
+
+class Table:
+    """An immutable table of named columns, written as CSV without pandas.
+
+    The results tables of ``softobs estimate`` (:mod:`softobs.io.results`) are Tables:
+    :func:`csv_text`, :func:`csv_bytes`, :func:`write_csv` and :func:`write_csv_frames`
+    write them with the same bytes as the equivalent :class:`pandas.DataFrame`, and
+    pandas is imported only by :meth:`to_pandas` (parquet, and columns of mixed kinds).
+
+    Parameters
+    ----------
+    columns : mapping or iterable of (str, column)
+        Ordered ``name -> column``. A column is a 1-D numpy array of floats, integers
+        or booleans, shape (n_rows,), or a sequence of n_rows str or None (a text
+        column; None, and NaN, are empty cells). An object array of other values (a
+        mixture of kinds) is kept as it is and written through pandas.
+
+    Attributes
+    ----------
+    columns : tuple of str
+        The column names, in order.
+    kinds : tuple of str
+        Per column ``'float'``, ``'int'``, ``'bool'``, ``'text'`` or ``'other'``.
+
+    Raises
+    ------
+    ValueError
+        A name is not a str or is repeated, a column is not 1-D, or the columns'
+        lengths differ (the message names the column and the shape expected).
+
+    Notes
+    -----
+    Numeric columns are read-only views of the arrays given (no copy); text columns are
+    tuples.
+    """
+
+    __slots__ = ("_names", "_kinds", "_cols", "_n")
+
+    def __init__(self, columns) -> None:
+        items = list(columns.items()) if hasattr(columns, "items") else list(columns)
+        names, kinds, cols = [], [], []
+        n = None
+        for name, values in items:
+            if not isinstance(name, str):
+                raise ValueError(f"Table column names must be str, got {name!r}")
+            if name in names:
+                raise ValueError(f"Table column {name!r}: the name is given twice")
+            kind, col = _column(name, values)
+            if n is None:
+                n = len(col)
+            elif len(col) != n:
+                raise ValueError(f"Table column {name!r}: expected shape ({n},) like column "
+                                 f"{names[0]!r}, got {len(col)} rows")
+            names.append(name)
+            kinds.append(kind)
+            cols.append(col)
+        object.__setattr__(self, "_names", tuple(names))
+        object.__setattr__(self, "_kinds", tuple(kinds))
+        object.__setattr__(self, "_cols", tuple(cols))
+        object.__setattr__(self, "_n", 0 if n is None else n)
+
+    @classmethod
+    def from_rows(cls, rows, columns) -> Table:
+        """Build a Table from records, each column typed the way pandas infers it.
+
+        ``Table.from_rows(rows, columns)`` holds what ``pandas.DataFrame(rows,
+        columns=columns)`` holds: a key missing from a row is NaN; a column of ints is
+        int64, of ints or floats with None/NaN float64 (NaN for None), of bools bool,
+        of str with None/NaN text; a column of nothing but None (or no rows) is text.
+
+        Parameters
+        ----------
+        rows : iterable of mapping
+            One ``{name: value}`` per row; values float, int, bool, str or None (numpy
+            scalars too).
+        columns : sequence of str
+            The columns, in order; other keys of the rows are ignored.
+
+        Returns
+        -------
+        Table
+            Shape (len(rows), len(columns)).
+        """
+        rows = list(rows)
+        nan = float("nan")
+        return cls((c, _infer([r.get(c, nan) for r in rows])) for c in columns)
+
+    def __setattr__(self, name, value):
+        """Refuse: a Table cannot be changed."""
+        raise AttributeError("a Table is immutable")
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The column names, in order."""
+        return self._names
+
+    @property
+    def kinds(self) -> tuple[str, ...]:
+        """Per column: ``'float'``, ``'int'``, ``'bool'``, ``'text'`` or ``'other'``."""
+        return self._kinds
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(n_rows, n_columns)."""
+        return self._n, len(self._names)
+
+    def __len__(self) -> int:
+        """Return the number of rows."""
+        return self._n
+
+    def __getitem__(self, key):
+        """Return a column by name, or the rows of a slice as a new Table.
+
+        Parameters
+        ----------
+        key : str or slice
+            A column name, or rows (``t[i:j]``).
+
+        Returns
+        -------
+        numpy.ndarray or tuple or Table
+            The column, shape (n_rows,) (text columns: a tuple of str/None), or a Table
+            of the rows selected.
+        """
+        if isinstance(key, slice):
+            return Table(zip(self._names, (c[key] for c in self._cols), strict=True))
+        try:
+            return self._cols[self._names.index(key)]
+        except ValueError:
+            raise KeyError(key) from None
+
+    def __repr__(self) -> str:
+        """Return the shape and the column names."""
+        return f"Table({self._n} rows: {', '.join(self._names)})"
+
+    def to_pandas(self):
+        """Return the table as a :class:`pandas.DataFrame` (imports pandas).
+
+        Returns
+        -------
+        pandas.DataFrame
+            Shape (n_rows, n_columns), a RangeIndex; text columns inferred by pandas
+            (str, or object when they hold only None).
+        """
+        import pandas as pd
+
+        data = {}
+        for name, kind, col in zip(self._names, self._kinds, self._cols, strict=True):
+            data[name] = list(col) if kind == TEXT else col
+        return pd.DataFrame(data, index=pd.RangeIndex(self._n), columns=list(self._names))
+
+
 #: rows per chunk when streaming a CSV to disk
 CSV_CHUNK_ROWS = 50_000
 
@@ -344,6 +593,8 @@ EXACT_COLUMNS = ("time", "start", "end")
 
 
 def _exact(df: pd.DataFrame) -> pd.DataFrame:
+    import pandas as pd
+
     cols = [c for c in EXACT_COLUMNS if c in df.columns and pd.api.types.is_float_dtype(df[c])]
     if not cols:
         return df
@@ -364,6 +615,8 @@ def _fast_columns(df: pd.DataFrame, float_format) -> list[str] | None:
     plain names and a ``%``-format string: every cell is then what pandas writes with
     ``float_format=lambda x: float_format % x`` (exact columns: ``repr``; NaN: empty).
     """
+    import pandas as pd
+
     if not isinstance(float_format, str) or not isinstance(df.index, pd.RangeIndex):
         return None
     specs = []
@@ -392,8 +645,11 @@ def csvfmt_precision(float_format) -> int:
     return csvfmt.supported(float_format)
 
 
-def _compiled(df: pd.DataFrame, specs: list[str], float_format: str) -> str | None:
-    """Format the body through the compiled formatter (softobs.csvfmt), or None if it cannot."""
+def _compiled(cols: list, specs: list[str], float_format: str) -> str | None:
+    """Format the body through the compiled formatter (softobs.csvfmt), or None if it cannot.
+
+    ``cols``: the columns of a block of rows, each a 1-D array, shape (T,).
+    """
     from softobs import csvfmt
 
     P = csvfmt.supported(float_format)
@@ -401,10 +657,9 @@ def _compiled(df: pd.DataFrame, specs: list[str], float_format: str) -> str | No
         return None
     kinds = np.array([csvfmt.INT if sp == "%d" else csvfmt.TEXT if sp == "%r"
                       else csvfmt.FLOAT for sp in specs], np.int64)
-    V = np.empty((len(df), len(specs)))
+    V = np.empty((len(cols[0]) if cols else 0, len(specs)))
     text = []
-    for c, (_, col) in enumerate(df.items()):
-        arr = col.to_numpy()
+    for c, arr in enumerate(cols):
         if kinds[c] == csvfmt.INT:
             arr = arr.astype(np.int64)
             if arr.size and np.abs(arr).max() >= 2**53:
@@ -416,16 +671,43 @@ def _compiled(df: pd.DataFrame, specs: list[str], float_format: str) -> str | No
     return csvfmt.format_rows(V, kinds, P, text).decode("ascii")
 
 
-def csv_text(df: pd.DataFrame, *, float_format: str = "%.9g", header: bool = True) -> str:
+def _numeric_text(names, cols, specs: list[str], float_format: str, header: bool) -> str:
+    """Return the CSV text of numeric columns (1-D arrays, shape (T,)) with their specs."""
+    head = ",".join(str(c) for c in names) + "\n" if header else ""
+    T = len(cols[0]) if len(cols) else 0
+    if T == 0:
+        return head
+    if csvfmt_precision(float_format):
+        parts = [head]
+        for i in range(0, T, FORMAT_ROWS):    # bounded scratch memory per block
+            fast = _compiled([a[i:i + FORMAT_ROWS] for a in cols], specs, float_format)
+            if fast is None:
+                break
+            parts.append(fast)
+        else:
+            return "".join(parts)
+    lists = []
+    for arr, spec in zip(cols, specs, strict=True):
+        lists.append(arr.astype(np.int64).tolist() if spec == "%d" else arr.tolist())
+    row = ",".join(specs)
+    body = "\n".join(map(row.__mod__, zip(*lists, strict=True))) + "\n"
+    if "nan" in body:
+        # the only letters a formatted number has are e, inf and nan: 'nan' is a NaN cell
+        body = body.replace("nan", "")
+    return head + body
+
+
+def csv_text(df: pd.DataFrame | Table, *, float_format: str = "%.9g", header: bool = True) -> str:
     r"""Return the CSV text of a data frame, as :func:`csv_bytes` encodes it.
 
     Numeric frames are formatted row by row with one ``%`` format per row (C speed,
     the same characters as pandas with the same float format); anything else (text
-    columns, quoted names) goes through pandas' writer.
+    columns, quoted names) goes through pandas' writer. A :class:`Table` is written
+    without pandas, with the same bytes as its DataFrame (:meth:`Table.to_pandas`).
 
     Parameters
     ----------
-    df : pandas.DataFrame
+    df : pandas.DataFrame or Table
         Shape (T, n_columns).
     float_format : str, optional
         printf-style format of floating-point cells.
@@ -437,6 +719,10 @@ def csv_text(df: pd.DataFrame, *, float_format: str = "%.9g", header: bool = Tru
     str
         ``'\\n'`` line ends, NaN as an empty cell, boolean columns as 0/1.
     """
+    if isinstance(df, Table):
+        return _table_text(df, float_format, header)
+    import pandas as pd
+
     specs = _fast_columns(df, float_format)
     if specs is None:
         bool_cols = [c for c in df.columns if pd.api.types.is_bool_dtype(df[c])]
@@ -445,36 +731,73 @@ def csv_text(df: pd.DataFrame, *, float_format: str = "%.9g", header: bool = Tru
         fmt = (lambda x: float_format % x) if isinstance(float_format, str) else float_format
         return _exact(df).to_csv(None, index=False, header=header, lineterminator="\n",
                                  float_format=fmt, na_rep="")
-    head = ",".join(str(c) for c in df.columns) + "\n" if header else ""
-    if len(df) == 0:
-        return head
-    if csvfmt_precision(float_format):
-        parts = [head]
-        for i in range(0, len(df), FORMAT_ROWS):    # bounded scratch memory per block
-            fast = _compiled(df.iloc[i:i + FORMAT_ROWS], specs, float_format)
-            if fast is None:
-                break
-            parts.append(fast)
+    return _numeric_text(df.columns, [col.to_numpy() for _, col in df.items()], specs,
+                         float_format, header)
+
+
+def _table_numeric(t: Table, float_format) -> list[str] | None:
+    """Return the printf specs of a Table for the fast path (as :func:`_fast_columns`)."""
+    if not isinstance(float_format, str):
+        return None
+    specs = []
+    for name, kind in zip(t.columns, t.kinds, strict=True):
+        if _needs_quote(name) or kind in (TEXT, OTHER):
+            return None
+        if kind == FLOAT:
+            specs.append("%r" if name in EXACT_COLUMNS else float_format)
         else:
-            return "".join(parts)
-    cols = []
-    for (_, col), spec in zip(df.items(), specs, strict=True):
-        arr = col.to_numpy()
-        cols.append(arr.astype(np.int64).tolist() if spec == "%d" else arr.tolist())
-    row = ",".join(specs)
-    body = "\n".join(map(row.__mod__, zip(*cols, strict=True))) + "\n"
-    if "nan" in body:
-        # the only letters a formatted number has are e, inf and nan: 'nan' is a NaN cell
-        body = body.replace("nan", "")
-    return head + body
+            specs.append("%d")
+    return specs
 
 
-def csv_bytes(df: pd.DataFrame, *, float_format: str = "%.9g", gz: bool = False) -> bytes:
+def _table_cells(t: Table, float_format) -> list[list[str]]:
+    """Return the cells of every column as pandas' CSV writer gets them, (n_columns, T).
+
+    What ``csv_text`` of the DataFrame does: floats with the float format (exact columns
+    with ``repr``), NaN and None as ``''``, ints with ``str``, bools as 0/1, text as is.
+    """
+    fmt = (lambda x: float_format % x) if isinstance(float_format, str) else float_format
+    cells = []
+    for name, kind, col in zip(t.columns, t.kinds, t._cols, strict=True):
+        if kind == TEXT:
+            cells.append(["" if x is None else x for x in col])
+        elif kind == FLOAT:
+            f = repr if name in EXACT_COLUMNS else fmt
+            cells.append([("" if x != x else f(x)) for x in col.tolist()])
+        elif kind == BOOL:
+            cells.append(["1" if x else "0" for x in col.tolist()])
+        else:
+            cells.append([str(x) for x in col.tolist()])
+    return cells
+
+
+def _table_text(t: Table, float_format, header: bool) -> str:
+    """Return the CSV text of a Table: the bytes pandas writes for its DataFrame."""
+    if OTHER in t.kinds or not (isinstance(float_format, str) or callable(float_format)):
+        return csv_text(t.to_pandas(), float_format=float_format, header=header)
+    specs = _table_numeric(t, float_format)
+    if specs is not None:          # numeric: the fast path of a numeric DataFrame
+        return _numeric_text(t.columns, t._cols, specs, float_format, header)
+    # text columns: the cells pandas would hand to the csv module, written by it with
+    # pandas' settings (QUOTE_MINIMAL: ',', '"' (doubled) and line ends are quoted)
+    import csv
+
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n", quoting=csv.QUOTE_MINIMAL,
+                        quotechar='"', doublequote=True, escapechar=None, delimiter=",")
+    if header:
+        writer.writerow(t.columns)
+    if len(t):
+        writer.writerows(zip(*_table_cells(t, float_format), strict=True))
+    return buf.getvalue()
+
+
+def csv_bytes(df: pd.DataFrame | Table, *, float_format: str = "%.9g", gz: bool = False) -> bytes:
     r"""Render a data frame as deterministic CSV bytes (what :func:`write_csv` writes).
 
     Parameters
     ----------
-    df : pandas.DataFrame
+    df : pandas.DataFrame or Table
         Shape (T, n_columns). Written without its index; boolean columns are written as
         0/1 integers (FORMATS.md uses 0/1 flags, e.g. ``measured``).
     float_format : str, optional
@@ -495,7 +818,7 @@ def write_csv_frames(path: str | os.PathLike[str], frames, *, float_format: str 
                      ) -> None:
     """Write consecutive row blocks as one deterministic CSV file, atomically.
 
-    The blocks are an iterable of DataFrames with the same columns; the bytes equal
+    The blocks are an iterable of DataFrames or Tables with the same columns; the bytes equal
     :func:`write_csv` of their concatenation.
 
     The blocks are made one at a time, so a long log's table never sits in memory whole.
@@ -519,7 +842,7 @@ def write_csv_frames(path: str | os.PathLike[str], frames, *, float_format: str 
 
 
 def write_csv(
-    path: str | os.PathLike[str], df: pd.DataFrame, *, float_format: str = "%.9g"
+    path: str | os.PathLike[str], df: pd.DataFrame | Table, *, float_format: str = "%.9g"
 ) -> None:
     r"""Write a data frame as a deterministic CSV file, atomically.
 
@@ -532,7 +855,7 @@ def write_csv(
     ----------
     path : str or os.PathLike
         Target file (``.csv`` or ``.csv.gz``). Its directory must exist.
-    df : pandas.DataFrame
+    df : pandas.DataFrame or Table
         Shape (T, n_columns).
     float_format : str, optional
         printf-style format of floating-point cells, ``'%.9g'`` by default (about 1e-9
@@ -540,7 +863,8 @@ def write_csv(
     """
     # streamed in chunks of rows: a one-hour log's CSV text never sits in memory whole;
     # the bytes are those of csv_bytes (one header, the same formatting)
-    blocks = (df.iloc[i:i + CSV_CHUNK_ROWS] for i in range(0, max(len(df), 1), CSV_CHUNK_ROWS))
+    rows = df if isinstance(df, Table) else df.iloc
+    blocks = (rows[i:i + CSV_CHUNK_ROWS] for i in range(0, max(len(df), 1), CSV_CHUNK_ROWS))
     write_csv_frames(path, blocks, float_format=float_format)
 
 
@@ -813,7 +1137,7 @@ class ResultsFolder:
             write_csv_frames(full, frames, float_format=float_format)
         return full
 
-    def write_csv(self, name: str, df: pd.DataFrame, *, float_format: str = "%.9g") -> str:
+    def write_csv(self, name: str, df: pd.DataFrame | Table, *, float_format: str = "%.9g") -> str:
         """Write `df` (shape (T, n_columns)) as deterministic CSV; see :func:`write_csv`."""
         full = self._staged(name)
         with self._as_given():

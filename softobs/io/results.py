@@ -14,10 +14,9 @@ import datetime as _dt
 import json
 
 import numpy as np
-import pandas as pd
 
 from softobs import __version__
-from softobs.atomic import ResultsFolder, sha256_file
+from softobs.atomic import ResultsFolder, Table, sha256_file
 from softobs.units import PRESSURE_UNITS
 
 #: rows per block when a results table is built and written
@@ -29,7 +28,7 @@ def _blocks(T):
 
 
 def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=None,
-                    tau=None) -> pd.DataFrame:
+                    tau=None) -> Table:
     """Build the estimates table.
 
     ``time, pressure, subsystem (1-based), measured, q_*, qd_*, p_*, tau_*`` and, with
@@ -50,7 +49,7 @@ def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=N
     if forces is not None:
         for i, ax in enumerate("xyz"):
             cols[f"contact_f{ax}"] = forces[rows, i]
-    return pd.DataFrame(cols)
+    return Table(cols)
 
 
 def marker_errors(est, log) -> np.ndarray:
@@ -61,7 +60,7 @@ def marker_errors(est, log) -> np.ndarray:
     return np.linalg.norm(log.markers - est.markers, axis=2)
 
 
-def markers_frame(est, log, rows=slice(None), err=None) -> pd.DataFrame:
+def markers_frame(est, log, rows=slice(None), err=None) -> Table:
     """Measured and reconstructed markers with their distance ``<m>_err`` (m)."""
     cols = {"time": est.time[rows]}
     meas, rec = log.markers[rows], est.markers[rows]
@@ -72,7 +71,7 @@ def markers_frame(est, log, rows=slice(None), err=None) -> pd.DataFrame:
         for a, ax in enumerate("xyz"):
             cols[f"{m}_{ax}_est"] = rec[:, i, a]
         cols[f"{m}_err"] = err[:, i]
-    return pd.DataFrame(cols)
+    return Table(cols)
 
 
 CONTACT_COLUMNS = ["start", "end", "peak_tau", "coord", "disc", "point", "fx", "fy", "fz",
@@ -92,17 +91,17 @@ STRUCTURED_COLUMNS = ["start", "end", "start_std", "end_std", "peak_tau", "coord
                       "confidence"]
 
 
-def structured_frame(structured, coords) -> pd.DataFrame:
+def structured_frame(structured, coords) -> Table:
     """Build contacts.csv of the structured estimator: one row per contact.
 
     Rows of a :class:`softobs.contact.structured.StructuredEstimate` (overlapping
     intervals allowed), columns :data:`STRUCTURED_COLUMNS`.
     """
-    return pd.DataFrame([c.row(coords) for c in structured.contacts],
-                        columns=STRUCTURED_COLUMNS)
+    return Table.from_rows([c.row(coords) for c in structured.contacts],
+                           columns=STRUCTURED_COLUMNS)
 
 
-def contacts_frame(intervals, coords, identified=None) -> pd.DataFrame:
+def contacts_frame(intervals, coords, identified=None) -> Table:
     """Build the contacts table, one row per contact interval.
 
     With ``identified`` (softobs.contact.identify): the disc, the point, the force
@@ -121,7 +120,7 @@ def contacts_frame(intervals, coords, identified=None) -> pd.DataFrame:
                         "point_x": float(pw[0]), "point_y": float(pw[1]),
                         "point_z": float(pw[2])})
         rows.append(row)
-    return pd.DataFrame(rows, columns=CONTACT_COLUMNS)
+    return Table.from_rows(rows, columns=CONTACT_COLUMNS)
 
 
 def sample_forces(time, identified) -> np.ndarray:
@@ -224,7 +223,8 @@ def _write_table(rf, stem: str, frames, fmt: str) -> tuple[str, list]:
         writer = None
         try:
             for df in again():
-                tab = pa.Table.from_pandas(df, preserve_index=False)
+                tab = pa.Table.from_pandas(df.to_pandas() if isinstance(df, Table) else df,
+                                           preserve_index=False)
                 if writer is None:
                     writer = pq.ParquetWriter(rf.file_path(name), tab.schema,
                                               compression="zstd")
