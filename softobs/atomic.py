@@ -399,9 +399,9 @@ def _column(name: str, values) -> tuple[str, object]:
 def _infer(values: list) -> object:
     """Return one column's values as pandas infers them from records (see Table.from_rows).
 
-    Only ints -> int64; ints or floats, with None or NaN -> float64 (None as NaN); only
-    bools -> bool; str with None or NaN -> text; nothing but None -> text of None; any
-    other mixture -> an object array (its CSV is then written by pandas).
+    Only ints -> int64 (uint64 beyond); ints, floats or NaN, with None -> float64 (None
+    as NaN); only bools -> bool; str with None or NaN -> text; nothing but None -> text
+    of None; any other mixture -> an object array (its CSV is then written by pandas).
     """
     seen = set()
     for v in values:
@@ -417,17 +417,17 @@ def _infer(values: list) -> object:
             seen.add("str")
         else:
             seen.add("other")
-    if not seen or seen <= {"none"}:
+    if not seen or seen == {"none"}:
         return [None] * len(values)
-    if seen <= {"str", "none", "nan"}:
+    if "str" in seen and seen <= {"str", "none", "nan"}:
         return values
     if seen == {"bool"}:
         return np.array(values, dtype=bool)
     if seen == {"int"}:
-        try:
-            return np.array(values, dtype=np.int64)
-        except OverflowError:
-            return np.array(values, dtype=object)
+        for dtype in (np.int64, np.uint64):     # pandas: uint64 beyond int64, then object
+            with contextlib.suppress(OverflowError):
+                return np.array(values, dtype=dtype)
+        return np.array(values, dtype=object)
     if seen <= {"int", "float", "none", "nan"}:
         return np.array([np.nan if v is None else v for v in values], dtype=np.float64)
     return np.array(values, dtype=object)
@@ -580,7 +580,10 @@ class Table:
 
         data = {}
         for name, kind, col in zip(self._names, self._kinds, self._cols, strict=True):
-            data[name] = list(col) if kind == TEXT else col
+            if kind == TEXT:      # str where a str is given, else object (as from records)
+                col = (list(col) if any(v is not None for v in col)
+                       else np.array(col, dtype=object).reshape(len(col)))
+            data[name] = col
         return pd.DataFrame(data, index=pd.RangeIndex(self._n), columns=list(self._names))
 
 
