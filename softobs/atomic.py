@@ -9,6 +9,8 @@ results").
 
 CSV files are written deterministically (:func:`write_csv`): the same data frame gives the
 same bytes, also when gzip-compressed (no time stamp, no file name in the gzip header).
+A :class:`Table` (the results tables) is written with the bytes of its data frame without
+importing pandas.
 """
 
 from __future__ import annotations
