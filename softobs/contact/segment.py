@@ -37,8 +37,48 @@ __all__ = ["Block", "active_intervals", "block_hypotheses", "centred_sum", "fit_
            "select"]
 
 
-def centred_sum(x, half: int) -> tuple[np.ndarray, np.ndarray]:
+#: samples per block of the per-sample computations (bounded temporaries; a sample's
+#: arithmetic does not depend on the block it falls in)
+BLOCK_SAMPLES = 65536
+
+
+def _cumsum_rows(x, valid=None, block: int = BLOCK_SAMPLES) -> np.ndarray:
+    """Running sums c (T + 1, ...) of x (T, ...): c[0] = 0, c[k] = x[0] + ... + x[k - 1].
+
+    Added in np.cumsum's order (row after row), in blocks of ``block`` rows; with
+    ``valid`` (T,) bool the rows where it is False count as zeros.
+    """
+    T = x.shape[0]
+    c = np.empty((T + 1,) + x.shape[1:])
+    c[0] = 0.0
+    block = max(int(block), 1)
+    for lo in range(0, T, block):
+        hi = min(lo + block, T)
+        xb = x[lo:hi]
+        if valid is not None:
+            xb = np.where(valid[lo:hi].reshape((-1,) + (1,) * (x.ndim - 1)), xb, 0.0)
+        if lo == 0:
+            c[1:hi + 1] = np.cumsum(xb, axis=0)
+        else:                               # the running sum continues from c[lo]
+            c[lo + 1:hi + 1] = np.cumsum(np.concatenate([c[lo:lo + 1], xb]), axis=0)[1:]
+    return c
+
+
+def _window(T: int, half: int, lo: int, hi: int):
+    k = np.arange(lo, hi)
+    return np.maximum(k - half, 0), np.minimum(k + half + 1, T)
+
+
+def centred_sum(x, half: int, *, block: int = BLOCK_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
     """Centred moving sum of x (T, ...) over samples k - half .. k + half, and counts.
+
+    Parameters
+    ----------
+    x : (T, ...) array
+    half : int
+        Half-width of the window, samples.
+    block : int, optional
+        Samples per block of the computation (memory; the result does not depend on it).
 
     Returns
     -------
@@ -46,16 +86,20 @@ def centred_sum(x, half: int) -> tuple[np.ndarray, np.ndarray]:
     """
     x = np.asarray(x, dtype=float)
     T = x.shape[0]
-    c = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(x, axis=0)])
-    k = np.arange(T)
-    lo = np.maximum(k - half, 0)
-    hi = np.minimum(k + half + 1, T)
-    return c[hi] - c[lo], (hi - lo).astype(float)
+    c = _cumsum_rows(x, block=block)
+    s = np.empty_like(x)
+    for lo in range(0, T, max(int(block), 1)):
+        hi = min(lo + max(int(block), 1), T)
+        a, b = _window(T, half, lo, hi)
+        s[lo:hi] = c[b] - c[a]
+    a, b = _window(T, half, 0, T)
+    return s, (b - a).astype(float)
 
 
 def active_intervals(w, valid, dt: float, corr_time: float, *, window: float = 0.1,
                      level: float = 3.0, release: float = 2.0, min_duration: float = 0.04,
-                     merge: float = 0.1, skip: int = 0) -> tuple[list, np.ndarray]:
+                     merge: float = 0.1, skip: int = 0, block: int = BLOCK_SAMPLES
+                     ) -> tuple[list, np.ndarray]:
     """Active sample ranges of a whitened torque record.
 
     Parameters
@@ -66,6 +110,7 @@ def active_intervals(w, valid, dt: float, corr_time: float, *, window: float = 0
         sqrt(S_t / n) (free motion: ~1 +- 0.2 for n = 15)
     min_duration : s, shorter runs are dropped; merge : s, runs closer than this join
     skip : samples at the start never active (the observer's start-up)
+    block : samples per block of the score (memory; the result does not depend on it)
 
     Returns
     -------
@@ -74,12 +119,17 @@ def active_intervals(w, valid, dt: float, corr_time: float, *, window: float = 0
     """
     T, n = w.shape
     half = max(int(round(0.5 * window / dt)), 1)
-    s, cnt = centred_sum(np.where(valid[:, None], w, 0.0), half)
+    c = _cumsum_rows(w, valid, block)             # the centred sums of the valid w, below
     m, _ = centred_sum(valid.astype(float), half)
     m = np.maximum(m, 1.0)
-    mean = s / m[:, None]
     n_eff = np.clip(m * dt / max(corr_time, dt), 1.0, m)
-    score = np.sqrt(n_eff * np.einsum("ti,ti->t", mean, mean) / n)
+    score = np.empty(T)
+    for lo in range(0, T, max(int(block), 1)):
+        hi = min(lo + max(int(block), 1), T)
+        a, b = _window(T, half, lo, hi)
+        mean = (c[b] - c[a]) / m[lo:hi, None]
+        score[lo:hi] = np.sqrt(n_eff[lo:hi] * np.einsum("ti,ti->t", mean, mean) / n)
+    del c
     score[:skip] = 0.0
     runs, on, start = [], False, 0
     for k in range(T + 1):

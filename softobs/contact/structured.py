@@ -341,12 +341,44 @@ def _refine_point(model: Model, tr: _Track, blocks, bq, bz, bA, cands, settings,
 
 
 # --------------------------------------------------------------------------- torque
-def local_poly(time, x, half: int, order: int = 3):
+#: samples per block of the per-sample torque computations: each block's temporaries
+#: are a few MB, and a sample's arithmetic does not depend on the block it falls in
+BLOCK_SAMPLES = 32768
+
+
+def _blocks(T: int, block: int):
+    """Yield (lo, hi) ranges of at most ``block`` samples covering 0 .. T."""
+    block = max(int(block), 1)
+    for lo in range(0, T, block):
+        yield lo, min(lo + block, T)
+
+
+def _poly_block(x, lo: int, hi: int, half: int, Pk):
+    """The local fit's coefficients (hi - lo, 3, n) at samples lo .. hi - 1 of x (T, n).
+
+    The rows lo - half .. hi - 1 + half of x padded with its first and last rows, as
+    one window of the whole padded record: the same einsum per sample.
+    """
+    T = x.shape[0]
+    a, b = lo - half, hi + half
+    parts = []
+    if a < 0:
+        parts.append(np.repeat(x[:1], -a, 0))
+    parts.append(x[max(a, 0):min(b, T)])
+    if b > T:
+        parts.append(np.repeat(x[-1:], b - T, 0))
+    xp = np.concatenate(parts) if len(parts) > 1 else parts[0]
+    win = np.lib.stride_tricks.sliding_window_view(xp, 2 * half + 1, axis=0)  # (m, n, 2h+1)
+    return np.einsum("pk,tnk->tpn", Pk, win)
+
+
+def local_poly(time, x, half: int, order: int = 3, *, block: int = BLOCK_SAMPLES):
     """Centred local polynomial fit (Savitzky-Golay) of x (T, n) on +-half samples.
 
     Zero lag: the fit at sample k uses k - half .. k + half (the ends are padded with
     the first and last values). Returns the value, first and second derivative, each
-    (T, n), on the median sample interval of ``time``.
+    (T, n), on the median sample interval of ``time``. Computed in blocks of ``block``
+    samples (bounded memory; the same numbers for any block size).
     """
     x = np.asarray(x, dtype=float)
     T = x.shape[0]
@@ -356,13 +388,34 @@ def local_poly(time, x, half: int, order: int = 3):
         return x.copy(), z, z
     k = np.arange(-half, half + 1) * dt
     P = np.linalg.pinv(np.vander(k, order + 1, increasing=True))      # (order + 1, 2h + 1)
-    xp = np.concatenate([np.repeat(x[:1], half, 0), x, np.repeat(x[-1:], half, 0)])
-    win = np.lib.stride_tricks.sliding_window_view(xp, 2 * half + 1, axis=0)  # (T, n, 2h+1)
-    c = np.einsum("pk,tnk->tpn", P[:3], win)
-    return c[:, 0], c[:, 1], 2.0 * c[:, 2]
+    out = np.empty((3,) + x.shape)
+    for lo, hi in _blocks(T, block):
+        c = _poly_block(x, lo, hi, half, P[:3])
+        out[0, lo:hi] = c[:, 0]
+        out[1, lo:hi] = c[:, 1]
+        out[2, lo:hi] = 2.0 * c[:, 2]
+    return out[0], out[1], out[2]
 
 
-def offline_torque(model: Model, est, half: int = 6, order: int = 3):
+def _filled(t, qmeas, ok, okidx, lo: int, hi: int):
+    """Rows lo .. hi - 1 of q_m (T, n) with the unmeasured ones interpolated linearly.
+
+    The interpolation of a row uses only the measured rows around it, so a block's rows
+    are those of the whole record interpolated at once.
+    """
+    q = np.array(qmeas[lo:hi], dtype=float)
+    miss = np.flatnonzero(~ok[lo:hi])
+    if miss.size:
+        s0 = max(int(np.searchsorted(okidx, lo)) - 1, 0)
+        s1 = min(int(np.searchsorted(okidx, hi)) + 1, okidx.size)
+        near = okidx[s0:s1]
+        for i in range(q.shape[1]):
+            q[miss, i] = np.interp(t[lo + miss], t[near], qmeas[near, i])
+    return q
+
+
+def offline_torque(model: Model, est, half: int = 6, order: int = 3, *,
+                   block: int = BLOCK_SAMPLES):
     """Compute the zero-lag per-sample torque of a log from the observer's measurement.
 
     tau = ID(q_s, qd_s, qdd_s) + [S(q_m) - S(q_s)], with ID the inverse dynamics
@@ -376,22 +429,39 @@ def offline_torque(model: Model, est, half: int = 6, order: int = 3):
     ----------
     model : the robot; est : an Estimate (``time``, ``q_meas``, ``measured``,
         ``pressure``, and ``q`` where nothing is measured)
+    block : samples per block of the computation (memory; the result does not
+        depend on it)
 
     Returns
     -------
     tau : (T, n) N m; valid : (T,) bool, the measured samples
     """
     t = np.asarray(est.time, dtype=float)
-    ok = np.asarray(est.measured, dtype=bool) & np.all(np.isfinite(est.q_meas), axis=1)
+    qmeas = np.asarray(est.q_meas)
+    ok = np.asarray(est.measured, dtype=bool) & np.all(np.isfinite(qmeas), axis=1)
     if ok.sum() < 2:
         return np.asarray(est.tau_raw, dtype=float), ok
-    qm = np.array(est.q_meas, dtype=float)
-    for i in range(qm.shape[1]):
-        qm[~ok, i] = np.interp(t[~ok], t[ok], qm[ok, i])
-    qs, qds, qdds = local_poly(t, qm, half, order)
+    T, n = qmeas.shape
     P = np.asarray(est.pressure, dtype=float)
-    tau = (model.inverse_dynamics(qs, qds, qdds, P)[0]
-           + model.static_batch(qm, P) - model.static_batch(qs, P))
+    okidx = np.flatnonzero(ok)
+    if half < 1 or T < 2 * half + 1:
+        qm = _filled(t, qmeas, ok, okidx, 0, T)
+        qs, qds, qdds = local_poly(t, qm, half, order)
+        return (model.inverse_dynamics(qs, qds, qdds, P)[0]
+                + model.static_batch(qm, P) - model.static_batch(qs, P)), ok
+    dt = float(np.median(np.diff(t)))
+    k = np.arange(-half, half + 1) * dt
+    Pk = np.linalg.pinv(np.vander(k, order + 1, increasing=True))[:3]  # as in local_poly
+    tau = np.empty((T, n))
+    for lo, hi in _blocks(T, block):
+        a, b = max(lo - half, 0), min(hi + half, T)
+        qm = _filled(t, qmeas, ok, okidx, a, b)                    # rows a .. b - 1
+        # the fit at lo .. hi - 1 from the rows around them (padded at the record's ends)
+        c = _poly_block(qm, lo - a, hi - a, half, Pk)
+        qs, qds, qdds = c[:, 0], c[:, 1], 2.0 * c[:, 2]
+        Pb, qmb = P[lo:hi], qm[lo - a:hi - a]
+        tau[lo:hi] = (model.inverse_dynamics(qs, qds, qdds, Pb)[0]
+                      + model.static_batch(qmb, Pb) - model.static_batch(qs, Pb))
     return tau, ok
 
 

@@ -193,8 +193,11 @@ def _make_log(
     marker_names: Sequence[str],
     truth: Mapping[str, np.ndarray],
     warnings: Iterable[str],
+    *,
+    owned: bool = False,
 ) -> Log:
-    markers = np.array(markers, dtype=float)  # a copy: we write NaN into it
+    # a copy (we write NaN into it), unless the caller hands over its own new array
+    markers = np.asarray(markers, dtype=float) if owned else np.array(markers, dtype=float)
     if markers.size:
         markers[np.isnan(markers).any(axis=2)] = np.nan
     return Log(
@@ -286,6 +289,25 @@ def read_log_text(path: str) -> str:
     return text.replace("\r\n", "\n").replace("\r", "\n")
 
 
+#: characters per block of lines when a log's text is split (bounded memory)
+LINE_BLOCK_CHARS = 1 << 24
+
+
+def _line_blocks(text: str, size: int = LINE_BLOCK_CHARS):
+    """Yield the lines of ``text`` (split at ``'\\n'``), as lists, about ``size`` chars each.
+
+    Together they are ``text.split('\\n')``, in order.
+    """
+    start, n = 0, len(text)
+    while True:
+        end = text.find("\n", start + size) if start + size < n else -1
+        if end < 0:
+            yield text[start:].split("\n")
+            return
+        yield text[start:end].split("\n")
+        start = end + 1
+
+
 class _Csv:
     """One CSV file, split into header and data lines, columns loaded on demand."""
 
@@ -293,36 +315,64 @@ class _Csv:
         self.path = path
         self.role = role  # "log", "marker file" or "pressure file", for messages
         text = read_log_text(path)
-        lines = text.split("\n")
-        kept = [i for i, line in enumerate(lines) if line.strip()]
-        if not kept:
+        # the lines, a block at a time (a one-hour log has about 860,000): the kept ones
+        # (not blank) of the body become one UTF-8 byte string, the text is then dropped
+        header = None
+        body_idx: list[int] = []
+        parts: list[bytes] = []
+        self._bad_count: tuple[int, int] | None = None    # (line index, fields) of the first
+        nf = 0
+        first_line = 0
+        for lines in _line_blocks(text):
+            kept = [i for i, line in enumerate(lines) if line.strip()]
+            if header is None and kept:
+                self.header_line = first_line + kept[0] + 1
+                header = lines[kept[0]]
+                names = self._parse_header(header)
+                nf = len(names)
+                kept = kept[1:]
+            if kept:
+                body_idx.extend(first_line + i for i in kept)
+                if self._bad_count is None:
+                    for i in kept:
+                        got = lines[i].count(",") + 1
+                        if got != nf:
+                            self._bad_count = (first_line + i, got)
+                            break
+                parts.append("\n".join([lines[i] for i in kept]).encode("utf-8"))
+            first_line += len(lines)
+        del text
+        if header is None:
             raise DataError(
                 f"{path}: the file is empty; expected a CSV {role} with a header line "
                 f"({self._expected_header()}) and one line per sample"
             )
-        self.header_line = kept[0] + 1
-        header = lines[kept[0]]
-        try:
-            names = next(csv.reader([header]))
-        except (csv.Error, StopIteration) as exc:
-            raise DataError(
-                f"{path}: line {self.header_line}: the header cannot be parsed as CSV ({exc})"
-            ) from None
-        self.names = [n.strip() for n in names]
-        self._check_duplicates()
-
-        body_idx = kept[1:]
         # a compact int array: a one-hour log has about 860,000 lines
         self.row_lines: np.ndarray | None = np.asarray(body_idx, dtype=np.int64) + 1
-        self.body = "\n".join(lines[i] for i in body_idx)
         self.n_rows = len(body_idx)
+        last_body = body_idx[-1] if body_idx else -1
+        del body_idx
+        self.body = b"\n".join(parts)
+        del parts
         if self.n_rows == 0:
             raise DataError(
                 f"{path}: has a header (line {self.header_line}) but no data lines; "
                 "a log needs at least 2 samples"
             )
-        if '"' not in self.body:
-            self._check_field_counts(lines, body_idx)
+        if b'"' not in self.body:
+            self._check_field_counts(last_body)
+
+    def _parse_header(self, header: str) -> list[str]:
+        try:
+            names = next(csv.reader([header]))
+        except (csv.Error, StopIteration) as exc:
+            raise DataError(
+                f"{self.path}: line {self.header_line}: the header cannot be parsed as CSV "
+                f"({exc})"
+            ) from None
+        self.names = [n.strip() for n in names]
+        self._check_duplicates()
+        return self.names
 
     def _expected_header(self) -> str:
         return (
@@ -345,19 +395,23 @@ class _Csv:
                     "Rename or delete the extra column"
                 )
 
-    def _check_field_counts(self, lines: list[str], body_idx: list[int]) -> None:
+    def _check_field_counts(self, last_body: int) -> None:
+        """Refuse the first body line whose field count is not the header's.
+
+        ``last_body``: the index of the last body line (a short last line: truncated).
+        """
+        if self._bad_count is None:
+            return
+        i, got = self._bad_count
         nf = len(self.names)
-        for k, i in enumerate(body_idx):
-            got = lines[i].count(",") + 1
-            if got != nf:
-                if got < nf and k == len(body_idx) - 1:
-                    why = "the file looks truncated (its last line is incomplete)"
-                else:
-                    why = "the line is damaged or a cell contains a comma"
-                raise DataError(
-                    f"{self.path}: line {i + 1}: has {got} fields but the header "
-                    f"(line {self.header_line}) has {nf}; {why}. Repair or delete the line"
-                )
+        if got < nf and i == last_body:
+            why = "the file looks truncated (its last line is incomplete)"
+        else:
+            why = "the line is damaged or a cell contains a comma"
+        raise DataError(
+            f"{self.path}: line {i + 1}: has {got} fields but the header "
+            f"(line {self.header_line}) has {nf}; {why}. Repair or delete the line"
+        )
 
     def where(self, row: int) -> str:
         """'line N' of data row `row` (0-based), or 'data row k' if lines are unknown."""
@@ -397,13 +451,14 @@ class _Csv:
         """Parse `columns` (name -> what the column should hold) to float arrays (T,).
 
         Empty and NaN cells become NaN; the first non-numeric or infinite cell (lowest line,
-        then leftmost column) is a DataError.
+        then leftmost column) is a DataError. Called once: the body's text is then dropped.
         """
         idx = [self.names.index(c) for c in columns]
+        body, self.body = self.body, b""      # parsed once: its text is not kept
         try:
             df = pd.read_csv(
                 # bytes, not StringIO: a StringIO of a large text may hold 4 bytes a char
-                io.BytesIO(self.body.encode("utf-8")),
+                io.BytesIO(body),
                 encoding="utf-8",
                 header=None,
                 names=list(range(len(self.names))),
@@ -422,6 +477,7 @@ class _Csv:
                 f"{self.path}: cannot be parsed as CSV ({detail}); "
                 "check that it is a comma-separated text file with one line per sample"
             ) from None
+        del body
         if len(df) != self.n_rows:  # quoted cells spanning lines: line numbers unknown
             self.row_lines = None
             self.n_rows = len(df)
@@ -674,7 +730,8 @@ def read_log(
     markers = np.empty((n, len(names), 3))
     for k, m in enumerate(names):
         for a, ax in enumerate("xyz"):
-            markers[:, k, a] = cols[f"{m}_{ax}"]
+            c = f"{m}_{ax}"
+            markers[:, k, a] = cols[c] if c.startswith("true_") else cols.pop(c)  # dropped
     markers *= l_factor
     markers[np.isnan(markers).any(axis=2)] = np.nan
     check_marker_range(path, markers, l_unit)
@@ -683,7 +740,7 @@ def read_log(
             warnings.append(f"{path}: marker {m!r} has no valid sample (all its cells are empty)")
 
     truth = {c: cols[c] for c in truth_cols}
-    return _make_log(path, t, pressure_pa, markers, names, truth, warnings)
+    return _make_log(path, t, pressure_pa, markers, names, truth, warnings, owned=True)
 
 
 def pressure_from_file(

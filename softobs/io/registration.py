@@ -274,7 +274,7 @@ def window_line(x, time, n: int):
     return out
 
 
-def noise_floor(x) -> float:
+def noise_floor(x, *, block: int = 65536) -> float:
     """One coordinate's noise standard deviation from second differences, robustly (m).
 
     For white noise of standard deviation sigma on a smooth motion,
@@ -285,6 +285,9 @@ def noise_floor(x) -> float:
     ----------
     x : (T, ...) array
         Series along the first axis (marker coordinates), NaN where missing.
+    block : int, optional
+        Samples per block of the second differences (memory: one array of them; the
+        result does not depend on it).
 
     Returns
     -------
@@ -292,11 +295,22 @@ def noise_floor(x) -> float:
         NaN when there are fewer than three consecutive finite samples.
     """
     x = np.asarray(x, dtype=float)
-    d2 = (x[2:] - 2.0 * x[1:-1] + x[:-2]).ravel()
-    d2 = d2[np.isfinite(d2)]
-    if d2.size == 0:
+    T = x.shape[0]
+    d2 = np.empty(max(T - 2, 0) * int(np.prod(x.shape[1:], dtype=np.int64)))
+    n = 0
+    for lo in range(0, T - 2, max(int(block), 1)):
+        hi = min(lo + max(int(block), 1), T - 2)
+        d = (x[lo + 2:hi + 2] - 2.0 * x[lo + 1:hi + 1] + x[lo:hi]).ravel()
+        d = d[np.isfinite(d)]
+        d2[n:n + d.size] = d
+        n += d.size
+    if n == 0:
         return float("nan")
-    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
+    d2 = d2[:n]
+    # the medians are order statistics: partitioning in place changes no value
+    np.subtract(d2, np.median(d2, overwrite_input=True), out=d2)
+    np.abs(d2, out=d2)
+    return float(1.4826 * np.median(d2, overwrite_input=True) / np.sqrt(6.0))
 
 
 def _usable(config, present):

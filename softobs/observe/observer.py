@@ -221,10 +221,27 @@ def lpv_theta(tables: OperatingTables, model_name: str, sub, q, qd, P) -> np.nda
     return Theta
 
 
-def model_torques(model: Model, tables: OperatingTables, model_name: str, sub, q, qd, a, P):
-    """Return tau = M a - Theta and p = M qd, (T, n) each, for the model of Theta (step 4)."""
+#: samples per call of the nonlinear model's inverse dynamics (bounded temporaries: the
+#: inputs' contiguous copies; each sample's arithmetic is the same in any block)
+BLOCK_SAMPLES = 65536
+
+
+def model_torques(model: Model, tables: OperatingTables, model_name: str, sub, q, qd, a, P, *,
+                  block: int = BLOCK_SAMPLES):
+    """Return tau = M a - Theta and p = M qd, (T, n) each, for the model of Theta (step 4).
+
+    ``block``: samples per call of the nonlinear inverse dynamics (memory only).
+    """
     if model_name == "nonlinear":
-        return model.inverse_dynamics(q, qd, a, P)
+        T = q.shape[0]
+        block = max(int(block), 1)
+        if T <= block:
+            return model.inverse_dynamics(q, qd, a, P)
+        tau, p = np.empty(q.shape), np.empty(q.shape)
+        for lo in range(0, T, block):
+            b = slice(lo, min(lo + block, T))
+            tau[b], p[b] = model.inverse_dynamics(q[b], qd[b], a[b], P[b])
+        return tau, p
     tau = per_subsystem(tables.M, sub, a) - lpv_theta(tables, model_name, sub, q, qd, P)
     return tau, per_subsystem(tables.M, sub, qd)
 
@@ -322,6 +339,10 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
         tau_raw, p_hat = X[:, 2].copy(), X[:, 1].copy()
     else:
         tau_raw, p_hat = model_torques(model, tables, cfg.model, sub, q_hat, qd_hat, a_hat, P)
+        if cfg.parameterization == "acceleration":
+            # keep q^ and qdot^, not the differentiator's whole state: a^ is spent
+            q_hat, qd_hat = q_hat.copy(), qd_hat.copy()
+            del Z, a_hat
     tau = np.ascontiguousarray(low_pass(t, tau_raw, cfg.torque_filter, zero_phase_filter(cfg)))
     est_markers = model.markers_batch(q_hat)
     timings["torques_s"] = _time.perf_counter() - tic

@@ -46,6 +46,8 @@ LIMIT_NOISE = 10.0
 LIMIT_FLOOR_M = 2e-3
 #: samples (after the first second) the data test fits
 FIT_SAMPLES = 30
+#: samples per block of the per-sample residuals (bounded memory, the same numbers)
+BLOCK_SAMPLES = 65536
 #: an estimate whose median distance from the operating point (largest coordinate) exceeds
 #: this (rad) is tested too: the shipped logs stay within 0.3 rad, a folded robot is at pi
 Q_STRAY_RAD = 1.5
@@ -254,17 +256,23 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
     DataError
         When the residual exceeds the limit and ``force`` is False.
     """
-    robot = np.flatnonzero(np.asarray(model.marker_disc) != 0)
-    Y = np.array(log.markers, dtype=float)
-    Y[:, np.asarray(model.marker_disc) == 0] = np.nan       # base markers: no q in them
+    base = np.asarray(model.marker_disc) == 0                # base markers: no q in them
+    robot = np.flatnonzero(~base)
+    markers = np.asarray(log.markers, dtype=float)
+    Yr = markers if robot.size == markers.shape[1] else markers[:, robot]
     late = est.time >= est.time[0] + settle
-    err = np.linalg.norm(Y - est.markers, axis=2)[:, robot]
-    A = _rms(err[late])
-    noise = float(registration.noise_floor(Y[:, robot]) * np.sqrt(3.0))
-    limit = residual_limit(noise)
+    T = markers.shape[0]
+    err = np.empty((T, robot.size))
     # how far the estimate is from the operating point: a folded robot (a joint turned by
     # pi) can fit swapped markers on a symmetric disc with a small residual
-    dq = np.abs(est.q - tables.q[est.subsystem]).max(axis=1)
+    dq = np.empty(T)
+    for lo in range(0, T, BLOCK_SAMPLES):             # per sample, in bounded memory
+        b = slice(lo, min(lo + BLOCK_SAMPLES, T))
+        err[b] = np.linalg.norm(Yr[b] - est.markers[b][:, robot], axis=2)
+        dq[b] = np.abs(est.q[b] - tables.q[est.subsystem[b]]).max(axis=1)
+    A = _rms(err[late])
+    noise = float(registration.noise_floor(Yr) * np.sqrt(3.0))
+    limit = residual_limit(noise)
     stray = float(np.median(dq[late])) if late.any() else 0.0
     info = {"marker_residual_rms_m": A, "noise_floor_m": noise, "limit_m": limit,
             "q_from_operating_point_rad": stray, "exceeded": False}
@@ -278,15 +286,17 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
     if idx.size == 0:
         return info
     pick = idx[np.unique(np.linspace(0, idx.size - 1, FIT_SAMPLES).round().astype(int))]
+    Y = np.array(markers[pick], dtype=float)                 # the samples fitted
+    Y[:, base] = np.nan
     sub = est.subsystem[pick]
     # a straying estimate is not a start: the fit then stays near the operating point
     starts = tables.q[sub] if strays else est.q[pick]
-    fit = fit_residual(model, tables, Y[pick], sub, starts)
+    fit = fit_residual(model, tables, Y, sub, starts)
     B = _rms(fit)
     info["fit_residual_rms_m"] = B
     if not (B > limit or base_bad):
         return info
-    cause = diagnose(model, tables, Y[pick], sub, starts, fit, limit, reg=reg,
+    cause = diagnose(model, tables, Y, sub, starts, fit, limit, reg=reg,
                      marker_unit=marker_unit)
     if base_bad:
         what = f"the base markers' rigid fit leaves {_mm(reg.residual_rms_m)} RMS"
