@@ -43,7 +43,7 @@ BLOCK_SAMPLES = 65536
 
 
 def _cumsum_rows(x, valid=None, block: int = BLOCK_SAMPLES) -> np.ndarray:
-    """Running sums c (T + 1, ...) of x (T, ...): c[0] = 0, c[k] = x[0] + ... + x[k - 1].
+    """Return the running sums c (T + 1, ...) of x (T, ...): c[0] = 0, c[k] = sum x[:k].
 
     Added in np.cumsum's order (row after row), in blocks of ``block`` rows; with
     ``valid`` (T,) bool the rows where it is False count as zeros.

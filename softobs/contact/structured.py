@@ -354,7 +354,7 @@ def _blocks(T: int, block: int):
 
 
 def _poly_block(x, lo: int, hi: int, half: int, Pk):
-    """The local fit's coefficients (hi - lo, 3, n) at samples lo .. hi - 1 of x (T, n).
+    """Return the local fit's coefficients (hi - lo, 3, n) at samples lo .. hi - 1 of x (T, n).
 
     The rows lo - half .. hi - 1 + half of x padded with its first and last rows, as
     one window of the whole padded record: the same einsum per sample.

@@ -294,9 +294,9 @@ LINE_BLOCK_CHARS = 1 << 24
 
 
 def _line_blocks(text: str, size: int = LINE_BLOCK_CHARS):
-    """Yield the lines of ``text`` (split at ``'\\n'``), as lists, about ``size`` chars each.
+    r"""Yield the lines of ``text`` as lists of about ``size`` characters each.
 
-    Together they are ``text.split('\\n')``, in order.
+    Together they are ``text.split("\n")``, in order.
     """
     start, n = 0, len(text)
     while True:
