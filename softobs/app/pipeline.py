@@ -26,7 +26,7 @@ from softobs.io import checks, registration
 from softobs.io.outliers import reject_outliers
 from softobs.io.readers import read_any
 from softobs.io.results import write_results
-from softobs.observe.observer import run_observer
+from softobs.observe.observer import marker_rows, run_observer
 from softobs.observe.residual import check_residual
 
 __all__ = ["LogRun", "ReadOptions", "estimate", "read_root", "run_log", "without_base"]
@@ -110,7 +110,10 @@ def without_base(log, marker_disc):
 def estimate(method, model, tables, cfg, log):
     """Step 2: the estimate of one log by ``method`` (``'smo'``: the observer itself)."""
     if method == "smo":        # the default: no need to import the baselines
-        return run_observer(model, tables, cfg, log.time, log.pressure, log.markers)
+        # the reconstructed markers are not stored (a long log's largest array): the
+        # residual check and the writer compute them a block of samples at a time
+        return run_observer(model, tables, cfg, log.time, log.pressure, log.markers,
+                            store_markers=False)
     from softobs.observe.baselines import run_method
 
     return run_method(method, model, tables, cfg, log.time, log.pressure, log.markers)
@@ -194,7 +197,8 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     log_w, est_w = log, est
     if markers_frame == "tracker" and reg is not None:
         log_w = dataclasses.replace(log, markers=registration.to_tracker(reg, log.markers))
-        est_w = dataclasses.replace(est, markers=registration.to_tracker(reg, est.markers))
+        est_w = dataclasses.replace(est, markers=registration.to_tracker(
+            reg, marker_rows(model, est)))
     summary = write_results(out, est=est_w, log=log_w, model=model, tables=tables, cfg=ocfg,
                             contacts=contacts, warnings=warnings, inputs=inputs,
                             command=command, configs=configs, force=force,

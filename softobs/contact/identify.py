@@ -294,8 +294,12 @@ def noise_model(model: Model, est, intervals=(), *, signal: str = "raw", floor=N
     elif free.sum() >= 50:
         # robust spread (MAD) of the free-motion samples: blind to the observer's
         # ringing that leaks out of the intervals
+        # (medians of temporaries partitioned in place: the same order statistics)
         x = tau[free]
-        sigma = 1.4826 * np.median(np.abs(x - np.median(x, axis=0)), axis=0)
+        x -= np.median(tau[free], axis=0, overwrite_input=True)
+        np.abs(x, out=x)
+        sigma = 1.4826 * np.median(x, axis=0, overwrite_input=True)
+        del x
     else:
         sigma = noise_floor(time, tau)
     sigma = np.maximum(sigma, 1e-12)

@@ -480,13 +480,32 @@ def empirical_noise(time, tau, valid, runs, *, skip: int = 0, margin: float = 0.
         free &= ~((time >= time[a] - margin) & (time <= time[b] + margin))
     if free.sum() < 10 * n:
         return None
-    x = tau[free] - np.median(tau[free], axis=0)
+    # (the medians are order statistics: partitioning a temporary in place changes none)
+    x = tau[free]
+    x -= np.median(tau[free], axis=0, overwrite_input=True)
     # robust scale per coordinate (MAD), correlation from the samples within 5 sigma
-    sig = np.maximum(1.4826 * np.median(np.abs(x), axis=0), 1e-300)
-    keep = np.all(np.abs(x) <= 5.0 * sig, axis=1)
-    C = np.cov(x[keep].T) if keep.sum() > 10 * n else np.cov(x.T)
+    ax = np.abs(x)
+    sig = np.maximum(1.4826 * np.median(ax, axis=0, overwrite_input=True), 1e-300)
+    np.abs(x, out=ax)
+    keep = np.all(ax <= 5.0 * sig, axis=1)
+    del ax
+    C = _cov_rows(x, keep if keep.sum() > 10 * n else None)
     C = (1.0 - shrink) * C + shrink * np.diag(np.diag(C))
     return NoiseModel(C, 0.0)
+
+
+def _cov_rows(x, keep=None) -> np.ndarray:
+    """Return ``np.cov(x[keep].T)`` (n, n) for x (N, n), without np.cov's copy of it.
+
+    The same arithmetic as np.cov (its layout too): the variables are the columns of
+    ``x[keep]``, their means removed in place, the product with the transpose over
+    N - 1. Without ``keep``, ``x`` itself is centred (overwritten).
+    """
+    X = (x if keep is None else x[keep]).T                  # (n, N), a view
+    X -= np.average(X, axis=1)[:, None]
+    c = np.dot(X, X.T.conj())
+    c *= np.true_divide(1, X.shape[1] - 1)
+    return c
 
 
 def _refit_blocks(model: Model, blocks, bq, bz, W, cands, est_pts, settings):

@@ -53,19 +53,35 @@ def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=N
     return pd.DataFrame(cols)
 
 
-def marker_errors(est, log) -> np.ndarray:
+def _reconstructed(est, model, rows):
+    """Return the estimate's markers at ``rows`` (stored, or the kinematics of q^ there)."""
+    if est.markers is not None:
+        return est.markers[rows]
+    if model is None:
+        raise ValueError("the estimate stores no markers: pass the model")
+    return model.markers_batch(est.q[rows])
+
+
+def marker_errors(est, log, model=None) -> np.ndarray:
     """Return the distance between measured and reconstructed markers, (T, n_markers) m.
 
-    NaN where the marker is missing.
+    NaN where the marker is missing. ``model`` computes the reconstructed markers when
+    the estimate does not store them (a block of samples at a time).
     """
-    return np.linalg.norm(log.markers - est.markers, axis=2)
+    if est.markers is not None:
+        return np.linalg.norm(log.markers - est.markers, axis=2)
+    T = log.markers.shape[0]
+    out = np.empty(log.markers.shape[:2])
+    for b in _blocks(T):
+        out[b] = np.linalg.norm(log.markers[b] - _reconstructed(est, model, b), axis=2)
+    return out
 
 
-def markers_frame(est, log, rows=slice(None), err=None) -> pd.DataFrame:
+def markers_frame(est, log, rows=slice(None), err=None, model=None) -> pd.DataFrame:
     """Measured and reconstructed markers with their distance ``<m>_err`` (m)."""
     cols = {"time": est.time[rows]}
-    meas, rec = log.markers[rows], est.markers[rows]
-    err = marker_errors(est, log)[rows] if err is None else err[rows]
+    meas, rec = log.markers[rows], _reconstructed(est, model, rows)
+    err = marker_errors(est, log, model)[rows] if err is None else err[rows]
     for i, m in enumerate(log.marker_names):
         for a, ax in enumerate("xyz"):
             cols[f"{m}_{ax}"] = meas[:, i, a]
@@ -260,7 +276,7 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
     structured = getattr(contacts, "structured", None)
     tau = None if structured is None else structured.tau
     missing = np.isnan(log.markers).any(axis=2)
-    err = marker_errors(est, log)
+    err = marker_errors(est, log, model)
     late = est.time >= est.time[0] + STARTUP_SKIP_S
     summary = {
         "softobs_version": __version__,
@@ -309,7 +325,7 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
             _write_table(rf, "estimates", (estimates_frame(est, coords, pressure_unit,
                                                            rows=b, forces=forces, tau=tau)
                                            for b in _blocks(T)), table_format),
-            _write_table(rf, "markers", (markers_frame(est, log, rows=b, err=err)
+            _write_table(rf, "markers", (markers_frame(est, log, rows=b, err=err, model=model)
                                          for b in _blocks(T)), table_format),
             _write_table(rf, "contacts", [contacts_table], table_format)))
         rf.write_text("columns.json", json.dumps(

@@ -51,7 +51,8 @@ class Estimate:
     time (T,); pressure (T,) Pa; subsystem (T,) 0-based; measured (T,) bool;
     q, qd, p, tau (T, n); tau_raw (T, n) before the torque filter; q_meas (T, n) the
     measurement (NaN where not measured); cond (T,) of the marker rows used;
-    markers (T, n_markers, 3) the forward kinematics of q^.
+    markers (T, n_markers, 3) the forward kinematics of q^, or None when not stored
+    (:func:`marker_rows` computes any rows of it).
     """
 
     time: np.ndarray
@@ -68,6 +69,17 @@ class Estimate:
     markers: np.ndarray
     scheme: str
     timings: dict = field(default_factory=dict)
+
+
+def marker_rows(model: Model, est, rows=slice(None)) -> np.ndarray:
+    """Return the estimate's markers at ``rows``, (m, n_markers, 3) m.
+
+    ``est.markers[rows]``, or the forward kinematics of ``est.q[rows]`` when the
+    estimate does not store them (the same numbers: each sample on its own).
+    """
+    if est.markers is not None:
+        return est.markers[rows]
+    return model.markers_batch(est.q[rows])
 
 
 def check_settings(cfg) -> None:
@@ -286,7 +298,8 @@ def _diverged(cfg, t, k):
                             f"likely cause: {cause}")
 
 
-def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, markers) -> Estimate:
+def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, markers, *,
+                 store_markers: bool = True) -> Estimate:
     """Run the switched observer over a log.
 
     Parameters
@@ -297,6 +310,8 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
     time : (T,) s, strictly increasing (need not be uniform)
     pressure : (T,) measured pressure, Pa
     markers : (T, n_markers, 3) marker positions, m, NaN where missing
+    store_markers : keep the forward kinematics of q^ in the estimate (False:
+        ``Estimate.markers`` is None, :func:`marker_rows` gives them a block at a time)
 
     Returns
     -------
@@ -344,7 +359,7 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
             q_hat, qd_hat = q_hat.copy(), qd_hat.copy()
             del Z, a_hat
     tau = np.ascontiguousarray(low_pass(t, tau_raw, cfg.torque_filter, zero_phase_filter(cfg)))
-    est_markers = model.markers_batch(q_hat)
+    est_markers = model.markers_batch(q_hat) if store_markers else None
     timings["torques_s"] = _time.perf_counter() - tic
     return Estimate(time=t, pressure=P, subsystem=sub, measured=meas.measured, q=q_hat,
                     qd=qd_hat, p=p_hat, tau=tau, tau_raw=tau_raw,

@@ -36,6 +36,7 @@ import numpy as np
 from softobs.errors import DataError
 from softobs.io import registration
 from softobs.observe.measurement import measure_nonlinear
+from softobs.observe.observer import marker_rows
 
 __all__ = ["LIMIT_FLOOR_M", "LIMIT_NOISE", "check_residual", "diagnose", "fit_residual",
            "residual_limit"]
@@ -268,7 +269,7 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
     dq = np.empty(T)
     for lo in range(0, T, BLOCK_SAMPLES):             # per sample, in bounded memory
         b = slice(lo, min(lo + BLOCK_SAMPLES, T))
-        err[b] = np.linalg.norm(Yr[b] - est.markers[b][:, robot], axis=2)
+        err[b] = np.linalg.norm(Yr[b] - marker_rows(model, est, b)[:, robot], axis=2)
         dq[b] = np.abs(est.q[b] - tables.q[est.subsystem[b]]).max(axis=1)
     A = _rms(err[late])
     noise = float(registration.noise_floor(Yr) * np.sqrt(3.0))
