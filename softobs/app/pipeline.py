@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from softobs.contact.analysis import analyse
+from softobs.contact.analysis import analyse, reads_raw_torque
 from softobs.io import checks, registration
 from softobs.io.outliers import reject_outliers
 from softobs.io.readers import read_any
@@ -52,6 +52,20 @@ class LogRun:
     est: object        #: softobs.observe.observer.Estimate
     contacts: object   #: softobs.contact.analysis.ContactAnalysis
     summary: dict      #: summary.json's content
+
+
+def release_memory() -> None:
+    """Return the freed heap to the system (glibc's malloc_trim; elsewhere nothing).
+
+    Between the steps of a long log: the arrays a step freed would otherwise stay
+    resident and add to the next step's peak.
+    """
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
 
 
 def read_root(path, rcfg, model, tables, read: ReadOptions = ReadOptions()):
@@ -171,11 +185,17 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     tell = progress or (lambda _msg: None)
     log, reg = read_root(path, rcfg, model, tables, read)
     checks.check_cost(log, ocfg.substeps)
+    release_memory()
     tell("read")
     est = estimate(method, model, tables, ocfg, without_base(log, model.marker_disc))
+    if not reads_raw_torque(ocfg, est):
+        # nothing after this reads the unfiltered torque: not kept (a long log's memory)
+        est = dataclasses.replace(est, tau_raw=None)
+    release_memory()
     check = check_residual(log, est, model, tables, reg=reg,
                            marker_unit=read.marker_unit or "m", force=force_residual)
     contacts = analyse(model, est, ocfg)
+    release_memory()
     tell("estimated")
     warnings = [*log.warnings,
                 *checks.pressure_warnings(log, tables),

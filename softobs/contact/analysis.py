@@ -14,11 +14,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from softobs.contact.detect import Interval, detect
 from softobs.contact.identify import ContactEstimate, identify
 from softobs.contact.structured import Settings, StructuredEstimate, estimate_contacts
 
-__all__ = ["ContactAnalysis", "analyse"]
+__all__ = ["ContactAnalysis", "analyse", "reads_raw_torque"]
 
 
 @dataclass(frozen=True)
@@ -44,6 +46,30 @@ class ContactAnalysis:
     level: dict
     identified: tuple[ContactEstimate, ...]
     structured: StructuredEstimate | None = None
+
+
+def reads_raw_torque(cfg, est) -> bool:
+    """Tell whether :func:`analyse` reads the estimate's ``tau_raw`` (T, n).
+
+    Not with the structured estimator on the nonlinear model when at least two samples
+    have a measurement (its offline torque comes from q_m,
+    :func:`softobs.contact.structured.offline_torque`); the others explain ``tau_raw``.
+
+    Parameters
+    ----------
+    cfg : softobs.config.parse.ObserverConfig
+    est : softobs.observe.observer.Estimate
+        Its ``measured`` (T,) bool and ``q_meas`` (T, n).
+
+    Returns
+    -------
+    bool
+    """
+    structured = getattr(cfg, "contact_estimator", "none") == "structured"
+    if not (structured and cfg.model == "nonlinear"):
+        return True
+    ok = np.asarray(est.measured, dtype=bool) & np.all(np.isfinite(est.q_meas), axis=1)
+    return int(np.count_nonzero(ok)) < 2
 
 
 def analyse(model, est, cfg) -> ContactAnalysis:

@@ -291,6 +291,16 @@ def read_log_text(path: str) -> str:
 
 #: characters per block of lines when a log's text is split (bounded memory)
 LINE_BLOCK_CHARS = 1 << 24
+#: bytes per block of lines parsed at once (the parser's memory is a few times it)
+PARSE_BLOCK_BYTES = 1 << 25
+
+
+def _float_cells(cells) -> tuple[np.ndarray, np.ndarray, object]:
+    """Convert a column as :func:`softobs.io.text.to_float` (a Series, or parsed floats)."""
+    if isinstance(cells, np.ndarray):           # float64 from the parser: to_float's path
+        bad = np.isinf(cells)
+        return cells, bad, lambda r: repr(float(cells[r]))
+    return to_float(cells)
 
 
 def _line_blocks(text: str, size: int = LINE_BLOCK_CHARS):
@@ -455,37 +465,20 @@ class _Csv:
         """
         idx = [self.names.index(c) for c in columns]
         body, self.body = self.body, b""      # parsed once: its text is not kept
-        try:
-            df = pd.read_csv(
-                # bytes, not StringIO: a StringIO of a large text may hold 4 bytes a char
-                io.BytesIO(body),
-                encoding="utf-8",
-                header=None,
-                names=list(range(len(self.names))),
-                usecols=idx,
-                index_col=False,
-                keep_default_na=False,
-                na_values=_NA_VALUES,
-                skip_blank_lines=True,
-                engine="c",
-                low_memory=False,
-            )
-        except Exception as exc:  # any parser failure is bad data
-            lines = str(exc).strip().splitlines()
-            detail = lines[0] if lines else type(exc).__name__
-            raise DataError(
-                f"{self.path}: cannot be parsed as CSV ({detail}); "
-                "check that it is a comma-separated text file with one line per sample"
-            ) from None
+        fast = self._load_blocks(body, idx)
+        if fast is not None:
+            cells = fast
+        else:
+            cells = self._parse(body, idx)
         del body
-        if len(df) != self.n_rows:  # quoted cells spanning lines: line numbers unknown
+        if len(cells[idx[0]]) != self.n_rows:  # quoted cells spanning lines: lines unknown
             self.row_lines = None
-            self.n_rows = len(df)
+            self.n_rows = len(cells[idx[0]])
 
         out: dict[str, np.ndarray] = {}
         first_bad: tuple[int, int, str, str] | None = None  # (row, column index, name, value)
         for name, j in zip(columns, idx, strict=True):
-            values, bad, raw = to_float(df[j])
+            values, bad, raw = _float_cells(cells[j])
             out[name] = values
             if bad.any():
                 r = int(np.argmax(bad))
@@ -503,6 +496,62 @@ class _Csv:
                 )
             )
         return out
+
+    def _read_csv(self, data: bytes, idx: list[int]) -> pd.DataFrame:
+        return pd.read_csv(
+            # bytes, not StringIO: a StringIO of a large text may hold 4 bytes a char
+            io.BytesIO(data),
+            encoding="utf-8",
+            header=None,
+            names=list(range(len(self.names))),
+            usecols=idx,
+            index_col=False,
+            keep_default_na=False,
+            na_values=_NA_VALUES,
+            skip_blank_lines=True,
+            engine="c",
+            low_memory=False,
+        )
+
+    def _load_blocks(self, body: bytes, idx: list[int],
+                     size: int = PARSE_BLOCK_BYTES) -> dict[int, np.ndarray] | None:
+        """Parse a large body a block of lines at a time, or None to parse it whole.
+
+        Only when every block's every column comes out as float64 (each cell is then
+        parsed as the whole body's parse would: the same numbers) and no cell is quoted;
+        anything else (text cells, integers, parser errors) is left to the whole parse,
+        whose messages are the reader's.
+        """
+        if len(body) <= size or b'"' in body:
+            return None
+        cols: dict[int, np.ndarray] = {j: np.empty(self.n_rows) for j in idx}
+        start, row = 0, 0
+        while start < len(body):
+            end = body.find(b"\n", start + size)
+            end = len(body) if end < 0 else end
+            try:
+                df = self._read_csv(body[start:end], idx)
+            except Exception:  # noqa: BLE001 - the whole parse says what is wrong
+                return None
+            m = len(df)
+            if row + m > self.n_rows or any(df[j].dtype != np.float64 for j in idx):
+                return None
+            for j in idx:
+                cols[j][row:row + m] = df[j].to_numpy()
+            row += m
+            start = end + 1
+        return cols if row == self.n_rows else None
+
+    def _parse(self, body: bytes, idx: list[int]) -> pd.DataFrame:
+        try:
+            return self._read_csv(body, idx)
+        except Exception as exc:  # any parser failure is bad data
+            lines = str(exc).strip().splitlines()
+            detail = lines[0] if lines else type(exc).__name__
+            raise DataError(
+                f"{self.path}: cannot be parsed as CSV ({detail}); "
+                "check that it is a comma-separated text file with one line per sample"
+            ) from None
 
 
 # ---------------------------------------------------------------------------------------
