@@ -294,12 +294,12 @@ def noise_model(model: Model, est, intervals=(), *, signal: str = "raw", floor=N
     elif free.sum() >= 50:
         # robust spread (MAD) of the free-motion samples: blind to the observer's
         # ringing that leaks out of the intervals
-        # (medians of temporaries partitioned in place: the same order statistics)
-        x = tau[free]
-        x -= np.median(tau[free], axis=0, overwrite_input=True)
-        np.abs(x, out=x)
-        sigma = 1.4826 * np.median(x, axis=0, overwrite_input=True)
-        del x
+        # (a coordinate at a time: each column's own order statistics)
+        sigma = np.empty(tau.shape[1])
+        for i in range(tau.shape[1]):
+            x = tau[:, i][free]
+            sigma[i] = np.median(np.abs(x - np.median(x)))
+        sigma = 1.4826 * sigma
     else:
         sigma = noise_floor(time, tau)
     sigma = np.maximum(sigma, 1e-12)

@@ -480,28 +480,45 @@ def empirical_noise(time, tau, valid, runs, *, skip: int = 0, margin: float = 0.
         free &= ~((time >= time[a] - margin) & (time <= time[b] + margin))
     if free.sum() < 10 * n:
         return None
-    # (the medians are order statistics: partitioning a temporary in place changes none)
+    # the medians a coordinate at a time (each column's own: the same order statistics)
     x = tau[free]
-    x -= np.median(tau[free], axis=0, overwrite_input=True)
+    x -= np.array([np.median(x[:, i]) for i in range(n)])
     # robust scale per coordinate (MAD), correlation from the samples within 5 sigma
-    ax = np.abs(x)
-    sig = np.maximum(1.4826 * np.median(ax, axis=0, overwrite_input=True), 1e-300)
-    np.abs(x, out=ax)
-    keep = np.all(ax <= 5.0 * sig, axis=1)
-    del ax
+    sig = np.maximum(1.4826 * np.array([np.median(np.abs(x[:, i])) for i in range(n)]),
+                     1e-300)
+    keep = np.ones(x.shape[0], dtype=bool)
+    for i in range(n):
+        keep &= np.abs(x[:, i]) <= 5.0 * sig[i]
     C = _cov_rows(x, keep if keep.sum() > 10 * n else None)
     C = (1.0 - shrink) * C + shrink * np.diag(np.diag(C))
     return NoiseModel(C, 0.0)
 
 
-def _cov_rows(x, keep=None) -> np.ndarray:
-    """Return ``np.cov(x[keep].T)`` (n, n) for x (N, n), without np.cov's copy of it.
+def _abs_max(x, valid, block: int = BLOCK_SAMPLES) -> float:
+    """Return max |x[valid]| of x (T, n) (a block of samples at a time)."""
+    out = 0.0
+    for lo, hi in _blocks(x.shape[0], block):
+        v = valid[lo:hi]
+        if v.any():
+            out = max(out, float(np.max(np.abs(x[lo:hi][v]))))
+    return out
+
+
+def _cov_rows(x, keep=None, block: int = BLOCK_SAMPLES) -> np.ndarray:
+    """Return ``np.cov(x[keep].T)`` (n, n) for x (N, n), without a copy of x[keep].
 
     The same arithmetic as np.cov (its layout too): the variables are the columns of
     ``x[keep]``, their means removed in place, the product with the transpose over
-    N - 1. Without ``keep``, ``x`` itself is centred (overwritten).
+    N - 1. ``x`` is overwritten: its kept rows are moved to its front, in order.
     """
-    X = (x if keep is None else x[keep]).T                  # (n, N), a view
+    if keep is not None:
+        m = 0
+        for lo, hi in _blocks(x.shape[0], block):       # rows only move forward
+            rows = x[lo:hi][keep[lo:hi]]
+            x[m:m + rows.shape[0]] = rows
+            m += rows.shape[0]
+        x = x[:m]
+    X = x.T                                                  # (n, N), a view
     X -= np.average(X, axis=1)[:, None]
     c = np.dot(X, X.T.conj())
     c *= np.true_divide(1, X.shape[1] - 1)
@@ -602,12 +619,15 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
     dt = float(np.median(np.diff(time))) if T > 1 else 1.0
     skip = int(np.searchsorted(time, time[0] + settings.skip))
 
-    peak = float(np.max(np.abs(tau_raw[valid]))) if valid.any() else 0.0
+    peak = _abs_max(tau_raw, valid) if valid.any() else 0.0
 
     def runs_for(nm):
         # a floor far below any real noise keeps a noise-free record's whitening finite
         W = _whitener(nm.cov + ((1e-10 * peak) ** 2 + 1e-300) * np.eye(n))
-        w = np.where(valid[:, None], tau_raw, 0.0) @ W.T
+        # each row of the product is its own: the unused rows are zeroed afterwards
+        # (no masked copy of the record)
+        w = tau_raw @ W.T
+        w[~valid] = 0.0
         runs, score = active_intervals(w, valid, dt, nm.correlation_time,
                                        window=settings.window, level=settings.level,
                                        release=settings.release, skip=skip)
@@ -616,7 +636,7 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
     if noise is None:
         proxy = SimpleNamespace(time=time, q=q, pressure=est.pressure, tau_raw=tau_raw)
         nm = noise_model(model, proxy, (), signal="raw", corr_time=0.0)
-        W, w, runs, score = runs_for(nm)
+        runs = runs_for(nm)[2]              # the first pass's whitened record is not kept
         nm = empirical_noise(time, tau_raw, valid, runs, skip=skip) or nm
     else:
         nm = noise
