@@ -64,6 +64,34 @@ def _cumsum_rows(x, valid=None, block: int = BLOCK_SAMPLES) -> np.ndarray:
     return c
 
 
+def _centred_blocks(x, valid, half: int, block: int = BLOCK_SAMPLES):
+    """Yield (lo, hi, s): the centred sums s (hi - lo, n) of the valid rows of x (T, n).
+
+    :func:`centred_sum` of ``np.where(valid[:, None], x, 0)`` a block at a time: the
+    running sums are carried from block to block (added in the same order), and only
+    the ones a block's windows reach are kept.
+    """
+    T = x.shape[0]
+    block = max(int(block), 1)
+    c = np.zeros((1,) + x.shape[1:])        # running sums c[c0 .. c0 + len(c) - 1]
+    c0 = 0
+    for lo in range(0, T, block):
+        hi = min(lo + block, T)
+        top = min(hi + half, T)             # the windows of lo .. hi - 1 reach c[top]
+        have = c0 + c.shape[0] - 1          # the last running sum computed
+        if top > have:
+            xb = np.where(valid[have:top, None], x[have:top], 0.0)
+            new = (np.cumsum(xb, axis=0) if have == 0 else
+                   np.cumsum(np.concatenate([c[-1:], xb]), axis=0)[1:])
+            c = np.concatenate([c, new])
+        a, b = _window(T, half, lo, hi)
+        yield lo, hi, c[b - c0] - c[a - c0]
+        keep = max(hi - half, 0)            # the next block's windows start there
+        if keep > c0:
+            c = c[keep - c0:].copy()
+            c0 = keep
+
+
 def _window(T: int, half: int, lo: int, hi: int):
     k = np.arange(lo, hi)
     return np.maximum(k - half, 0), np.minimum(k + half + 1, T)
@@ -119,17 +147,13 @@ def active_intervals(w, valid, dt: float, corr_time: float, *, window: float = 0
     """
     T, n = w.shape
     half = max(int(round(0.5 * window / dt)), 1)
-    c = _cumsum_rows(w, valid, block)             # the centred sums of the valid w, below
     m, _ = centred_sum(valid.astype(float), half)
     m = np.maximum(m, 1.0)
     n_eff = np.clip(m * dt / max(corr_time, dt), 1.0, m)
     score = np.empty(T)
-    for lo in range(0, T, max(int(block), 1)):
-        hi = min(lo + max(int(block), 1), T)
-        a, b = _window(T, half, lo, hi)
-        mean = (c[b] - c[a]) / m[lo:hi, None]
+    for lo, hi, s in _centred_blocks(w, valid, half, block):
+        mean = s / m[lo:hi, None]
         score[lo:hi] = np.sqrt(n_eff[lo:hi] * np.einsum("ti,ti->t", mean, mean) / n)
-    del c
     score[:skip] = 0.0
     runs, on, start = [], False, 0
     for k in range(T + 1):

@@ -638,9 +638,11 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
         nm = noise_model(model, proxy, (), signal="raw", corr_time=0.0)
         runs = runs_for(nm)[2]              # the first pass's whitened record is not kept
         nm = empirical_noise(time, tau_raw, valid, runs, skip=skip) or nm
+        del proxy
     else:
         nm = noise
     W, w, runs, score = runs_for(nm)
+    del tau_raw                             # from here on the whitened record w is used
     cands = rim_candidates(model, settings.rim_step)
     blocks = block_hypotheses(model, q, w, valid, W, runs, cands, dt, nm.correlation_time,
                               block=settings.block, max_forces=settings.max_forces,

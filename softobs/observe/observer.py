@@ -259,19 +259,24 @@ def model_torques(model: Model, tables: OperatingTables, model_name: str, sub, q
     return tau, per_subsystem(tables.M, sub, qd)
 
 
-def low_pass(t, x, tau_f: float, zero_phase: bool = False):
+def low_pass(t, x, tau_f: float, zero_phase: bool = False, out=None):
     """First-order low-pass y' = (x - y) / tau_f, exact for a held input, (T, n).
 
     ``zero_phase``: run it forward, then backward over the result (offline: no lag,
-    the squared magnitude response of the causal filter).
+    the squared magnitude response of the causal filter), in place. ``out`` (T, n): an
+    array to write the result into (returned), e.g. a spent part of a larger one.
     """
+    x = np.ascontiguousarray(x, dtype=float)
+    if out is None:
+        out = np.empty_like(x)
     if tau_f <= 0.0:
-        return x.copy()
+        out[...] = x
+        return out
     alpha = 1.0 - np.exp(-np.diff(np.asarray(t, dtype=float)) / tau_f)
-    y = smo_kernels.first_order_filter(np.ascontiguousarray(x, dtype=float), alpha)
+    smo_kernels.first_order_filter_into(x, alpha, out)
     if zero_phase:
-        y = smo_kernels.first_order_filter(np.ascontiguousarray(y[::-1]), alpha[::-1])[::-1]
-    return y
+        smo_kernels.first_order_filter_backward(out, alpha)
+    return out
 
 
 def zero_phase_filter(cfg) -> bool:
@@ -355,11 +360,10 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
         tau_raw, p_hat = X[:, 2].copy(), X[:, 1].copy()
     else:
         tau_raw, p_hat = model_torques(model, tables, cfg.model, sub, q_hat, qd_hat, a_hat, P)
-        if cfg.parameterization == "acceleration":
-            # keep q^ and qdot^, not the differentiator's whole state: a^ is spent
-            q_hat, qd_hat = q_hat.copy(), qd_hat.copy()
-            del Z, a_hat
-    tau = np.ascontiguousarray(low_pass(t, tau_raw, cfg.torque_filter, zero_phase_filter(cfg)))
+    # the filtered torque takes the place of the spent a^ in the differentiator's state
+    # (T, 3, n): q^, qdot^ and tau^ are its three (T, n) views, nothing is copied
+    spent = a_hat if cfg.parameterization == "acceleration" else None
+    tau = low_pass(t, tau_raw, cfg.torque_filter, zero_phase_filter(cfg), out=spent)
     est_markers = model.markers_batch(q_hat) if store_markers else None
     timings["torques_s"] = _time.perf_counter() - tic
     return Estimate(time=t, pressure=P, subsystem=sub, measured=meas.measured, q=q_hat,
