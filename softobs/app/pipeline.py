@@ -194,7 +194,10 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     release_memory()
     check = check_residual(log, est, model, tables, reg=reg,
                            marker_unit=read.marker_unit or "m", force=force_residual)
+    release_memory()
     contacts = analyse(model, est, ocfg)
+    # the measurement q_m is not written: not kept for the writer (a long log's memory)
+    est = dataclasses.replace(est, q_meas=None)
     release_memory()
     tell("estimated")
     warnings = [*log.warnings,

@@ -621,12 +621,12 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
 
     peak = _abs_max(tau_raw, valid) if valid.any() else 0.0
 
-    def runs_for(nm):
+    def runs_for(nm, record):
         # a floor far below any real noise keeps a noise-free record's whitening finite
         W = _whitener(nm.cov + ((1e-10 * peak) ** 2 + 1e-300) * np.eye(n))
         # each row of the product is its own: the unused rows are zeroed afterwards
         # (no masked copy of the record)
-        w = tau_raw @ W.T
+        w = record @ W.T
         w[~valid] = 0.0
         runs, score = active_intervals(w, valid, dt, nm.correlation_time,
                                        window=settings.window, level=settings.level,
@@ -636,12 +636,12 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
     if noise is None:
         proxy = SimpleNamespace(time=time, q=q, pressure=est.pressure, tau_raw=tau_raw)
         nm = noise_model(model, proxy, (), signal="raw", corr_time=0.0)
-        runs = runs_for(nm)[2]              # the first pass's whitened record is not kept
+        runs = runs_for(nm, tau_raw)[2]     # the first pass's whitened record is not kept
         nm = empirical_noise(time, tau_raw, valid, runs, skip=skip) or nm
         del proxy
     else:
         nm = noise
-    W, w, runs, score = runs_for(nm)
+    W, w, runs, score = runs_for(nm, tau_raw)
     del tau_raw                             # from here on the whitened record w is used
     cands = rim_candidates(model, settings.rim_step)
     blocks = block_hypotheses(model, q, w, valid, W, runs, cands, dt, nm.correlation_time,

@@ -21,7 +21,7 @@ from softobs.atomic import ResultsFolder, sha256_file
 from softobs.units import PRESSURE_UNITS
 
 #: rows per block when a results table is built and written
-BLOCK_ROWS = 50_000
+BLOCK_ROWS = 16_384
 
 
 def _blocks(T):

@@ -51,7 +51,8 @@ class Estimate:
     time (T,); pressure (T,) Pa; subsystem (T,) 0-based; measured (T,) bool;
     q, qd, p, tau (T, n); tau_raw (T, n) before the torque filter (None in a pipeline run
     whose contact analysis does not read it); q_meas (T, n) the
-    measurement (NaN where not measured); cond (T,) of the marker rows used;
+    measurement (NaN where not measured; None in a pipeline run once its contacts are
+    analysed); cond (T,) of the marker rows used;
     markers (T, n_markers, 3) the forward kinematics of q^, or None when not stored
     (:func:`marker_rows` computes any rows of it).
     """
