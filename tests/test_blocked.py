@@ -1,0 +1,288 @@
+"""Blocked computations for long logs equal the one-shot ones, bit for bit.
+
+A one-hour 240 Hz log has 864,000 samples; the per-sample steps run a block of samples
+at a time to bound their temporaries. Each test runs a step with blocks much smaller
+than a short record (and block sizes that do not divide it) against the whole-record
+formula written out here, and compares the bytes: a changed summation order would show
+in the last bit.
+"""
+
+import dataclasses
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from softobs.contact import identify, segment, structured
+from softobs.io import logs, registration
+from softobs.io.results import marker_errors, markers_frame
+from softobs.observe import observer, residual, smo_kernels
+
+BLOCKS = (1, 2, 7, 64, 10**6)
+
+
+def same(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def record(rng, T, n=15, gaps=0.05):
+    """A smooth record (T, n) with noise and NaN rows (dropouts), and its time."""
+    t = np.cumsum(rng.uniform(0.9, 1.1, T)) / 240.0
+    x = np.sin(np.outer(t, rng.uniform(0.5, 3.0, n)) + rng.uniform(0, 6, n))
+    x += 1e-4 * rng.standard_normal((T, n))
+    x[rng.random(T) < gaps] = np.nan
+    return t, x
+
+
+# ----------------------------------------------------------------------- contact torque
+def one_shot_local_poly(time, x, half, order=3):
+    dt = float(np.median(np.diff(time)))
+    k = np.arange(-half, half + 1) * dt
+    P = np.linalg.pinv(np.vander(k, order + 1, increasing=True))
+    xp = np.concatenate([np.repeat(x[:1], half, 0), x, np.repeat(x[-1:], half, 0)])
+    win = np.lib.stride_tricks.sliding_window_view(xp, 2 * half + 1, axis=0)
+    c = np.einsum("pk,tnk->tpn", P[:3], win)
+    return c[:, 0], c[:, 1], 2.0 * c[:, 2]
+
+
+@pytest.mark.parametrize("block", BLOCKS)
+def test_local_poly_in_blocks_is_the_one_shot_fit(rng, block):
+    t, x = record(rng, 301, 4, gaps=0.0)
+    for got, want in zip(structured.local_poly(t, x, 6, block=block),
+                         one_shot_local_poly(t, x, 6), strict=True):
+        assert same(got, want)
+
+
+def test_offline_torque_in_blocks_is_the_one_shot_torque(model, rng):
+    T = 250
+    t, qm = record(rng, T)
+    qm = 0.05 * qm + model.rest
+    qm[:3] = np.nan                                  # a dropout at the start, and at the end
+    qm[-2:] = np.nan
+    measured = np.isfinite(qm).all(axis=1)
+    P = np.linspace(1.5, 3.5, T) * 6894.757293168361
+    est = SimpleNamespace(time=t, q_meas=qm, measured=measured, pressure=P,
+                          tau_raw=np.zeros((T, model.n)))
+    # the whole record at once: gaps interpolated, one fit, one inverse dynamics
+    q = qm.copy()
+    for i in range(q.shape[1]):
+        q[~measured, i] = np.interp(t[~measured], t[measured], qm[measured, i])
+    qs, qds, qdds = one_shot_local_poly(t, q, 6)
+    want = (model.inverse_dynamics(qs, qds, qdds, P)[0]
+            + model.static_batch(q, P) - model.static_batch(qs, P))
+    for block in (1, 5, 13, 64, 10**6):
+        tau, ok = structured.offline_torque(model, est, block=block)
+        assert same(ok, measured)
+        assert same(tau, want), block
+
+
+# ----------------------------------------------------------------------- activity, noise
+def one_shot_centred_sum(x, half):
+    T = x.shape[0]
+    c = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(x, axis=0)])
+    k = np.arange(T)
+    lo, hi = np.maximum(k - half, 0), np.minimum(k + half + 1, T)
+    return c[hi] - c[lo], (hi - lo).astype(float)
+
+
+@pytest.mark.parametrize("block", BLOCKS)
+def test_centred_sums_and_activity_in_blocks(rng, block):
+    T, n = 400, 15
+    w = rng.standard_normal((T, n)) * 10.0 ** rng.uniform(-3, 3, (T, 1))
+    w[150:230] += 2.0
+    valid = rng.random(T) > 0.1
+    for half in (1, 12):
+        s, cnt = segment.centred_sum(w, half, block=block)
+        s0, cnt0 = one_shot_centred_sum(w, half)
+        assert same(s, s0) and same(cnt, cnt0)
+    # the score, written out over the whole record
+    half = 12
+    w = rng.standard_normal((T, n))
+    w[150:230] += 2.0
+    s0, _ = one_shot_centred_sum(np.where(valid[:, None], w, 0.0), half)
+    m, _ = one_shot_centred_sum(valid.astype(float), half)
+    m = np.maximum(m, 1.0)
+    mean = s0 / m[:, None]
+    n_eff = np.clip(m * (1 / 240) / max(0.02, 1 / 240), 1.0, m)
+    score0 = np.sqrt(n_eff * np.einsum("ti,ti->t", mean, mean) / n)
+    score0[:5] = 0.0
+    runs, score = segment.active_intervals(w, valid, 1 / 240, 0.02, skip=5, block=block)
+    assert same(score, score0)
+    assert len(runs) == 1 and abs(runs[0][0] - 150) <= 15 and abs(runs[0][1] - 229) <= 15
+
+
+@pytest.mark.parametrize("block", BLOCKS)
+def test_marker_noise_floor_in_blocks(rng, block):
+    y = 1e-4 * rng.standard_normal((500, 7, 3)) + np.linspace(0, 1, 500)[:, None, None]
+    y[rng.random((500, 7)) < 0.1] = np.nan
+    d2 = (y[2:] - 2.0 * y[1:-1] + y[:-2]).ravel()
+    d2 = d2[np.isfinite(d2)]
+    want = float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
+    assert registration.noise_floor(y, block=block) == want
+    assert np.isnan(registration.noise_floor(y[:2], block=block))
+    assert np.isnan(registration.noise_floor(np.full((9, 2, 3), np.nan), block=block))
+
+
+@pytest.mark.parametrize("block", BLOCKS)
+def test_covariance_of_the_kept_rows_is_numpys(rng, block):
+    x = rng.standard_normal((300, 15)) * rng.uniform(0.1, 10.0, 15) + 3.0
+    keep = rng.random(300) < 0.7
+    want_keep, want_all = np.cov(x[keep].T), np.cov(x.T)
+    assert same(structured._cov_rows(x.copy(), keep, block=block), want_keep)
+    assert same(structured._cov_rows(x.copy(), block=block), want_all)
+
+
+def test_free_motion_noise_statistics(model, rng):
+    """The per-coordinate medians of the noise models: the whole-record formulas."""
+    T, n = 2000, model.n
+    t = np.arange(T) / 240.0
+    tau = rng.standard_normal((T, n)) * rng.uniform(0.01, 1.0, n)
+    tau[700:800] += 5.0
+    valid = rng.random(T) > 0.05
+    runs = [(700, 799)]
+    nm = structured.empirical_noise(t, tau, valid, runs, skip=10)
+    free = valid.copy()
+    free[:10] = False
+    free &= ~((t >= t[700] - 0.2) & (t <= t[799] + 0.2))
+    x = tau[free] - np.median(tau[free], axis=0)
+    sig = np.maximum(1.4826 * np.median(np.abs(x), axis=0), 1e-300)
+    keep = np.all(np.abs(x) <= 5.0 * sig, axis=1)
+    C = np.cov(x[keep].T)
+    assert same(nm.cov, 0.95 * C + 0.05 * np.diag(np.diag(C)))
+    est = SimpleNamespace(time=t, tau_raw=tau, q=np.tile(model.rest, (T, 1)),
+                          pressure=np.full(T, 2.5 * 6894.757293168361))
+    got = identify.noise_model(model, est, (), signal="raw", corr_time=0.0, shape="diagonal")
+    fm = identify.free_mask(t, ()) & np.all(np.isfinite(tau), axis=1)
+    xf = tau[fm]
+    sigma = np.maximum(1.4826 * np.median(np.abs(xf - np.median(xf, axis=0)), axis=0),
+                       1e-12)
+    assert same(got.cov, np.eye(n) * np.outer(sigma, sigma))
+
+
+def test_abs_max_in_blocks(rng):
+    x = rng.standard_normal((257, 15))
+    valid = rng.random(257) > 0.5
+    for block in (1, 10, 1000):
+        assert structured._abs_max(x, valid, block=block) == float(np.max(np.abs(x[valid])))
+
+
+# ----------------------------------------------------------------------- observer
+def test_zero_phase_filter_in_place_is_the_reversed_copy_filter(rng):
+    t, x = record(rng, 500, 6, gaps=0.0)
+    alpha = 1.0 - np.exp(-np.diff(t) / 0.25)
+    y = smo_kernels.first_order_filter(x, alpha)
+    want = smo_kernels.first_order_filter(np.ascontiguousarray(y[::-1]), alpha[::-1])[::-1]
+    assert same(observer.low_pass(t, x, 0.25, zero_phase=True), np.ascontiguousarray(want))
+    assert same(observer.low_pass(t, x, 0.25), y)
+    # into a strided part of a larger array (the differentiator's spent state)
+    Z = np.zeros((500, 3, 6))
+    out = observer.low_pass(t, x, 0.25, zero_phase=True, out=Z[:, 2])
+    assert np.shares_memory(out, Z) and same(np.ascontiguousarray(out), want)
+    assert same(observer.low_pass(t, x, 0.0), x)
+
+
+def test_nonlinear_torques_in_blocks(model, tables, rng):
+    T = 101
+    q = model.rest + 0.05 * rng.standard_normal((T, model.n))
+    qd, a = rng.standard_normal((2, T, model.n))
+    P = np.full(T, 2.0 * 6894.757293168361)
+    want = model.inverse_dynamics(q, qd, a, P)
+    sub = np.zeros(T, dtype=int)
+    for block in (1, 10, 10**6):
+        got = observer.model_torques(model, tables, "nonlinear", sub, q, qd, a, P, block=block)
+        assert same(got[0], want[0]) and same(got[1], want[1])
+
+
+def test_estimate_without_stored_markers(model, tables, observer_cfg, rng):
+    """The residual check and the writer's markers from q^: those of the stored ones."""
+    from softobs.io.logs import log_from_arrays
+
+    T = 300
+    t = np.arange(T) / 240.0
+    q = model.rest + 0.02 * np.sin(np.outer(t, np.arange(1, model.n + 1)))
+    y = model.markers_batch(q) + 5e-5 * rng.standard_normal((T, len(model.marker_names), 3))
+    y[100:110, 2] = np.nan
+    P = np.full(T, 2.0 * 6894.757293168361)
+    full = observer.run_observer(model, tables, observer_cfg, t, P, y)
+    lean = observer.run_observer(model, tables, observer_cfg, t, P, y, store_markers=False)
+    assert lean.markers is None and same(lean.q, full.q) and same(lean.tau, full.tau)
+    assert same(observer.marker_rows(model, lean, slice(40, 77)), full.markers[40:77])
+    log = log_from_arrays(t, P, y, model.marker_names)
+    assert residual.check_residual(log, lean, model, tables) == \
+        residual.check_residual(log, full, model, tables)
+    assert same(marker_errors(lean, log, model), marker_errors(full, log))
+    a = markers_frame(lean, log, rows=slice(13, 250), model=model)
+    b = markers_frame(full, log, rows=slice(13, 250))
+    assert a.equals(b)
+    with pytest.raises(ValueError, match="pass the model"):
+        marker_errors(lean, log)
+    # the pipeline's slimmed estimate: nothing it writes changes
+    slim = dataclasses.replace(lean, tau_raw=None, q_meas=None)
+    assert same(marker_errors(slim, log, model), marker_errors(full, log))
+
+
+# ----------------------------------------------------------------------- reader
+def write_log(path, rows, header="time,pressure,m1_x,m1_y,m1_z"):
+    path.write_text(header + "\n" + "\n".join(rows) + "\n")
+    return str(path)
+
+
+def lines(rng, T):
+    v = rng.standard_normal((T, 3)) * 0.01 + 0.1
+    return [f"{k / 240:.9g},{2.0 + 0.001 * k:.9g},{a:.9g},{b:.9g},{c:.9g}"
+            for k, (a, b, c) in enumerate(v)]
+
+
+@pytest.fixture
+def small_blocks(monkeypatch):
+    """Blocks of a few lines when the reader splits and parses the text."""
+    monkeypatch.setattr(logs, "LINE_BLOCK_CHARS", 200)
+    monkeypatch.setattr(logs, "PARSE_BLOCK_BYTES", 300)
+
+
+def read_both(path, monkeypatch):
+    whole = logs.read_log(path, ["m1"])
+    monkeypatch.setattr(logs, "LINE_BLOCK_CHARS", 200)
+    monkeypatch.setattr(logs, "PARSE_BLOCK_BYTES", 300)
+    return whole, logs.read_log(path, ["m1"])
+
+
+def test_reader_in_blocks_reads_the_same_numbers(tmp_path, rng, monkeypatch):
+    rows = lines(rng, 400)
+    rows[17] = "   "                                  # a blank line, kept out
+    rows[50] = rows[50].replace(rows[50].split(",")[3], "")    # an empty cell: missing
+    rows[90] = rows[90].replace(rows[90].split(",")[2], "1e-3")
+    whole, blocked = read_both(write_log(tmp_path / "a.csv", rows), monkeypatch)
+    for k in ("time", "pressure", "markers"):
+        assert same(getattr(blocked, k), getattr(whole, k))
+    assert blocked.n_samples == 399 and np.isnan(blocked.markers[49]).all()
+
+
+def test_reader_in_blocks_falls_back_to_the_whole_parse(tmp_path, rng, monkeypatch):
+    """Integer cells in some blocks only (the pressure at 0 for a while): the same log."""
+    rows = lines(rng, 300)
+    for k in range(120):
+        f = rows[k].split(",")
+        f[1] = "0"
+        rows[k] = ",".join(f)
+    whole, blocked = read_both(write_log(tmp_path / "b.csv", rows), monkeypatch)
+    for k in ("time", "pressure", "markers"):
+        assert same(getattr(blocked, k), getattr(whole, k))
+
+
+def test_reader_in_blocks_names_the_bad_line(tmp_path, rng, small_blocks):
+    from softobs.errors import DataError
+
+    rows = lines(rng, 300)
+    rows[200] = rows[200] + ",9"                       # a damaged line in a later block
+    with pytest.raises(DataError, match="line 202: has 6 fields.*damaged"):
+        logs.read_log(write_log(tmp_path / "c.csv", rows), ["m1"])
+    rows = lines(rng, 300)
+    rows[-1] = ",".join(rows[-1].split(",")[:3])      # the last line cut short
+    with pytest.raises(DataError, match="line 301: has 3 fields.*truncated"):
+        logs.read_log(write_log(tmp_path / "d.csv", rows), ["m1"])
+    rows = lines(rng, 300)
+    rows[250] = rows[250].replace(rows[250].split(",")[4], "abc")
+    with pytest.raises(DataError, match="line 252, column 'm1_z': 'abc'"):
+        logs.read_log(write_log(tmp_path / "e.csv", rows), ["m1"])
