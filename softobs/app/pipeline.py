@@ -21,12 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from softobs.contact.analysis import analyse
+from softobs.contact.analysis import analyse, reads_raw_torque
 from softobs.io import checks, registration
 from softobs.io.outliers import reject_outliers
 from softobs.io.readers import read_any
 from softobs.io.results import write_results
-from softobs.observe.observer import run_observer
+from softobs.observe.observer import marker_rows, run_observer
 from softobs.observe.residual import check_residual
 
 __all__ = ["LogRun", "ReadOptions", "estimate", "read_root", "run_log", "without_base"]
@@ -52,6 +52,20 @@ class LogRun:
     est: object        #: softobs.observe.observer.Estimate
     contacts: object   #: softobs.contact.analysis.ContactAnalysis
     summary: dict      #: summary.json's content
+
+
+def release_memory() -> None:
+    """Return the freed heap to the system (glibc's malloc_trim; elsewhere nothing).
+
+    Between the steps of a long log: the arrays a step freed would otherwise stay
+    resident and add to the next step's peak.
+    """
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
 
 
 def read_root(path, rcfg, model, tables, read: ReadOptions = ReadOptions()):
@@ -110,7 +124,10 @@ def without_base(log, marker_disc):
 def estimate(method, model, tables, cfg, log):
     """Step 2: the estimate of one log by ``method`` (``'smo'``: the observer itself)."""
     if method == "smo":        # the default: no need to import the baselines
-        return run_observer(model, tables, cfg, log.time, log.pressure, log.markers)
+        # the reconstructed markers are not stored (a long log's largest array): the
+        # residual check and the writer compute them a block of samples at a time
+        return run_observer(model, tables, cfg, log.time, log.pressure, log.markers,
+                            store_markers=False)
     from softobs.observe.baselines import run_method
 
     return run_method(method, model, tables, cfg, log.time, log.pressure, log.markers)
@@ -168,11 +185,20 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     tell = progress or (lambda _msg: None)
     log, reg = read_root(path, rcfg, model, tables, read)
     checks.check_cost(log, ocfg.substeps)
+    release_memory()
     tell("read")
     est = estimate(method, model, tables, ocfg, without_base(log, model.marker_disc))
+    if not reads_raw_torque(ocfg, est):
+        # nothing after this reads the unfiltered torque: not kept (a long log's memory)
+        est = dataclasses.replace(est, tau_raw=None)
+    release_memory()
     check = check_residual(log, est, model, tables, reg=reg,
                            marker_unit=read.marker_unit or "m", force=force_residual)
+    release_memory()
     contacts = analyse(model, est, ocfg)
+    # the measurement q_m is not written: not kept for the writer (a long log's memory)
+    est = dataclasses.replace(est, q_meas=None)
+    release_memory()
     tell("estimated")
     warnings = [*log.warnings,
                 *checks.pressure_warnings(log, tables),
@@ -194,7 +220,8 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     log_w, est_w = log, est
     if markers_frame == "tracker" and reg is not None:
         log_w = dataclasses.replace(log, markers=registration.to_tracker(reg, log.markers))
-        est_w = dataclasses.replace(est, markers=registration.to_tracker(reg, est.markers))
+        est_w = dataclasses.replace(est, markers=registration.to_tracker(
+            reg, marker_rows(model, est)))
     summary = write_results(out, est=est_w, log=log_w, model=model, tables=tables, cfg=ocfg,
                             contacts=contacts, warnings=warnings, inputs=inputs,
                             command=command, configs=configs, force=force,

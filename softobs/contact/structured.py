@@ -341,12 +341,44 @@ def _refine_point(model: Model, tr: _Track, blocks, bq, bz, bA, cands, settings,
 
 
 # --------------------------------------------------------------------------- torque
-def local_poly(time, x, half: int, order: int = 3):
+#: samples per block of the per-sample torque computations: each block's temporaries
+#: are a few MB, and a sample's arithmetic does not depend on the block it falls in
+BLOCK_SAMPLES = 32768
+
+
+def _blocks(T: int, block: int):
+    """Yield (lo, hi) ranges of at most ``block`` samples covering 0 .. T."""
+    block = max(int(block), 1)
+    for lo in range(0, T, block):
+        yield lo, min(lo + block, T)
+
+
+def _poly_block(x, lo: int, hi: int, half: int, Pk):
+    """Return the local fit's coefficients (hi - lo, 3, n) at samples lo .. hi - 1 of x (T, n).
+
+    The rows lo - half .. hi - 1 + half of x padded with its first and last rows, as
+    one window of the whole padded record: the same einsum per sample.
+    """
+    T = x.shape[0]
+    a, b = lo - half, hi + half
+    parts = []
+    if a < 0:
+        parts.append(np.repeat(x[:1], -a, 0))
+    parts.append(x[max(a, 0):min(b, T)])
+    if b > T:
+        parts.append(np.repeat(x[-1:], b - T, 0))
+    xp = np.concatenate(parts) if len(parts) > 1 else parts[0]
+    win = np.lib.stride_tricks.sliding_window_view(xp, 2 * half + 1, axis=0)  # (m, n, 2h+1)
+    return np.einsum("pk,tnk->tpn", Pk, win)
+
+
+def local_poly(time, x, half: int, order: int = 3, *, block: int = BLOCK_SAMPLES):
     """Centred local polynomial fit (Savitzky-Golay) of x (T, n) on +-half samples.
 
     Zero lag: the fit at sample k uses k - half .. k + half (the ends are padded with
     the first and last values). Returns the value, first and second derivative, each
-    (T, n), on the median sample interval of ``time``.
+    (T, n), on the median sample interval of ``time``. Computed in blocks of ``block``
+    samples (bounded memory; the same numbers for any block size).
     """
     x = np.asarray(x, dtype=float)
     T = x.shape[0]
@@ -356,13 +388,34 @@ def local_poly(time, x, half: int, order: int = 3):
         return x.copy(), z, z
     k = np.arange(-half, half + 1) * dt
     P = np.linalg.pinv(np.vander(k, order + 1, increasing=True))      # (order + 1, 2h + 1)
-    xp = np.concatenate([np.repeat(x[:1], half, 0), x, np.repeat(x[-1:], half, 0)])
-    win = np.lib.stride_tricks.sliding_window_view(xp, 2 * half + 1, axis=0)  # (T, n, 2h+1)
-    c = np.einsum("pk,tnk->tpn", P[:3], win)
-    return c[:, 0], c[:, 1], 2.0 * c[:, 2]
+    out = np.empty((3,) + x.shape)
+    for lo, hi in _blocks(T, block):
+        c = _poly_block(x, lo, hi, half, P[:3])
+        out[0, lo:hi] = c[:, 0]
+        out[1, lo:hi] = c[:, 1]
+        out[2, lo:hi] = 2.0 * c[:, 2]
+    return out[0], out[1], out[2]
 
 
-def offline_torque(model: Model, est, half: int = 6, order: int = 3):
+def _filled(t, qmeas, ok, okidx, lo: int, hi: int):
+    """Rows lo .. hi - 1 of q_m (T, n) with the unmeasured ones interpolated linearly.
+
+    The interpolation of a row uses only the measured rows around it, so a block's rows
+    are those of the whole record interpolated at once.
+    """
+    q = np.array(qmeas[lo:hi], dtype=float)
+    miss = np.flatnonzero(~ok[lo:hi])
+    if miss.size:
+        s0 = max(int(np.searchsorted(okidx, lo)) - 1, 0)
+        s1 = min(int(np.searchsorted(okidx, hi)) + 1, okidx.size)
+        near = okidx[s0:s1]
+        for i in range(q.shape[1]):
+            q[miss, i] = np.interp(t[lo + miss], t[near], qmeas[near, i])
+    return q
+
+
+def offline_torque(model: Model, est, half: int = 6, order: int = 3, *,
+                   block: int = BLOCK_SAMPLES):
     """Compute the zero-lag per-sample torque of a log from the observer's measurement.
 
     tau = ID(q_s, qd_s, qdd_s) + [S(q_m) - S(q_s)], with ID the inverse dynamics
@@ -376,22 +429,39 @@ def offline_torque(model: Model, est, half: int = 6, order: int = 3):
     ----------
     model : the robot; est : an Estimate (``time``, ``q_meas``, ``measured``,
         ``pressure``, and ``q`` where nothing is measured)
+    block : samples per block of the computation (memory; the result does not
+        depend on it)
 
     Returns
     -------
     tau : (T, n) N m; valid : (T,) bool, the measured samples
     """
     t = np.asarray(est.time, dtype=float)
-    ok = np.asarray(est.measured, dtype=bool) & np.all(np.isfinite(est.q_meas), axis=1)
+    qmeas = np.asarray(est.q_meas)
+    ok = np.asarray(est.measured, dtype=bool) & np.all(np.isfinite(qmeas), axis=1)
     if ok.sum() < 2:
         return np.asarray(est.tau_raw, dtype=float), ok
-    qm = np.array(est.q_meas, dtype=float)
-    for i in range(qm.shape[1]):
-        qm[~ok, i] = np.interp(t[~ok], t[ok], qm[ok, i])
-    qs, qds, qdds = local_poly(t, qm, half, order)
+    T, n = qmeas.shape
     P = np.asarray(est.pressure, dtype=float)
-    tau = (model.inverse_dynamics(qs, qds, qdds, P)[0]
-           + model.static_batch(qm, P) - model.static_batch(qs, P))
+    okidx = np.flatnonzero(ok)
+    if half < 1 or T < 2 * half + 1:
+        qm = _filled(t, qmeas, ok, okidx, 0, T)
+        qs, qds, qdds = local_poly(t, qm, half, order)
+        return (model.inverse_dynamics(qs, qds, qdds, P)[0]
+                + model.static_batch(qm, P) - model.static_batch(qs, P)), ok
+    dt = float(np.median(np.diff(t)))
+    k = np.arange(-half, half + 1) * dt
+    Pk = np.linalg.pinv(np.vander(k, order + 1, increasing=True))[:3]  # as in local_poly
+    tau = np.empty((T, n))
+    for lo, hi in _blocks(T, block):
+        a, b = max(lo - half, 0), min(hi + half, T)
+        qm = _filled(t, qmeas, ok, okidx, a, b)                    # rows a .. b - 1
+        # the fit at lo .. hi - 1 from the rows around them (padded at the record's ends)
+        c = _poly_block(qm, lo - a, hi - a, half, Pk)
+        qs, qds, qdds = c[:, 0], c[:, 1], 2.0 * c[:, 2]
+        Pb, qmb = P[lo:hi], qm[lo - a:hi - a]
+        tau[lo:hi] = (model.inverse_dynamics(qs, qds, qdds, Pb)[0]
+                      + model.static_batch(qmb, Pb) - model.static_batch(qs, Pb))
     return tau, ok
 
 
@@ -410,13 +480,49 @@ def empirical_noise(time, tau, valid, runs, *, skip: int = 0, margin: float = 0.
         free &= ~((time >= time[a] - margin) & (time <= time[b] + margin))
     if free.sum() < 10 * n:
         return None
-    x = tau[free] - np.median(tau[free], axis=0)
+    # the medians a coordinate at a time (each column's own: the same order statistics)
+    x = tau[free]
+    x -= np.array([np.median(x[:, i]) for i in range(n)])
     # robust scale per coordinate (MAD), correlation from the samples within 5 sigma
-    sig = np.maximum(1.4826 * np.median(np.abs(x), axis=0), 1e-300)
-    keep = np.all(np.abs(x) <= 5.0 * sig, axis=1)
-    C = np.cov(x[keep].T) if keep.sum() > 10 * n else np.cov(x.T)
+    sig = np.maximum(1.4826 * np.array([np.median(np.abs(x[:, i])) for i in range(n)]),
+                     1e-300)
+    keep = np.ones(x.shape[0], dtype=bool)
+    for i in range(n):
+        keep &= np.abs(x[:, i]) <= 5.0 * sig[i]
+    C = _cov_rows(x, keep if keep.sum() > 10 * n else None)
     C = (1.0 - shrink) * C + shrink * np.diag(np.diag(C))
     return NoiseModel(C, 0.0)
+
+
+def _abs_max(x, valid, block: int = BLOCK_SAMPLES) -> float:
+    """Return max |x[valid]| of x (T, n) (a block of samples at a time)."""
+    out = 0.0
+    for lo, hi in _blocks(x.shape[0], block):
+        v = valid[lo:hi]
+        if v.any():
+            out = max(out, float(np.max(np.abs(x[lo:hi][v]))))
+    return out
+
+
+def _cov_rows(x, keep=None, block: int = BLOCK_SAMPLES) -> np.ndarray:
+    """Return ``np.cov(x[keep].T)`` (n, n) for x (N, n), without a copy of x[keep].
+
+    The same arithmetic as np.cov (its layout too): the variables are the columns of
+    ``x[keep]``, their means removed in place, the product with the transpose over
+    N - 1. ``x`` is overwritten: its kept rows are moved to its front, in order.
+    """
+    if keep is not None:
+        m = 0
+        for lo, hi in _blocks(x.shape[0], block):       # rows only move forward
+            rows = x[lo:hi][keep[lo:hi]]
+            x[m:m + rows.shape[0]] = rows
+            m += rows.shape[0]
+        x = x[:m]
+    X = x.T                                                  # (n, N), a view
+    X -= np.average(X, axis=1)[:, None]
+    c = np.dot(X, X.T.conj())
+    c *= np.true_divide(1, X.shape[1] - 1)
+    return c
 
 
 def _refit_blocks(model: Model, blocks, bq, bz, W, cands, est_pts, settings):
@@ -513,12 +619,15 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
     dt = float(np.median(np.diff(time))) if T > 1 else 1.0
     skip = int(np.searchsorted(time, time[0] + settings.skip))
 
-    peak = float(np.max(np.abs(tau_raw[valid]))) if valid.any() else 0.0
+    peak = _abs_max(tau_raw, valid) if valid.any() else 0.0
 
-    def runs_for(nm):
+    def runs_for(nm, record):
         # a floor far below any real noise keeps a noise-free record's whitening finite
         W = _whitener(nm.cov + ((1e-10 * peak) ** 2 + 1e-300) * np.eye(n))
-        w = np.where(valid[:, None], tau_raw, 0.0) @ W.T
+        # each row of the product is its own: the unused rows are zeroed afterwards
+        # (no masked copy of the record)
+        w = record @ W.T
+        w[~valid] = 0.0
         runs, score = active_intervals(w, valid, dt, nm.correlation_time,
                                        window=settings.window, level=settings.level,
                                        release=settings.release, skip=skip)
@@ -527,11 +636,13 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
     if noise is None:
         proxy = SimpleNamespace(time=time, q=q, pressure=est.pressure, tau_raw=tau_raw)
         nm = noise_model(model, proxy, (), signal="raw", corr_time=0.0)
-        W, w, runs, score = runs_for(nm)
+        runs = runs_for(nm, tau_raw)[2]     # the first pass's whitened record is not kept
         nm = empirical_noise(time, tau_raw, valid, runs, skip=skip) or nm
+        del proxy
     else:
         nm = noise
-    W, w, runs, score = runs_for(nm)
+    W, w, runs, score = runs_for(nm, tau_raw)
+    del tau_raw                             # from here on the whitened record w is used
     cands = rim_candidates(model, settings.rim_step)
     blocks = block_hypotheses(model, q, w, valid, W, runs, cands, dt, nm.correlation_time,
                               block=settings.block, max_forces=settings.max_forces,

@@ -192,8 +192,11 @@ def _make_log(
     marker_names: Sequence[str],
     truth: Mapping[str, np.ndarray],
     warnings: Iterable[str],
+    *,
+    owned: bool = False,
 ) -> Log:
-    markers = np.array(markers, dtype=float)  # a copy: we write NaN into it
+    # a copy (we write NaN into it), unless the caller hands over its own new array
+    markers = np.asarray(markers, dtype=float) if owned else np.array(markers, dtype=float)
     if markers.size:
         markers[np.isnan(markers).any(axis=2)] = np.nan
     return Log(
@@ -297,6 +300,35 @@ def read_log_text(path: str) -> str:
     return text.replace("\r\n", "\n").replace("\r", "\n")
 
 
+#: characters per block of lines when a log's text is split (bounded memory)
+LINE_BLOCK_CHARS = 1 << 24
+#: bytes per block of lines parsed at once (the parser's memory is a few times it)
+PARSE_BLOCK_BYTES = 1 << 25
+
+
+def _float_cells(cells) -> tuple[np.ndarray, np.ndarray, object]:
+    """Convert a column as :func:`softobs.io.text.to_float` (a Series, or parsed floats)."""
+    if isinstance(cells, np.ndarray):           # float64 from the parser: to_float's path
+        bad = np.isinf(cells)
+        return cells, bad, lambda r: repr(float(cells[r]))
+    return to_float(cells)
+
+
+def _line_blocks(text: str, size: int = LINE_BLOCK_CHARS):
+    r"""Yield the lines of ``text`` as lists of about ``size`` characters each.
+
+    Together they are ``text.split("\n")``, in order.
+    """
+    start, n = 0, len(text)
+    while True:
+        end = text.find("\n", start + size) if start + size < n else -1
+        if end < 0:
+            yield text[start:].split("\n")
+            return
+        yield text[start:end].split("\n")
+        start = end + 1
+
+
 class _Csv:
     """One CSV file, split into header and data lines, columns loaded on demand."""
 
@@ -304,36 +336,64 @@ class _Csv:
         self.path = path
         self.role = role  # "log", "marker file" or "pressure file", for messages
         text = read_log_text(path)
-        lines = text.split("\n")
-        kept = [i for i, line in enumerate(lines) if line.strip()]
-        if not kept:
+        # the lines, a block at a time (a one-hour log has about 860,000): the kept ones
+        # (not blank) of the body become one UTF-8 byte string, the text is then dropped
+        header = None
+        body_idx: list[int] = []
+        parts: list[bytes] = []
+        self._bad_count: tuple[int, int] | None = None    # (line index, fields) of the first
+        nf = 0
+        first_line = 0
+        for lines in _line_blocks(text):
+            kept = [i for i, line in enumerate(lines) if line.strip()]
+            if header is None and kept:
+                self.header_line = first_line + kept[0] + 1
+                header = lines[kept[0]]
+                names = self._parse_header(header)
+                nf = len(names)
+                kept = kept[1:]
+            if kept:
+                body_idx.extend(first_line + i for i in kept)
+                if self._bad_count is None:
+                    for i in kept:
+                        got = lines[i].count(",") + 1
+                        if got != nf:
+                            self._bad_count = (first_line + i, got)
+                            break
+                parts.append("\n".join([lines[i] for i in kept]).encode("utf-8"))
+            first_line += len(lines)
+        del text
+        if header is None:
             raise DataError(
                 f"{path}: the file is empty; expected a CSV {role} with a header line "
                 f"({self._expected_header()}) and one line per sample"
             )
-        self.header_line = kept[0] + 1
-        header = lines[kept[0]]
-        try:
-            names = next(csv.reader([header]))
-        except (csv.Error, StopIteration) as exc:
-            raise DataError(
-                f"{path}: line {self.header_line}: the header cannot be parsed as CSV ({exc})"
-            ) from None
-        self.names = [n.strip() for n in names]
-        self._check_duplicates()
-
-        body_idx = kept[1:]
         # a compact int array: a one-hour log has about 860,000 lines
         self.row_lines: np.ndarray | None = np.asarray(body_idx, dtype=np.int64) + 1
-        self.body = "\n".join(lines[i] for i in body_idx)
         self.n_rows = len(body_idx)
+        last_body = body_idx[-1] if body_idx else -1
+        del body_idx
+        self.body = b"\n".join(parts)
+        del parts
         if self.n_rows == 0:
             raise DataError(
                 f"{path}: has a header (line {self.header_line}) but no data lines; "
                 "a log needs at least 2 samples"
             )
-        if '"' not in self.body:
-            self._check_field_counts(lines, body_idx)
+        if b'"' not in self.body:
+            self._check_field_counts(last_body)
+
+    def _parse_header(self, header: str) -> list[str]:
+        try:
+            names = next(csv.reader([header]))
+        except (csv.Error, StopIteration) as exc:
+            raise DataError(
+                f"{self.path}: line {self.header_line}: the header cannot be parsed as CSV "
+                f"({exc})"
+            ) from None
+        self.names = [n.strip() for n in names]
+        self._check_duplicates()
+        return self.names
 
     def _expected_header(self) -> str:
         return (
@@ -356,19 +416,23 @@ class _Csv:
                     "Rename or delete the extra column"
                 )
 
-    def _check_field_counts(self, lines: list[str], body_idx: list[int]) -> None:
+    def _check_field_counts(self, last_body: int) -> None:
+        """Refuse the first body line whose field count is not the header's.
+
+        ``last_body``: the index of the last body line (a short last line: truncated).
+        """
+        if self._bad_count is None:
+            return
+        i, got = self._bad_count
         nf = len(self.names)
-        for k, i in enumerate(body_idx):
-            got = lines[i].count(",") + 1
-            if got != nf:
-                if got < nf and k == len(body_idx) - 1:
-                    why = "the file looks truncated (its last line is incomplete)"
-                else:
-                    why = "the line is damaged or a cell contains a comma"
-                raise DataError(
-                    f"{self.path}: line {i + 1}: has {got} fields but the header "
-                    f"(line {self.header_line}) has {nf}; {why}. Repair or delete the line"
-                )
+        if got < nf and i == last_body:
+            why = "the file looks truncated (its last line is incomplete)"
+        else:
+            why = "the line is damaged or a cell contains a comma"
+        raise DataError(
+            f"{self.path}: line {i + 1}: has {got} fields but the header "
+            f"(line {self.header_line}) has {nf}; {why}. Repair or delete the line"
+        )
 
     def where(self, row: int) -> str:
         """'line N' of data row `row` (0-based), or 'data row k' if lines are unknown."""
@@ -408,39 +472,24 @@ class _Csv:
         """Parse `columns` (name -> what the column should hold) to float arrays (T,).
 
         Empty and NaN cells become NaN; the first non-numeric or infinite cell (lowest line,
-        then leftmost column) is a DataError.
+        then leftmost column) is a DataError. Called once: the body's text is then dropped.
         """
         idx = [self.names.index(c) for c in columns]
-        try:
-            df = pd.read_csv(
-                # bytes, not StringIO: a StringIO of a large text may hold 4 bytes a char
-                io.BytesIO(self.body.encode("utf-8")),
-                encoding="utf-8",
-                header=None,
-                names=list(range(len(self.names))),
-                usecols=idx,
-                index_col=False,
-                keep_default_na=False,
-                na_values=_NA_VALUES,
-                skip_blank_lines=True,
-                engine="c",
-                low_memory=False,
-            )
-        except Exception as exc:  # any parser failure is bad data
-            lines = str(exc).strip().splitlines()
-            detail = lines[0] if lines else type(exc).__name__
-            raise DataError(
-                f"{self.path}: cannot be parsed as CSV ({detail}); "
-                "check that it is a comma-separated text file with one line per sample"
-            ) from None
-        if len(df) != self.n_rows:  # quoted cells spanning lines: line numbers unknown
+        body, self.body = self.body, b""      # parsed once: its text is not kept
+        fast = self._load_blocks(body, idx)
+        if fast is not None:
+            cells = fast
+        else:
+            cells = self._parse(body, idx)
+        del body
+        if len(cells[idx[0]]) != self.n_rows:  # quoted cells spanning lines: lines unknown
             self.row_lines = None
-            self.n_rows = len(df)
+            self.n_rows = len(cells[idx[0]])
 
         out: dict[str, np.ndarray] = {}
         first_bad: tuple[int, int, str, str] | None = None  # (row, column index, name, value)
         for name, j in zip(columns, idx, strict=True):
-            values, bad, raw = to_float(df[j])
+            values, bad, raw = _float_cells(cells[j])
             out[name] = values
             if bad.any():
                 r = int(np.argmax(bad))
@@ -458,6 +507,62 @@ class _Csv:
                 )
             )
         return out
+
+    def _read_csv(self, data: bytes, idx: list[int]) -> pd.DataFrame:
+        return pd.read_csv(
+            # bytes, not StringIO: a StringIO of a large text may hold 4 bytes a char
+            io.BytesIO(data),
+            encoding="utf-8",
+            header=None,
+            names=list(range(len(self.names))),
+            usecols=idx,
+            index_col=False,
+            keep_default_na=False,
+            na_values=_NA_VALUES,
+            skip_blank_lines=True,
+            engine="c",
+            low_memory=False,
+        )
+
+    def _load_blocks(self, body: bytes, idx: list[int],
+                     size: int = PARSE_BLOCK_BYTES) -> dict[int, np.ndarray] | None:
+        """Parse a large body a block of lines at a time, or None to parse it whole.
+
+        Only when every block's every column comes out as float64 (each cell is then
+        parsed as the whole body's parse would: the same numbers) and no cell is quoted;
+        anything else (text cells, integers, parser errors) is left to the whole parse,
+        whose messages are the reader's.
+        """
+        if len(body) <= size or b'"' in body:
+            return None
+        cols: dict[int, np.ndarray] = {j: np.empty(self.n_rows) for j in idx}
+        start, row = 0, 0
+        while start < len(body):
+            end = body.find(b"\n", start + size)
+            end = len(body) if end < 0 else end
+            try:
+                df = self._read_csv(body[start:end], idx)
+            except Exception:  # noqa: BLE001 - the whole parse says what is wrong
+                return None
+            m = len(df)
+            if row + m > self.n_rows or any(df[j].dtype != np.float64 for j in idx):
+                return None
+            for j in idx:
+                cols[j][row:row + m] = df[j].to_numpy()
+            row += m
+            start = end + 1
+        return cols if row == self.n_rows else None
+
+    def _parse(self, body: bytes, idx: list[int]) -> pd.DataFrame:
+        try:
+            return self._read_csv(body, idx)
+        except Exception as exc:  # any parser failure is bad data
+            lines = str(exc).strip().splitlines()
+            detail = lines[0] if lines else type(exc).__name__
+            raise DataError(
+                f"{self.path}: cannot be parsed as CSV ({detail}); "
+                "check that it is a comma-separated text file with one line per sample"
+            ) from None
 
 
 # ---------------------------------------------------------------------------------------
@@ -685,7 +790,8 @@ def read_log(
     markers = np.empty((n, len(names), 3))
     for k, m in enumerate(names):
         for a, ax in enumerate("xyz"):
-            markers[:, k, a] = cols[f"{m}_{ax}"]
+            c = f"{m}_{ax}"
+            markers[:, k, a] = cols[c] if c.startswith("true_") else cols.pop(c)  # dropped
     markers *= l_factor
     markers[np.isnan(markers).any(axis=2)] = np.nan
     check_marker_range(path, markers, l_unit)
@@ -694,7 +800,7 @@ def read_log(
             warnings.append(f"{path}: marker {m!r} has no valid sample (all its cells are empty)")
 
     truth = {c: cols[c] for c in truth_cols}
-    return _make_log(path, t, pressure_pa, markers, names, truth, warnings)
+    return _make_log(path, t, pressure_pa, markers, names, truth, warnings, owned=True)
 
 
 def pressure_from_file(

@@ -49,9 +49,12 @@ class Estimate:
     """The observer's output along a log (T samples, n coordinates, SI units).
 
     time (T,); pressure (T,) Pa; subsystem (T,) 0-based; measured (T,) bool;
-    q, qd, p, tau (T, n); tau_raw (T, n) before the torque filter; q_meas (T, n) the
-    measurement (NaN where not measured); cond (T,) of the marker rows used;
-    markers (T, n_markers, 3) the forward kinematics of q^.
+    q, qd, p, tau (T, n); tau_raw (T, n) before the torque filter (None in a pipeline run
+    whose contact analysis does not read it); q_meas (T, n) the
+    measurement (NaN where not measured; None in a pipeline run once its contacts are
+    analysed); cond (T,) of the marker rows used;
+    markers (T, n_markers, 3) the forward kinematics of q^, or None when not stored
+    (:func:`marker_rows` computes any rows of it).
     """
 
     time: np.ndarray
@@ -68,6 +71,17 @@ class Estimate:
     markers: np.ndarray
     scheme: str
     timings: dict = field(default_factory=dict)
+
+
+def marker_rows(model: Model, est, rows=slice(None)) -> np.ndarray:
+    """Return the estimate's markers at ``rows``, (m, n_markers, 3) m.
+
+    ``est.markers[rows]``, or the forward kinematics of ``est.q[rows]`` when the
+    estimate does not store them (the same numbers: each sample on its own).
+    """
+    if est.markers is not None:
+        return est.markers[rows]
+    return model.markers_batch(est.q[rows])
 
 
 def check_settings(cfg) -> None:
@@ -221,28 +235,49 @@ def lpv_theta(tables: OperatingTables, model_name: str, sub, q, qd, P) -> np.nda
     return Theta
 
 
-def model_torques(model: Model, tables: OperatingTables, model_name: str, sub, q, qd, a, P):
-    """Return tau = M a - Theta and p = M qd, (T, n) each, for the model of Theta (step 4)."""
+#: samples per call of the nonlinear model's inverse dynamics (bounded temporaries: the
+#: inputs' contiguous copies; each sample's arithmetic is the same in any block)
+BLOCK_SAMPLES = 65536
+
+
+def model_torques(model: Model, tables: OperatingTables, model_name: str, sub, q, qd, a, P, *,
+                  block: int = BLOCK_SAMPLES):
+    """Return tau = M a - Theta and p = M qd, (T, n) each, for the model of Theta (step 4).
+
+    ``block``: samples per call of the nonlinear inverse dynamics (memory only).
+    """
     if model_name == "nonlinear":
-        return model.inverse_dynamics(q, qd, a, P)
+        T = q.shape[0]
+        block = max(int(block), 1)
+        if T <= block:
+            return model.inverse_dynamics(q, qd, a, P)
+        tau, p = np.empty(q.shape), np.empty(q.shape)
+        for lo in range(0, T, block):
+            b = slice(lo, min(lo + block, T))
+            tau[b], p[b] = model.inverse_dynamics(q[b], qd[b], a[b], P[b])
+        return tau, p
     tau = per_subsystem(tables.M, sub, a) - lpv_theta(tables, model_name, sub, q, qd, P)
     return tau, per_subsystem(tables.M, sub, qd)
 
 
-def low_pass(t, x, tau_f: float, zero_phase: bool = False):
+def low_pass(t, x, tau_f: float, zero_phase: bool = False, out=None):
     """First-order low-pass y' = (x - y) / tau_f, exact for a held input, (T, n).
 
     ``zero_phase``: run it forward, then backward over the result (offline: no lag,
-    the squared magnitude response of the causal filter).
+    the squared magnitude response of the causal filter), in place. ``out`` (T, n): an
+    array to write the result into (returned), e.g. a spent part of a larger one.
     """
+    x = np.ascontiguousarray(x, dtype=float)
+    if out is None:
+        out = np.empty_like(x)
     if tau_f <= 0.0:
-        return x.copy()
+        out[...] = x
+        return out
     alpha = 1.0 - np.exp(-np.diff(np.asarray(t, dtype=float)) / tau_f)
-    y = smo_kernels.first_order_filter(np.ascontiguousarray(x, dtype=float), alpha)
+    smo_kernels.first_order_filter_into(x, alpha, out)
     if zero_phase:
-        y = smo_kernels.first_order_filter(np.ascontiguousarray(y[::-1]),
-                                           np.ascontiguousarray(alpha[::-1]))[::-1]
-    return y
+        smo_kernels.first_order_filter_backward(out, alpha)
+    return out
 
 
 def zero_phase_filter(cfg) -> bool:
@@ -270,7 +305,8 @@ def _diverged(cfg, t, k):
                             f"likely cause: {cause}")
 
 
-def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, markers) -> Estimate:
+def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, markers, *,
+                 store_markers: bool = True) -> Estimate:
     """Run the switched observer over a log.
 
     Parameters
@@ -281,6 +317,8 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
     time : (T,) s, strictly increasing (need not be uniform)
     pressure : (T,) measured pressure, Pa
     markers : (T, n_markers, 3) marker positions, m, NaN where missing
+    store_markers : keep the forward kinematics of q^ in the estimate (False:
+        ``Estimate.markers`` is None, :func:`marker_rows` gives them a block at a time)
 
     Returns
     -------
@@ -323,8 +361,11 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
         tau_raw, p_hat = X[:, 2].copy(), X[:, 1].copy()
     else:
         tau_raw, p_hat = model_torques(model, tables, cfg.model, sub, q_hat, qd_hat, a_hat, P)
-    tau = np.ascontiguousarray(low_pass(t, tau_raw, cfg.torque_filter, zero_phase_filter(cfg)))
-    est_markers = model.markers_batch(q_hat)
+    # the filtered torque takes the place of the spent a^ in the differentiator's state
+    # (T, 3, n): q^, qdot^ and tau^ are its three (T, n) views, nothing is copied
+    spent = a_hat if cfg.parameterization == "acceleration" else None
+    tau = low_pass(t, tau_raw, cfg.torque_filter, zero_phase_filter(cfg), out=spent)
+    est_markers = model.markers_batch(q_hat) if store_markers else None
     timings["torques_s"] = _time.perf_counter() - tic
     return Estimate(time=t, pressure=P, subsystem=sub, measured=meas.measured, q=q_hat,
                     qd=qd_hat, p=p_hat, tau=tau, tau_raw=tau_raw,
