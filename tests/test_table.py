@@ -282,9 +282,9 @@ def test_writer_alone_does_not_import_pandas(tmp_path):
         b'start,coord,disc\n1.0,"a,b",\n2.0,"q""",3\n'
 
 
-def test_estimate_writes_its_results_without_importing_pandas(tmp_path):
-    """The whole `softobs estimate`: pandas (which the readers may use) is unloaded and
-    barred once the estimate is made; writing the results folder must not need it."""
+def test_estimate_does_not_import_pandas(tmp_path):
+    """The whole `softobs estimate` of a plain log (read, estimate, contacts, write) runs
+    with pandas barred: its import costs about 0.2 s of a 1.5 s call (issue 17)."""
     src = resources.shipped("data", "contact.csv.gz")
     with gzip.open(src, "rt") as fh:
         lines = [next(fh) for _ in range(1 + 5 * 240)]
@@ -292,8 +292,6 @@ def test_estimate_writes_its_results_without_importing_pandas(tmp_path):
     log.write_text("".join(lines))
     out = _python(f"""
         import importlib.abc, sys
-        import softobs.app.pipeline as pipeline
-        from softobs.cli import main
 
         tried = []
 
@@ -301,20 +299,11 @@ def test_estimate_writes_its_results_without_importing_pandas(tmp_path):
             def find_spec(self, name, path=None, target=None):
                 if name == "pandas" or name.startswith("pandas."):
                     tried.append(name)
-                    raise ImportError("pandas imported while writing the results")
+                    raise ImportError("pandas imported by softobs estimate")
 
-        real = pipeline.write_results
+        sys.meta_path.insert(0, Bar())
+        from softobs.cli import main
 
-        def write_results(*args, **kw):
-            for m in [m for m in sys.modules if m == "pandas" or m.startswith("pandas.")]:
-                del sys.modules[m]
-            sys.meta_path.insert(0, Bar())
-            try:
-                return real(*args, **kw)
-            finally:
-                sys.meta_path.pop(0)
-
-        pipeline.write_results = write_results
         main.main(args=["estimate", {str(log)!r}, "-o", {str(tmp_path / "out")!r},
                         "--quiet", "--forces", "--force-residual"], standalone_mode=False)
         print(tried, "pandas" in sys.modules)

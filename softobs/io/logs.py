@@ -31,14 +31,17 @@ import stat
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from softobs import limits
 from softobs.errors import DataError, LimitError
 from softobs.io.text import check_time, read_bytes, to_float
 from softobs.units import LENGTH_UNITS, PRESSURE_UNITS, PSI
+
+if TYPE_CHECKING:      # pandas parses only what the compiled reader does not
+    import pandas as pd
 
 __all__ = [
     "Log",
@@ -304,6 +307,8 @@ def read_log_text(path: str) -> str:
 LINE_BLOCK_CHARS = 1 << 24
 #: bytes per block of lines parsed at once (the parser's memory is a few times it)
 PARSE_BLOCK_BYTES = 1 << 25
+#: bytes per block of lines of the compiled reader (its values: 8 bytes a cell read)
+COMPILED_BLOCK_BYTES = 1 << 22
 
 
 def _float_cells(cells) -> tuple[np.ndarray, np.ndarray, object]:
@@ -476,11 +481,10 @@ class _Csv:
         """
         idx = [self.names.index(c) for c in columns]
         body, self.body = self.body, b""      # parsed once: its text is not kept
-        fast = self._load_blocks(body, idx)
-        if fast is not None:
-            cells = fast
-        else:
-            cells = self._parse(body, idx)
+        cells = self._load_compiled(body, idx)
+        if cells is None:                     # anything but plain numbers: pandas reads it
+            fast = self._load_blocks(body, idx)
+            cells = fast if fast is not None else self._parse(body, idx)
         del body
         if len(cells[idx[0]]) != self.n_rows:  # quoted cells spanning lines: lines unknown
             self.row_lines = None
@@ -508,7 +512,40 @@ class _Csv:
             )
         return out
 
+    def _load_compiled(self, body: bytes, idx: list[int],
+                       size: int = COMPILED_BLOCK_BYTES) -> dict[int, np.ndarray] | None:
+        """Parse a plain numeric body with the compiled reader, a block of lines at a time.
+
+        The values are pandas' (:mod:`softobs.csvparse`); None when a cell is anything
+        but a number or a missing value (or a value is infinite), for the general parse
+        and its messages.
+        """
+        from softobs.csvparse import parse_columns
+
+        if b'"' in body:
+            return None
+        nf = len(self.names)
+        cols = {j: np.empty(self.n_rows) for j in idx}
+        start, row = 0, 0
+        while start < len(body):
+            end = body.find(b"\n", start + size)
+            end = len(body) if end < 0 else end
+            block = body[start:end]
+            m = block.count(b"\n") + 1
+            if row + m > self.n_rows:
+                return None
+            values = parse_columns(block, nf, idx, m)
+            if values is None:
+                return None
+            for c, j in enumerate(idx):
+                cols[j][row:row + m] = values[:, c]
+            row += m
+            start = end + 1
+        return cols if row == self.n_rows else None
+
     def _read_csv(self, data: bytes, idx: list[int]) -> pd.DataFrame:
+        import pandas as pd  # the general parse only: plain logs do without it
+
         return pd.read_csv(
             # bytes, not StringIO: a StringIO of a large text may hold 4 bytes a char
             io.BytesIO(data),
