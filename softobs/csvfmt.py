@@ -255,8 +255,9 @@ def format_rows(V: np.ndarray, kinds: np.ndarray, P: int, text=()) -> bytes:
             E[t, c] = int(exp)
     ntext = len(text)
     if ntext:
-        cells = [s for row in zip(*text, strict=True) for s in row]
-        lens = np.fromiter((len(s) for s in cells), np.int64, len(cells))
+        cells = list(text[0]) if ntext == 1 else [s for row in zip(*text, strict=True)
+                                                  for s in row]
+        lens = np.array(list(map(len, cells)), np.int64)
         toff = np.zeros(len(cells) + 1, np.int64)
         np.cumsum(lens, out=toff[1:])
         raw = np.frombuffer("".join(cells).encode("ascii"), np.uint8)
