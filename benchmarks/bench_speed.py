@@ -1,6 +1,7 @@
 """Speed and scale of ``softobs estimate`` (issue 17): prints one table.
 
     python benchmarks/bench_speed.py [--repeat 5] [--minutes 60] [--cold] [--no-dask]
+                                     [--only-long]
 
 - the whole ``softobs estimate data/experiment.csv.gz`` (50 s at 240 Hz, default settings,
   tables computed in memory), warm numba cache: median wall and CPU time of the runs;
@@ -11,7 +12,8 @@
   (identical bytes), when dask.distributed is installed;
 - a log of ``--minutes`` minutes (the 50-s log tiled, made in a temporary folder):
   wall time and peak resident memory of the command;
-- with ``--cold``: the first call with an empty numba cache (the compile time).
+- with ``--cold``: the first call with an empty numba cache (the compile time);
+- with ``--only-long``: only the long log's row.
 
 Times are medians of ``--repeat`` runs; the machine's load is printed with them.
 """
@@ -188,10 +190,15 @@ def main(argv=None):
                     help="length of the long log (0: skip it)")
     ap.add_argument("--cold", action="store_true", help="also time an empty numba cache")
     ap.add_argument("--no-dask", action="store_true")
+    ap.add_argument("--only-long", action="store_true", help="only the long log's row")
     args = ap.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
+        if args.only_long:
+            softobs("precompute", "-o", tmp / "t.npz", "--quiet")
+            rows += long_log(tmp, args.minutes or 60.0)
+            return _table(rows, args.repeat)
         rows += whole(tmp, args.repeat)
         rows += measurement(args.repeat)
         rows += csv_speed(tmp, args.repeat)
@@ -200,9 +207,13 @@ def main(argv=None):
             rows += long_log(tmp, args.minutes)
         if args.cold:
             rows += cold(tmp)
+    _table(rows, args.repeat)
+
+
+def _table(rows, repeat: int) -> None:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"softobs estimate, speed and scale ({os.cpu_count()} cores, load average "
-          f"{load:.1f}; medians of {args.repeat} runs)\n")
+          f"{load:.1f}; medians of {repeat} runs)\n")
     print("| quantity | measured | target |")
     print("|---|---|---|")
     for name, value, target in rows:
