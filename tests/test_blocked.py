@@ -286,3 +286,12 @@ def test_reader_in_blocks_names_the_bad_line(tmp_path, rng, small_blocks):
     rows[250] = rows[250].replace(rows[250].split(",")[4], "abc")
     with pytest.raises(DataError, match="line 252, column 'm1_z': 'abc'"):
         logs.read_log(write_log(tmp_path / "e.csv", rows), ["m1"])
+
+
+@pytest.mark.parametrize("T", (1, 2, 3, 129, 130, 131))
+def test_whitening_in_place_is_the_matrix_product(rng, T):
+    x = rng.standard_normal((T, 15)) * 10.0 ** rng.uniform(-3, 3, (T, 1))
+    W = rng.standard_normal((15, 15))
+    want = x @ W.T
+    got = structured._whiten_rows(x, W, block=64)
+    assert got is x and same(got, want)

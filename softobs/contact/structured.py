@@ -494,6 +494,23 @@ def empirical_noise(time, tau, valid, runs, *, skip: int = 0, margin: float = 0.
     return NoiseModel(C, 0.0)
 
 
+def _whiten_rows(x, W, block: int = BLOCK_SAMPLES) -> np.ndarray:
+    """Overwrite x (T, n) with x @ W.T, a block of rows at a time; return x.
+
+    Each row's product is that of the whole matrix product (the same matrix kernel on
+    the same row; no block is a single row, which would take the vector kernel).
+    """
+    T = x.shape[0]
+    block = max(int(block), 2)
+    Wt = W.T
+    lo = 0
+    while lo < T:
+        hi = T if T - (lo + block) < 2 else lo + block
+        x[lo:hi] = x[lo:hi] @ Wt
+        lo = hi
+    return x
+
+
 def _abs_max(x, valid, block: int = BLOCK_SAMPLES) -> float:
     """Return max |x[valid]| of x (T, n) (a block of samples at a time)."""
     out = 0.0
@@ -621,12 +638,13 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
 
     peak = _abs_max(tau_raw, valid) if valid.any() else 0.0
 
-    def runs_for(nm, record):
+    def runs_for(nm, record, in_place=False):
         # a floor far below any real noise keeps a noise-free record's whitening finite
         W = _whitener(nm.cov + ((1e-10 * peak) ** 2 + 1e-300) * np.eye(n))
         # each row of the product is its own: the unused rows are zeroed afterwards
-        # (no masked copy of the record)
-        w = record @ W.T
+        # (no masked copy of the record); ``in_place``: the record (no longer needed)
+        # becomes its whitened self, a block of rows at a time
+        w = _whiten_rows(record, W) if in_place else record @ W.T
         w[~valid] = 0.0
         runs, score = active_intervals(w, valid, dt, nm.correlation_time,
                                        window=settings.window, level=settings.level,
@@ -641,7 +659,7 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
         del proxy
     else:
         nm = noise
-    W, w, runs, score = runs_for(nm, tau_raw)
+    W, w, runs, score = runs_for(nm, tau_raw, in_place=torque is None)
     del tau_raw                             # from here on the whitened record w is used
     cands = rim_candidates(model, settings.rim_step)
     blocks = block_hypotheses(model, q, w, valid, W, runs, cands, dt, nm.correlation_time,

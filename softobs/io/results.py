@@ -161,9 +161,12 @@ def _finite(obj):
     return obj
 
 
-def _rms(x):
+def _rms(x, owned=False):
     x = np.asarray(x, dtype=float)
-    return float(np.sqrt(np.nanmean(x * x))) if x.size else float("nan")
+    if not x.size:
+        return float("nan")
+    # ``owned``: x is a temporary of the caller's, squared in place (the same numbers)
+    return float(np.sqrt(np.nanmean(np.square(x, out=x) if owned else x * x)))
 
 
 def truth_errors(est, log, coords, settle: float = 1.0, tau=None) -> dict:
@@ -291,8 +294,9 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
         "unmeasured_samples": int((~est.measured).sum()),
         "missing_marker_samples": {m: int(missing[:, i].sum())
                                    for i, m in enumerate(log.marker_names)},
-        "marker_residual_rms_m": _rms(err[~missing]),
-        "marker_residual_rms_after_1s_m": _rms(err[late][~missing[late]]),
+        "marker_residual_rms_m": _rms(err[~missing], owned=True),
+        # (the elements of err[late][~missing[late]], in their order)
+        "marker_residual_rms_after_1s_m": _rms(err[late[:, None] & ~missing], owned=True),
         "subsystem_samples": {str(j + 1): int((est.subsystem == j).sum())
                               for j in range(tables.n_points)},
         "contacts": len(intervals),
