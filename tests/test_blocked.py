@@ -295,3 +295,22 @@ def test_whitening_in_place_is_the_matrix_product(rng, T):
     want = x @ W.T
     got = structured._whiten_rows(x, W, block=64)
     assert got is x and same(got, want)
+
+
+def test_running_median_of_five_is_numpys(rng):
+    from softobs.io.outliers import find_outliers, running_median
+
+    for scale in (1.0, 1e-3):
+        pad = rng.integers(-3, 4, size=(300, 3)).astype(float) * scale     # many ties
+        want = np.median(np.lib.stride_tricks.sliding_window_view(pad, 5, axis=0), axis=2)
+        assert np.array_equal(running_median(pad, 5), want)
+    pad[7, 1] = np.nan                                    # NaN: numpy's own median
+    want = np.median(np.lib.stride_tricks.sliding_window_view(pad, 5, axis=0), axis=2)
+    assert np.array_equal(running_median(pad, 5), want, equal_nan=True)
+    # a spike of one sample on a smooth track is the one outlier
+    t = np.linspace(0, 2, 481)
+    y = np.stack([np.column_stack([0.1 * np.sin(t + k), 0.1 * np.cos(t), t * 0.01])
+                  for k in range(3)], axis=1) + 1e-5 * rng.standard_normal((481, 3, 3))
+    y[200, 1] += 0.3
+    bad = find_outliers(y)
+    assert bad.sum() == 1 and bad[200, 1]

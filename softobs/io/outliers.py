@@ -24,6 +24,26 @@ NOISE_FLOORS = 25.0
 FLOOR_M = 0.02
 
 
+def _median3(x, y, z):
+    return np.maximum(np.minimum(x, y), np.minimum(np.maximum(x, y), z))
+
+
+def running_median(pad: np.ndarray, width: int) -> np.ndarray:
+    """Median of every ``width`` consecutive rows of ``pad`` (m + width - 1, ...), (m, ...).
+
+    ``np.median`` over a sliding window; for windows of 5 without NaN, by comparisons of
+    the five shifted rows (the same values: a median of an odd count is one of them).
+    """
+    m = pad.shape[0] - width + 1
+    if width != 5 or np.isnan(pad).any():
+        win = np.lib.stride_tricks.sliding_window_view(pad, width, axis=0)
+        return np.median(win, axis=-1)
+    a, b, c, d, e = (pad[i:i + m] for i in range(5))
+    # the lowest of a, b, c, d and the highest of them are not the median of the five
+    return _median3(e, np.maximum(np.minimum(a, b), np.minimum(c, d)),
+                    np.minimum(np.maximum(a, b), np.maximum(c, d)))
+
+
 def find_outliers(markers: np.ndarray) -> np.ndarray:
     """Outlying marker samples.
 
@@ -49,8 +69,7 @@ def find_outliers(markers: np.ndarray) -> np.ndarray:
             continue
         xs = x[ok]                                   # the marker's valid samples in order
         pad = np.pad(xs, ((h, h), (0, 0)), mode="edge")
-        win = np.lib.stride_tricks.sliding_window_view(pad, WINDOW, axis=0)  # (n, 3, W)
-        dist = np.linalg.norm(xs - np.median(win, axis=2), axis=1)
+        dist = np.linalg.norm(xs - running_median(pad, WINDOW), axis=1)
         sigma = 1.4826 * np.median(dist) + 1e-12
         bad = dist > max(NOISE_FLOORS * sigma, FLOOR_M)
         out[np.flatnonzero(ok)[bad], k] = True
