@@ -286,3 +286,31 @@ def test_reader_in_blocks_names_the_bad_line(tmp_path, rng, small_blocks):
     rows[250] = rows[250].replace(rows[250].split(",")[4], "abc")
     with pytest.raises(DataError, match="line 252, column 'm1_z': 'abc'"):
         logs.read_log(write_log(tmp_path / "e.csv", rows), ["m1"])
+
+
+@pytest.mark.parametrize("T", (1, 2, 3, 129, 130, 131))
+def test_whitening_in_place_is_the_matrix_product(rng, T):
+    x = rng.standard_normal((T, 15)) * 10.0 ** rng.uniform(-3, 3, (T, 1))
+    W = rng.standard_normal((15, 15))
+    want = x @ W.T
+    got = structured._whiten_rows(x, W, block=64)
+    assert got is x and same(got, want)
+
+
+def test_running_median_of_five_is_numpys(rng):
+    from softobs.io.outliers import find_outliers, running_median
+
+    for scale in (1.0, 1e-3):
+        pad = rng.integers(-3, 4, size=(300, 3)).astype(float) * scale     # many ties
+        want = np.median(np.lib.stride_tricks.sliding_window_view(pad, 5, axis=0), axis=2)
+        assert np.array_equal(running_median(pad, 5), want)
+    pad[7, 1] = np.nan                                    # NaN: numpy's own median
+    want = np.median(np.lib.stride_tricks.sliding_window_view(pad, 5, axis=0), axis=2)
+    assert np.array_equal(running_median(pad, 5), want, equal_nan=True)
+    # a spike of one sample on a smooth track is the one outlier
+    t = np.linspace(0, 2, 481)
+    y = np.stack([np.column_stack([0.1 * np.sin(t + k), 0.1 * np.cos(t), t * 0.01])
+                  for k in range(3)], axis=1) + 1e-5 * rng.standard_normal((481, 3, 3))
+    y[200, 1] += 0.3
+    bad = find_outliers(y)
+    assert bad.sum() == 1 and bad[200, 1]
