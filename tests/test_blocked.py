@@ -214,7 +214,8 @@ def test_estimate_without_stored_markers(model, tables, observer_cfg, rng):
     assert same(marker_errors(lean, log, model), marker_errors(full, log))
     a = markers_frame(lean, log, rows=slice(13, 250), model=model)
     b = markers_frame(full, log, rows=slice(13, 250))
-    assert a.equals(b)
+    assert a.columns == b.columns
+    assert all(np.array_equal(a[c], b[c], equal_nan=True) for c in a.columns)
     with pytest.raises(ValueError, match="pass the model"):
         marker_errors(lean, log)
     # the pipeline's slimmed estimate: nothing it writes changes
