@@ -122,6 +122,14 @@ def test_marker_noise_floor_in_blocks(rng, block):
     assert registration.noise_floor(y, block=block) == want
     assert np.isnan(registration.noise_floor(y[:2], block=block))
     assert np.isnan(registration.noise_floor(np.full((9, 2, 3), np.nan), block=block))
+    robot = np.array([2, 3, 5, 6])          # some markers, taken a block at a time
+    r = y[:, robot]
+    d2 = (r[2:] - 2.0 * r[1:-1] + r[:-2]).ravel()
+    d2 = d2[np.isfinite(d2)]
+    want = float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
+    assert registration.noise_floor(y, block=block, columns=robot) == want
+    assert registration.noise_floor(y, block=block, columns=robot) != \
+        registration.noise_floor(y, block=block)
 
 
 @pytest.mark.parametrize("block", BLOCKS)

@@ -274,7 +274,7 @@ def window_line(x, time, n: int):
     return out
 
 
-def noise_floor(x, *, block: int = 65536) -> float:
+def noise_floor(x, *, block: int = 65536, columns=None) -> float:
     """One coordinate's noise standard deviation from second differences, robustly (m).
 
     For white noise of standard deviation sigma on a smooth motion,
@@ -288,6 +288,9 @@ def noise_floor(x, *, block: int = 65536) -> float:
     block : int, optional
         Samples per block of the second differences (memory: one array of them; the
         result does not depend on it).
+    columns : array of int, optional
+        Only these entries of the second axis (e.g. the robot's markers), taken a block
+        at a time (no copy of ``x``).
 
     Returns
     -------
@@ -296,11 +299,13 @@ def noise_floor(x, *, block: int = 65536) -> float:
     """
     x = np.asarray(x, dtype=float)
     T = x.shape[0]
-    d2 = np.empty(max(T - 2, 0) * int(np.prod(x.shape[1:], dtype=np.int64)))
+    shape = x.shape[1:] if columns is None else (len(columns), *x.shape[2:])
+    d2 = np.empty(max(T - 2, 0) * int(np.prod(shape, dtype=np.int64)))
     n = 0
     for lo in range(0, T - 2, max(int(block), 1)):
         hi = min(lo + max(int(block), 1), T - 2)
-        d = (x[lo + 2:hi + 2] - 2.0 * x[lo + 1:hi + 1] + x[lo:hi]).ravel()
+        w = x[lo:hi + 2] if columns is None else x[lo:hi + 2][:, columns]
+        d = (w[2:] - 2.0 * w[1:-1] + w[:-2]).ravel()
         d = d[np.isfinite(d)]
         d2[n:n + d.size] = d
         n += d.size

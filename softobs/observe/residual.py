@@ -260,7 +260,7 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
     base = np.asarray(model.marker_disc) == 0                # base markers: no q in them
     robot = np.flatnonzero(~base)
     markers = np.asarray(log.markers, dtype=float)
-    Yr = markers if robot.size == markers.shape[1] else markers[:, robot]
+    every = robot.size == markers.shape[1]          # else the robot's, a block at a time
     late = est.time >= est.time[0] + settle
     T = markers.shape[0]
     err = np.empty((T, robot.size))
@@ -269,10 +269,12 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
     dq = np.empty(T)
     for lo in range(0, T, BLOCK_SAMPLES):             # per sample, in bounded memory
         b = slice(lo, min(lo + BLOCK_SAMPLES, T))
-        err[b] = np.linalg.norm(Yr[b] - marker_rows(model, est, b)[:, robot], axis=2)
+        Yb = markers[b] if every else markers[b][:, robot]
+        err[b] = np.linalg.norm(Yb - marker_rows(model, est, b)[:, robot], axis=2)
         dq[b] = np.abs(est.q[b] - tables.q[est.subsystem[b]]).max(axis=1)
     A = _rms(err[late])
-    noise = float(registration.noise_floor(Yr) * np.sqrt(3.0))
+    noise = float(registration.noise_floor(markers, columns=None if every else robot)
+                  * np.sqrt(3.0))
     limit = residual_limit(noise)
     stray = float(np.median(dq[late])) if late.any() else 0.0
     info = {"marker_residual_rms_m": A, "noise_floor_m": noise, "limit_m": limit,
