@@ -323,3 +323,18 @@ def test_running_median_of_five_is_numpys(rng):
     y[200, 1] += 0.3
     bad = find_outliers(y)
     assert bad.sum() == 1 and bad[200, 1]
+
+
+def test_whitened_rows_on_demand_equal_the_whole_product(rng):
+    """The first pass's whitened record, made as sliced: the whole product's rows."""
+    from softobs.contact.structured import _Whitened
+
+    x = rng.standard_normal((301, 15))
+    W = rng.standard_normal((15, 15))
+    whole = x @ W.T
+    lazy = _Whitened(x, W)
+    assert lazy.shape == x.shape
+    for lo, hi in [(0, 301), (0, 1), (5, 6), (300, 301), (17, 200), (299, 301), (4, 4)]:
+        assert np.array_equal(lazy[lo:hi], whole[lo:hi]), (lo, hi)
+    with pytest.raises(IndexError):
+        lazy[0:10:2]

@@ -511,6 +511,28 @@ def _whiten_rows(x, W, block: int = BLOCK_SAMPLES) -> np.ndarray:
     return x
 
 
+class _Whitened:
+    """The rows of ``x @ W.T`` (x (T, n)) made when sliced, for one pass over them.
+
+    ``w[a:b]`` is rows a..b-1 of the whole product: the matrix kernel on at least two
+    rows, as :func:`_whiten_rows` (a single row is computed with its neighbour).
+    """
+
+    def __init__(self, x, W):
+        self.x = x
+        self.Wt = W.T
+        self.shape = x.shape
+
+    def __getitem__(self, rows: slice) -> np.ndarray:
+        lo, hi, step = rows.indices(self.shape[0])
+        if step != 1:
+            raise IndexError("_Whitened: only contiguous row slices")
+        if hi - lo >= 2 or hi <= lo:
+            return self.x[lo:hi] @ self.Wt
+        a = lo if lo + 2 <= self.shape[0] else max(lo - 1, 0)
+        return (self.x[a:a + 2] @ self.Wt)[lo - a:hi - a]
+
+
 def _abs_max(x, valid, block: int = BLOCK_SAMPLES) -> float:
     """Return max |x[valid]| of x (T, n) (a block of samples at a time)."""
     out = 0.0
@@ -638,13 +660,20 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
 
     peak = _abs_max(tau_raw, valid) if valid.any() else 0.0
 
-    def runs_for(nm, record, in_place=False):
+    def runs_for(nm, record, keep="copy"):
         # a floor far below any real noise keeps a noise-free record's whitening finite
         W = _whitener(nm.cov + ((1e-10 * peak) ** 2 + 1e-300) * np.eye(n))
         # each row of the product is its own: the unused rows are zeroed afterwards
-        # (no masked copy of the record); ``in_place``: the record (no longer needed)
-        # becomes its whitened self, a block of rows at a time
-        w = _whiten_rows(record, W) if in_place else record @ W.T
+        # (no masked copy of the record). keep: 'in place', the record (no longer needed)
+        # becomes its whitened self, a block of rows at a time; 'copy', a new array;
+        # 'no', the whitened rows are made as the score needs them (the first pass)
+        if keep == "no":
+            runs, score = active_intervals(_Whitened(record, W), valid, dt,
+                                           nm.correlation_time, window=settings.window,
+                                           level=settings.level, release=settings.release,
+                                           skip=skip)
+            return W, None, runs, score
+        w = _whiten_rows(record, W) if keep == "in place" else record @ W.T
         w[~valid] = 0.0
         runs, score = active_intervals(w, valid, dt, nm.correlation_time,
                                        window=settings.window, level=settings.level,
@@ -654,12 +683,12 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
     if noise is None:
         proxy = SimpleNamespace(time=time, q=q, pressure=est.pressure, tau_raw=tau_raw)
         nm = noise_model(model, proxy, (), signal="raw", corr_time=0.0)
-        runs = runs_for(nm, tau_raw)[2]     # the first pass's whitened record is not kept
+        runs = runs_for(nm, tau_raw, keep="no")[2]   # the first pass's record is not kept
         nm = empirical_noise(time, tau_raw, valid, runs, skip=skip) or nm
         del proxy
     else:
         nm = noise
-    W, w, runs, score = runs_for(nm, tau_raw, in_place=torque is None)
+    W, w, runs, score = runs_for(nm, tau_raw, keep="in place" if torque is None else "copy")
     del tau_raw                             # from here on the whitened record w is used
     cands = rim_candidates(model, settings.rim_step)
     blocks = block_hypotheses(model, q, w, valid, W, runs, cands, dt, nm.correlation_time,
