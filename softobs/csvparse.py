@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["NA_TOKENS", "parse_columns"]
+__all__ = ["MAX_SLOW_SHARE", "NA_TOKENS", "integer_zeros", "parse_columns"]
 
 #: the cells read as missing (NaN), besides the empty cell: those softobs passes to
 #: pandas as ``na_values`` (``softobs.io.logs``)
@@ -96,6 +96,7 @@ def _cell(buf, s, n, p10, tok, toff):
             ndig += 1
             i += 1
     k = 0
+    huge = False
     good = ndig > 0
     if good and i < n and (buf[i] == 101 or buf[i] == 69):    # 'e', 'E'
         integer = False
@@ -109,11 +110,13 @@ def _cell(buf, s, n, p10, tok, toff):
             d = np.int64(buf[i]) - 48
             if d < 0 or d > 9:
                 break
-            if k < 100000:
+            if nexp < 6:
                 k = k * 10 + d
             nexp += 1
             i += 1
         good = nexp > 0
+        if nexp > 6:                                      # a huge exponent: Python's float
+            huge = True
         if eneg:
             k = -k
     if i < n and buf[i] != 44 and buf[i] != 10:           # more text in the cell
@@ -127,7 +130,7 @@ def _cell(buf, s, n, p10, tok, toff):
         return MISSING, 0.0, False, i                     # an empty cell
     if not good or (integer and ndig > 18):               # beyond int64: pandas' rules
         return OTHER, 0.0, False, i
-    if sig > 19:
+    if sig > 19 or huge:
         return PYTHON, 0.0, integer, i
     k -= frac
     if m == 0:
@@ -140,7 +143,7 @@ def _cell(buf, s, n, p10, tok, toff):
 
 
 @njit(cache=True)
-def _parse(buf, nf, want, nk, T, p10, tok, toff):
+def _parse(buf, nf, want, nk, T, p10, tok, toff, max_slow):
     """Cells of the wanted fields: (values (T, nk), integer columns (nk,), slow, ok).
 
     ``slow`` (S, 4): row, column, start and end byte of the cells left to Python's
@@ -184,6 +187,8 @@ def _parse(buf, nf, want, nk, T, p10, tok, toff):
             if code == NUMBER:
                 values[t, c] = x
                 continue
+            if ns >= max_slow:                       # mostly slow cells: pandas is faster
+                return values, integer, slow[:ns], False
             if ns == slow.shape[0]:                  # grow the list of slow cells
                 more = np.empty((2 * ns, 4), np.int64)
                 more[:ns] = slow
@@ -196,7 +201,13 @@ def _parse(buf, nf, want, nk, T, p10, tok, toff):
     return values, integer, slow[:ns], pos >= n
 
 
-def parse_columns(body: bytes, n_fields: int, fields, n_rows: int):
+#: the share of cells left to Python's float (17-19 digit reprs, huge exponents) above
+#: which a body is left to pandas, whose parser is then faster
+MAX_SLOW_SHARE = 0.1
+
+
+def parse_columns(body: bytes, n_fields: int, fields, n_rows: int, *,
+                  with_integer: bool = False, slow_share: float = MAX_SLOW_SHARE):
     """Read columns of a plain numeric CSV body, or None where pandas must read it.
 
     Parameters
@@ -209,17 +220,25 @@ def parse_columns(body: bytes, n_fields: int, fields, n_rows: int):
         The 0-based fields to read, in the order of the result's columns.
     n_rows : int
         Number of lines T.
+    with_integer : bool, optional
+        Return the columns' integer flags too and leave their zeros' signs alone, for a
+        caller that reads a body in blocks (see :func:`integer_zeros`).
+    slow_share : float, optional
+        The share of cells beyond the exact fast path above which None is returned.
 
     Returns
     -------
-    numpy.ndarray or None
+    values : numpy.ndarray or None
         Shape (T, len(fields)), float64, NaN where missing; None when a cell is not a
-        number, a value is infinite, or the lines do not hold ``n_rows`` x ``n_fields``
-        fields (and for a body with quotes).
+        number, a value is infinite, the lines do not hold ``n_rows`` x ``n_fields``
+        fields, more than :data:`MAX_SLOW_SHARE` of the cells are beyond the exact fast
+        path (``slow_share``; pandas is faster then), or the body has quotes.
+    integer : numpy.ndarray of bool, shape (len(fields),)
+        With ``with_integer``: the columns of integers only (missing cells allowed).
     """
     fields = [int(f) for f in fields]
     if b'"' in body or n_rows < 1 or len(set(fields)) != len(fields):
-        return None
+        return (None, None) if with_integer else None
     want = np.full(n_fields, -1, np.int64)
     for c, f in enumerate(fields):
         if not 0 <= f < n_fields:
@@ -228,15 +247,30 @@ def parse_columns(body: bytes, n_fields: int, fields, n_rows: int):
     buf = np.frombuffer(body, np.uint8)
     p10 = np.array([10.0 ** k for k in range(23)])          # exact: 10^22 < 2^53 5^22
     tok, toff = _tokens()
+    max_slow = max(int(slow_share * n_rows * len(fields)), 16)
     values, integer, slow, ok = _parse(buf, n_fields, want, len(fields), n_rows, p10, tok,
-                                       toff)
+                                       toff, max_slow)
     if not ok:
-        return None
+        return (None, None) if with_integer else None
     if slow.shape[0]:                          # beyond the exact fast path: Python's float
         values[slow[:, 0], slow[:, 1]] = [float(body[a:b]) for a, b in slow[:, 2:].tolist()]
     if np.isinf(values).any():
-        return None
+        return (None, None) if with_integer else None
+    if with_integer:
+        return values, integer
+    integer_zeros(values, integer)
+    return values
+
+
+def integer_zeros(values, integer) -> None:
+    """Make the zeros of the integer columns +0, in place: pandas reads ``-0`` so there.
+
+    Parameters
+    ----------
+    values : (T, k) float64
+    integer : (k,) bool
+        The columns of integers only (over the whole body).
+    """
     for c in np.nonzero(integer)[0]:
         col = values[:, c]
-        col[col == 0.0] = 0.0                # an integer column: -0 is 0
-    return values
+        col[col == 0.0] = 0.0

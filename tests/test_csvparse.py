@@ -62,9 +62,44 @@ def test_random_cells_equal_pandas_bit_for_bit(seed):
                          if j in ints else _cell(rng) for j in range(nf)) for _ in range(T)]
         body = "\n".join(rows)
         fields = rng.sample(range(nf), rng.randint(1, nf))
-        got = parse_columns(body.encode(), nf, fields, T)
+        got = parse_columns(body.encode(), nf, fields, T, slow_share=1.0)
         assert got is not None
         assert _same_bits(got, _pandas(body, nf, fields)), body[:400]
+
+
+def test_mostly_long_reprs_are_left_to_pandas():
+    """17-digit cells take Python's float: many of them, and pandas reads the body."""
+    rng = np.random.default_rng(1)
+    rows = [",".join("%.17g" % x for x in rng.standard_normal(4)) for _ in range(200)]  # noqa: UP031
+    body = "\n".join(rows)
+    assert parse_columns(body.encode(), 4, range(4), 200) is None
+    got = parse_columns(body.encode(), 4, range(4), 200, slow_share=1.0)
+    assert _same_bits(got, _pandas(body, 4, range(4)))
+
+
+def test_a_huge_exponent_is_pythons():
+    """Leading zeros cannot cancel a capped exponent: 0.(100001 zeros)1e1000000 is inf."""
+    cell = "0." + "0" * 100001 + "1e1000000"
+    assert parse_columns(f"1,{cell}".encode(), 2, [0, 1], 1, slow_share=1.0) is None
+    cell = "1" + "0" * 30 + "e-1000030"
+    got = parse_columns(f"1,{cell}".encode(), 2, [0, 1], 1, slow_share=1.0)
+    assert got[0, 1] == float(cell)
+
+
+def test_integer_columns_are_decided_over_the_whole_body(tmp_path):
+    """A log read in blocks: a block of integers only does not make -0 into 0."""
+    from softobs.io.logs import _Csv
+
+    lines = ["time,x"] + [f"{i},-0" for i in range(3000)] + ["3000,1.5"]
+    path = tmp_path / "log.csv"
+    path.write_text("\n".join(lines) + "\n")
+    table = _Csv(str(path), "log")
+    body = table.body
+    idx = [0, 1]
+    blocks = table._load_compiled(body, idx, size=1000)
+    whole = _pandas(body.decode(), 2, idx)
+    assert _same_bits(np.column_stack([blocks[0], blocks[1]]), whole)
+    assert np.signbit(blocks[1][0])                 # a float column: -0 stays -0
 
 
 def test_the_shipped_log_equals_pandas():

@@ -814,8 +814,12 @@ def test_gunzip_reads_every_member_and_refuses_damage_and_bombs():
         _gunzip(a[:-3], 100, "x")                                    # truncated
     with pytest.raises(zlib.error):
         _gunzip(a[:-1] + bytes([a[-1] ^ 1]), 100, "x")              # length/CRC
-    with pytest.raises(zlib.error):
+    with pytest.raises((zlib.error, OSError)):
         _gunzip(a + b"trailing text", 100, "x")
+    many = b"".join(gz.compress(b"%d\n" % i) for i in range(3000))   # an appending logger
+    assert _gunzip(many, 10**6, "x") == gz.decompress(many)
+    with pytest.raises(LimitError):
+        _gunzip(many, 100, "x")
     bomb = gz.compress(b"0" * 10_000)
     assert len(_gunzip(bomb, 10_000, "x")) == 10_000
     with pytest.raises(LimitError):

@@ -34,7 +34,8 @@ def synthetic_log(path, model, tables, samples: int = SAMPLES, seed: int = 0) ->
     Parameters
     ----------
     path : str or os.PathLike
-        The CSV to write (softobs's own log format, pressure in psi, markers in m).
+        The CSV to write (softobs's own log format, pressure in psi, markers in m,
+        ``%.9g`` cells as softobs writes them).
     model : softobs.model.dynamics.Model
     tables : softobs.model.tables.OperatingTables
         Its first operating point's pressure and equilibrium are used.
@@ -57,7 +58,7 @@ def synthetic_log(path, model, tables, samples: int = SAMPLES, seed: int = 0) ->
                                               for a in "xyz"])
     path = Path(path)
     np.savetxt(path, np.column_stack(cols), delimiter=",", header=header, comments="",
-               fmt="%.17g")
+               fmt="%.9g")                      # as softobs writes logs: the usual reader
     return path
 
 
@@ -75,14 +76,14 @@ def warm(shared) -> bool:
     bool
         Whether the run went through (a failure only means slower-starting workers).
     """
-    with tempfile.TemporaryDirectory(prefix="softobs-warm-") as tmp:
-        log = synthetic_log(Path(tmp) / "warm.csv", shared.model, shared.tables)
-        try:
+    try:
+        with tempfile.TemporaryDirectory(prefix="softobs-warm-") as tmp:
+            log = synthetic_log(Path(tmp) / "warm.csv", shared.model, shared.tables)
             run_log(str(log), Path(tmp) / "out", rcfg=shared.rcfg, ocfg=shared.ocfg,
                     model=shared.model, tables=shared.tables, method=shared.method,
                     per_sample_forces=shared.per_sample_forces,
                     markers_frame=shared.markers_frame, force_residual=True,
                     table_format=shared.table_format)
-        except Exception:    # noqa: BLE001 - best effort: the real logs report any error
-            return False
+    except Exception:        # noqa: BLE001 - best effort (a full disk, a bug): the real
+        return False         # logs report any error themselves
     return True

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import difflib
+import gzip
 import io
 import math
 import os
@@ -226,26 +227,36 @@ def _short(value: object) -> str:
 def _gunzip(raw: bytes, cap: int, subject: str) -> bytes:
     """Decompress gzip data (every member, as ``gzip`` does) to at most ``cap`` bytes.
 
-    One call into zlib per member, its output bounded: a gzip bomb stops with a
-    LimitError as soon as the text exceeds ``cap``. Corrupt data (a bad header, a CRC
-    or length mismatch) is ``zlib.error``; data that ends inside a member, EOFError.
+    A single member (the usual file) in one call into zlib, its output bounded: a gzip
+    bomb stops with a LimitError as soon as the text exceeds ``cap``; several members
+    through :mod:`gzip`'s stream reader. Corrupt data (a bad header, a CRC or length
+    mismatch) is ``zlib.error`` or ``gzip.BadGzipFile``; data that ends inside a
+    member, EOFError.
     """
-    out: list[bytes] = []
-    total = 0
-    data = raw
-    while data:
-        d = zlib.decompressobj(wbits=31)           # 31: a gzip header and trailer
-        chunk = d.decompress(data, cap + 1 - total)
-        total += len(chunk)
-        out.append(chunk)
-        if total > cap:
+    d = zlib.decompressobj(wbits=31)               # 31: a gzip header and trailer
+    text = d.decompress(raw, cap + 1)
+    if len(text) > cap or (not d.eof and d.unconsumed_tail):
+        raise LimitError(limits.message("input_bytes", subject))
+    if not d.eof:
+        raise EOFError("compressed file ended before the end-of-stream marker")
+    if not d.unused_data.lstrip(b"\x00"):           # one member (zero padding: as gzip)
+        return text
+    # several members (a logger appending to a file): the stream reader, whose cost
+    # does not grow with the number of members
+    with gzip.GzipFile(fileobj=io.BytesIO(raw), mode="rb") as gz:
+        return _read_capped(gz, cap, subject)
+
+
+def _read_capped(fh, cap: int, subject: str) -> bytes:
+    """At most `cap` bytes from a binary handle; LimitError if there are more."""
+    buf = bytearray()
+    while True:
+        chunk = fh.read(min(1 << 24, cap + 1 - len(buf)))
+        if not chunk:
+            return bytes(buf)
+        buf += chunk
+        if len(buf) > cap:
             raise LimitError(limits.message("input_bytes", subject))
-        if not d.eof:
-            if d.unconsumed_tail:                  # output bounded exactly at the cap
-                raise LimitError(limits.message("input_bytes", subject))
-            raise EOFError("compressed file ended before the end-of-stream marker")
-        data = d.unused_data.lstrip(b"\x00")       # zero padding after a member, as gzip
-    return b"".join(out)
 
 
 def _check_regular(path: str) -> None:
@@ -520,12 +531,13 @@ class _Csv:
         but a number or a missing value (or a value is infinite), for the general parse
         and its messages.
         """
-        from softobs.csvparse import parse_columns
+        from softobs.csvparse import integer_zeros, parse_columns
 
         if b'"' in body:
             return None
         nf = len(self.names)
         cols = {j: np.empty(self.n_rows) for j in idx}
+        integer = np.ones(len(idx), dtype=bool)     # over the whole body, as pandas types
         start, row = 0, 0
         while start < len(body):
             end = body.find(b"\n", start + size)
@@ -534,14 +546,19 @@ class _Csv:
             m = block.count(b"\n") + 1
             if row + m > self.n_rows:
                 return None
-            values = parse_columns(block, nf, idx, m)
+            values, ints = parse_columns(block, nf, idx, m, with_integer=True)
             if values is None:
                 return None
             for c, j in enumerate(idx):
                 cols[j][row:row + m] = values[:, c]
+            integer &= ints
             row += m
             start = end + 1
-        return cols if row == self.n_rows else None
+        if row != self.n_rows:
+            return None
+        for c, j in enumerate(idx):
+            integer_zeros(cols[j][:, None], integer[c:c + 1])
+        return cols
 
     def _read_csv(self, data: bytes, idx: list[int]) -> pd.DataFrame:
         import pandas as pd  # the general parse only: plain logs do without it
