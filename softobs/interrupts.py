@@ -26,7 +26,7 @@ import signal
 import threading
 
 __all__ = ["Hangup", "Interrupt", "Terminate", "as_worker", "deferred", "exit_at_once",
-           "exit_status", "handled", "stop_workers"]
+           "exit_status", "handled", "held_for_children", "stop_workers"]
 
 
 class Interrupt(KeyboardInterrupt):
@@ -209,34 +209,88 @@ def deferred():
 def as_worker(running, stopped) -> None:
     """Make this process a worker of a pool whose parent handles the stop signals.
 
-    SIGINT, SIGTERM and SIGHUP are ignored here: a Ctrl-C at a terminal reaches every
-    process of the group, and the parent decides (it stops the pool with
-    :func:`stop_workers`). :data:`STOP_WORKER` then calls ``stopped()`` (so the worker
-    starts no further log) and raises :class:`Interrupt` while ``running()`` is true (a
-    log is being run; delivered when it is safe, as inside :func:`handled`), so that
-    log's clean-up runs once.
+    - SIGINT and SIGHUP are ignored: a Ctrl-C or a closed terminal reaches every process
+      of the group, and the parent decides (it stops the pool with :func:`stop_workers`).
+    - :data:`STOP_WORKER` (the parent's stop) calls ``stopped()``, so the worker starts no
+      further log, and raises :class:`Interrupt` while ``running()`` is true (delivered
+      when it is safe, as inside :func:`handled`): that log's clean-up runs once.
+    - SIGTERM (the pool ending a worker, a ``kill`` of the worker, or, on Linux, its
+      parent's death) does the same and raises :class:`Terminate`, whose catcher ends
+      the process; between logs it ends the process at once (status 143).
+
+    The signals are unblocked at the end (see :func:`held_for_children`).
 
     Parameters
     ----------
     running : callable
         ``running() -> bool``: whether the worker is running a log now.
     stopped : callable
-        ``stopped() -> None``: called when the stop signal arrives.
+        ``stopped() -> None``: called when a stop arrives.
     """
     if threading.current_thread() is not threading.main_thread():
         return
     for s in STOP_SIGNALS:
         with contextlib.suppress(ValueError, OSError):
             signal.signal(s, signal.SIG_IGN)
-    if STOP_WORKER is None:
-        return
 
     def _stop(_signum, frame):
         stopped()
         if running():
             _raise_later(int(signal.SIGINT), frame)
 
-    signal.signal(STOP_WORKER, _stop)
+    def _end(_signum, frame):
+        stopped()
+        if not running():
+            os._exit(128 + int(signal.SIGTERM))
+        _raise_later(int(signal.SIGTERM), frame)
+
+    if hasattr(signal, "SIGTERM"):
+        signal.signal(signal.SIGTERM, _end)
+    if STOP_WORKER is not None:
+        signal.signal(STOP_WORKER, _stop)
+    _end_with_parent()
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _HELD)
+
+
+def _end_with_parent() -> None:
+    """Linux: SIGTERM this process when its parent dies (no orphaned worker runs on)."""
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM))           # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):                # pragma: no cover - no prctl
+        return
+    if os.getppid() == 1:                            # the parent died before the call
+        os._exit(128 + int(signal.SIGTERM))
+
+
+@contextlib.contextmanager
+def held_for_children():
+    """Block the stop signals in this process while it starts child processes.
+
+    A child forked inside the block starts with them blocked (a signal then waits instead
+    of reaching a handler it has not set yet); :func:`as_worker` unblocks them once its
+    own handlers are in place. Here they are delivered when the block ends.
+
+    Yields
+    ------
+    None
+    """
+    if not hasattr(signal, "pthread_sigmask") or \
+            threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def stop_workers() -> None:

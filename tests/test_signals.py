@@ -275,8 +275,10 @@ def test_interrupt_of_logs_run_in_processes(setup, tmp_path, stage, sig, group):
 
     p = subprocess.Popen([sys.executable, "-c", SHIM, *jargs], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, env=env, text=True, preexec_fn=session)
-    head = p.stderr.readline()                  # a worker has reached the stage
-    assert head == f"STAGE {stage}\n", head
+    # the stage is reached by the warm-up in the command itself, then by each worker
+    for _ in range(1 if stage == "worker-start" else 3):
+        head = p.stderr.readline()
+        assert head == f"STAGE {stage}\n", head
     time.sleep(0.3)
     if group:
         os.killpg(p.pid, sig)
@@ -290,4 +292,55 @@ def test_interrupt_of_logs_run_in_processes(setup, tmp_path, stage, sig, group):
             os.killpg(p.pid, 0)
             time.sleep(0.1)
     assert not out.exists() or not list(out.iterdir())    # no log went on running
+    assert not [n for n in os.listdir(tmp_path) if n.startswith(".")]
+
+
+def _children(pid: int) -> list:
+    """The process ids whose parent is ``pid`` (from /proc)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and prctl: Linux")
+@pytest.mark.parametrize("victim", ["parent", "worker"])
+def test_a_killed_process_of_a_jobs_run_ends_them_all(setup, tmp_path, victim):
+    """kill -9 of the command (the workers end with it) or of one worker (the others are
+    ended by the pool): no log runs on, nothing half-written is left."""
+    d, args, _, _ = setup
+    logs = []
+    for i in range(4):
+        logs.append(tmp_path / f"log{i}.csv")
+        logs[-1].write_bytes((d / "log.csv").read_bytes())
+    out = tmp_path / "many"
+    jargs = ["estimate", *map(str, logs), "--tables", str(d / "t.npz"), "-o", str(out),
+             "--quiet", "--jobs", "2"]
+    env = dict(os.environ, SIGTEST_STAGE="computing-slow")
+    p = subprocess.Popen([sys.executable, "-c", SHIM, *jargs], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, env=env, text=True, start_new_session=True)
+    for _ in range(3):                          # the warm-up's, then both workers'
+        assert p.stderr.readline() == "STAGE computing-slow\n"
+    workers = _children(p.pid)
+    assert len(workers) == 2, workers
+    if victim == "parent":
+        p.kill()
+    else:
+        os.kill(workers[0], signal.SIGKILL)
+    p.communicate(timeout=60)
+    if victim == "worker":
+        assert p.returncode == 1                  # every log failed: the pool broke
+    tic = time.perf_counter()
+    while any(Path(f"/proc/{w}").exists() and "Z" not in
+              Path(f"/proc/{w}/stat").read_text().rsplit(")", 1)[1].split()[0]
+              for w in workers if Path(f"/proc/{w}").exists()):
+        assert time.perf_counter() - tic < 10, "a worker runs on"
+        time.sleep(0.1)
+    assert not out.exists() or not list(out.iterdir())     # no log finished
     assert not [n for n in os.listdir(tmp_path) if n.startswith(".")]

@@ -273,13 +273,23 @@ def _context():
 
 
 def _pool_one(path: str, out: str) -> LogResult:
-    if _WORKER["stopped"]:          # the run was interrupted: a log queued here stays undone
-        return LogResult(path, out, error="not run: the run was interrupted")
-    _WORKER["running"] = True
+    _WORKER["running"] = True       # before the check: a stop between them interrupts
     try:
+        if _WORKER["stopped"]:      # the run was interrupted: a log queued here stays undone
+            return LogResult(path, out, error="not run: the run was interrupted")
         return run_one(_SHARED[1], path, out)
+    except KeyboardInterrupt as exc:
+        if isinstance(exc, _terminate()):       # the log has cleaned up: end the process
+            os._exit(128 + int(exc.signum))
+        raise
     finally:
         _WORKER["running"] = False
+
+
+def _terminate():
+    from softobs.interrupts import Terminate
+
+    return Terminate
 
 
 def _remote_one(shared: Shared, path: str, out: str) -> LogResult:
@@ -337,12 +347,15 @@ def run_many(shared: Shared, logs: Sequence[str], outs: Sequence[str], *, jobs: 
         from softobs.app.warm import warm
 
         warm(shared)
+    from softobs import interrupts
+
     init = _init_forked if forked else _init_worker
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=init,
                              initargs=(shared,)) as pool:
         try:
-            futures = {pool.submit(_pool_one, p, o): i
-                       for i, (p, o) in enumerate(zip(logs, outs, strict=True))}
+            with interrupts.held_for_children():     # the workers start with them blocked
+                futures = {pool.submit(_pool_one, p, o): i
+                           for i, (p, o) in enumerate(zip(logs, outs, strict=True))}
             for fut in as_completed(futures):
                 i = futures[fut]
                 try:
