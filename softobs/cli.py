@@ -787,9 +787,11 @@ def run(argv=None) -> None:
     try:
         sys.stdout.flush()
         sys.stderr.flush()
+        finish()
+        sys.stdout.flush()            # what the exit handlers printed
+        sys.stderr.flush()
     except (OSError, ValueError):
         sys.exit(status)
-    finish()
     os._exit(status)
 
 

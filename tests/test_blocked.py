@@ -248,12 +248,14 @@ def small_blocks(monkeypatch):
     """Blocks of a few lines when the reader splits and parses the text."""
     monkeypatch.setattr(logs, "LINE_BLOCK_CHARS", 200)
     monkeypatch.setattr(logs, "PARSE_BLOCK_BYTES", 300)
+    monkeypatch.setattr(logs, "COMPILED_BLOCK_BYTES", 250)
 
 
 def read_both(path, monkeypatch):
     whole = logs.read_log(path, ["m1"])
     monkeypatch.setattr(logs, "LINE_BLOCK_CHARS", 200)
     monkeypatch.setattr(logs, "PARSE_BLOCK_BYTES", 300)
+    monkeypatch.setattr(logs, "COMPILED_BLOCK_BYTES", 250)
     return whole, logs.read_log(path, ["m1"])
 
 

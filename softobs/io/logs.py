@@ -330,11 +330,13 @@ def _float_cells(cells) -> tuple[np.ndarray, np.ndarray, object]:
     return to_float(cells)
 
 
-def _line_blocks(text: str, size: int = LINE_BLOCK_CHARS):
+def _line_blocks(text: str, size: int | None = None):
     r"""Yield the lines of ``text`` as lists of about ``size`` characters each.
 
-    Together they are ``text.split("\n")``, in order.
+    Together they are ``text.split("\n")``, in order. ``size``: default
+    :data:`LINE_BLOCK_CHARS` (read at the call).
     """
+    size = LINE_BLOCK_CHARS if size is None else size
     start, n = 0, len(text)
     while True:
         end = text.find("\n", start + size) if start + size < n else -1
@@ -524,7 +526,7 @@ class _Csv:
         return out
 
     def _load_compiled(self, body: bytes, idx: list[int],
-                       size: int = COMPILED_BLOCK_BYTES) -> dict[int, np.ndarray] | None:
+                       size: int | None = None) -> dict[int, np.ndarray] | None:
         """Parse a plain numeric body with the compiled reader, a block of lines at a time.
 
         The values are pandas' (:mod:`softobs.csvparse`); None when a cell is anything
@@ -533,6 +535,7 @@ class _Csv:
         """
         from softobs.csvparse import integer_zeros, parse_columns
 
+        size = COMPILED_BLOCK_BYTES if size is None else size
         if b'"' in body:
             return None
         nf = len(self.names)
@@ -579,7 +582,7 @@ class _Csv:
         )
 
     def _load_blocks(self, body: bytes, idx: list[int],
-                     size: int = PARSE_BLOCK_BYTES) -> dict[int, np.ndarray] | None:
+                     size: int | None = None) -> dict[int, np.ndarray] | None:
         """Parse a large body a block of lines at a time, or None to parse it whole.
 
         Only when every block's every column comes out as float64 (each cell is then
@@ -587,6 +590,7 @@ class _Csv:
         anything else (text cells, integers, parser errors) is left to the whole parse,
         whose messages are the reader's.
         """
+        size = PARSE_BLOCK_BYTES if size is None else size
         if len(body) <= size or b'"' in body:
             return None
         cols: dict[int, np.ndarray] = {j: np.empty(self.n_rows) for j in idx}
