@@ -45,12 +45,17 @@ sys.exit(r.returncode)
 """
 
 
+#: the console script, as users run it (its start-up settles the BLAS threads)
+SCRIPT = Path(sys.executable).with_name("softobs")
+
+
 def softobs(*args, env=None) -> tuple[float, float]:
     """Run the command line; (wall s, CPU s of the child)."""
+    cmd = [str(SCRIPT)] if SCRIPT.exists() else [sys.executable, "-m", "softobs.cli"]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     tic = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "softobs.cli", *map(str, args)], cwd=ROOT,
-                       capture_output=True, text=True, env=env)
+    r = subprocess.run([*cmd, *map(str, args)], cwd=ROOT, capture_output=True, text=True,
+                       env=env)
     wall = time.perf_counter() - tic
     if r.returncode != 0:
         raise SystemExit(f"softobs {' '.join(map(str, args))} failed:\n{r.stderr}")
@@ -162,9 +167,9 @@ def long_log(tmp: Path, minutes: float) -> list:
 
     log = tmp / f"log_{minutes:g}min.csv"
     n = tiled_log(minutes, log)
-    cmd = [sys.executable, "-c", MEASURE, sys.executable, "-m", "softobs.cli", "estimate",
-           str(log), "--tables", str(tmp / "t.npz"), "-o", str(tmp / "long"), "--force",
-           "--quiet"]
+    run = [str(SCRIPT)] if SCRIPT.exists() else [sys.executable, "-m", "softobs.cli"]
+    cmd = [sys.executable, "-c", MEASURE, *run, "estimate", str(log), "--tables",
+           str(tmp / "t.npz"), "-o", str(tmp / "long"), "--force", "--quiet"]
     tic = time.perf_counter()
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     wall = time.perf_counter() - tic

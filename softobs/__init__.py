@@ -8,21 +8,32 @@ of Bui & Schultz, with the fixes softobs documents in ``docs/``.
 __version__ = "0.1.0"
 
 
-def _interrupt_at_start() -> None:
-    """In the ``softobs`` command, Ctrl-C before the command runs exits at once, quietly.
+#: the thread counts of the BLAS libraries numpy may use, set to 1 for the command
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
-    Until a command's own handlers are in place (softobs.interrupts.handled) nothing is
-    being written, so a signal during the imports ends the process with ``Aborted!`` and
-    128 + its number instead of an import traceback.
+
+def _command_start() -> None:
+    """Settle two things at the start of the ``softobs`` command (not of an import).
+
+    - Ctrl-C before the command runs exits at once, quietly: until a command's own
+      handlers are in place (softobs.interrupts.handled) nothing is being written, so a
+      signal during the imports ends the process with ``Aborted!`` and 128 + its number
+      instead of an import traceback.
+    - BLAS runs on one thread unless the environment says otherwise (the variables of
+      :data:`BLAS_THREADS`, read when numpy is imported, which is later): softobs's
+      matrices are 15 x 15, too small to share, and an idle BLAS thread that spins
+      takes the second core from the command (0.2 s of a 2-s run, measured).
     """
     import os
     import sys
 
     if not sys.argv or os.path.basename(sys.argv[0]) not in ("softobs", "softobs.exe"):
         return
+    for name in BLAS_THREADS:
+        os.environ.setdefault(name, "1")
     from softobs.interrupts import exit_at_once
 
     exit_at_once()
 
 
-_interrupt_at_start()
+_command_start()

@@ -237,3 +237,21 @@ def test_console_script_ends_with_the_command_status(tmp_path, args, status, fir
         assert text.strip().splitlines()[-1].startswith(first)
     assert "Traceback" not in r.stderr
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("argv0, preset, expected", [
+    ("softobs", None, "1"), ("softobs", "2", "2"), ("python", None, "unset")])
+def test_the_command_runs_blas_on_one_thread_unless_told(argv0, preset, expected):
+    """softobs's 15 x 15 matrices: one BLAS thread for the command, not for an import."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    if preset is not None:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    code = (f"import sys; sys.argv[0] = {argv0!r}; import os, softobs; "
+            "print(os.environ.get('OPENBLAS_NUM_THREADS', 'unset'))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.stdout.strip() == expected, r.stderr
