@@ -340,3 +340,21 @@ def test_whitened_rows_on_demand_equal_the_whole_product(rng):
         assert np.array_equal(lazy[lo:hi], whole[lo:hi]), (lo, hi)
     with pytest.raises(IndexError):
         lazy[0:10:2]
+
+
+@pytest.mark.parametrize("kind", ["normal", "ties", "zeros", "positive", "one"])
+def test_median_of_blocks_is_numpys(rng, kind):
+    """The median without holding the values: np.median's value, for any blocking."""
+    for _ in range(40):
+        n = 1 if kind == "one" else int(rng.integers(2, 2000))
+        v = rng.standard_normal(n) * 10.0 ** float(rng.integers(-8, 3))
+        if kind == "ties":
+            v = np.round(v, 1)
+        elif kind == "zeros":
+            v[rng.random(n) < 0.4] = 0.0
+            v[rng.random(n) < 0.1] = -0.0
+        elif kind == "positive":
+            v = np.abs(v)
+        parts = np.array_split(v, int(rng.integers(1, 9)))
+        assert registration.median_of_blocks(lambda: iter(parts)) == float(np.median(v))
+    assert np.isnan(registration.median_of_blocks(lambda: iter([np.zeros(0)])))

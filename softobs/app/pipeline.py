@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from softobs.contact.analysis import analyse, reads_raw_torque
+from softobs.contact.analysis import analyse, offline_record, reads_raw_torque
 from softobs.io import checks, registration
 from softobs.io.outliers import reject_outliers
 from softobs.io.readers import read_any
@@ -195,8 +195,14 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     check = check_residual(log, est, model, tables, reg=reg,
                            marker_unit=read.marker_unit or "m", force=force_residual)
     release_memory()
-    contacts = analyse(model, est, ocfg)
-    # the measurement q_m is not written: not kept for the writer (a long log's memory)
+    # the measurement q_m is not written, and the analysis reads it only for its
+    # offline torque: made first, then q_m is dropped (a long log's memory)
+    record = offline_record(model, est, ocfg)
+    if record is not None:
+        est = dataclasses.replace(est, q_meas=None)
+        release_memory()
+    contacts = analyse(model, est, ocfg, record)
+    del record
     est = dataclasses.replace(est, q_meas=None)
     release_memory()
     tell("estimated")

@@ -18,9 +18,14 @@ import numpy as np
 
 from softobs.contact.detect import Interval, detect
 from softobs.contact.identify import ContactEstimate, identify
-from softobs.contact.structured import Settings, StructuredEstimate, estimate_contacts
+from softobs.contact.structured import (
+    Settings,
+    StructuredEstimate,
+    estimate_contacts,
+    offline_torque,
+)
 
-__all__ = ["ContactAnalysis", "analyse", "reads_raw_torque"]
+__all__ = ["ContactAnalysis", "analyse", "offline_record", "reads_raw_torque"]
 
 
 @dataclass(frozen=True)
@@ -72,7 +77,22 @@ def reads_raw_torque(cfg, est) -> bool:
     return int(np.count_nonzero(ok)) < 2
 
 
-def analyse(model, est, cfg) -> ContactAnalysis:
+def offline_record(model, est, cfg):
+    """Return the offline torque the analysis will explain, or None where it reads tau_raw.
+
+    For a caller that then drops the measurement q_m (a long log's memory) and hands
+    the record to :func:`analyse`.
+
+    Returns
+    -------
+    tuple of (T, n) torque and (T,) valid, or None
+    """
+    if reads_raw_torque(cfg, est):
+        return None
+    return offline_torque(model, est)
+
+
+def analyse(model, est, cfg, record=None) -> ContactAnalysis:
     """Detect the contact intervals of an estimate and identify each contact.
 
     Parameters
@@ -84,6 +104,9 @@ def analyse(model, est, cfg) -> ContactAnalysis:
     cfg : softobs.config.parse.ObserverConfig
         Its ``contact_estimator`` chooses the analysis; with ``none`` its ``contact_*``
         settings drive the detection.
+    record : tuple, optional
+        :func:`offline_record`'s, given away (whitened in place); by default the
+        analysis makes it from the estimate's ``q_meas``.
 
     Returns
     -------
@@ -94,7 +117,12 @@ def analyse(model, est, cfg) -> ContactAnalysis:
         # paper's) the observer's own per-sample torque is the record to explain
         # (converging from its initial estimate over the config's contact.skip)
         if cfg.model == "nonlinear":
-            se = estimate_contacts(model, est, Settings(skip=min(cfg.contact_skip, 0.3)))
+            settings = Settings(skip=min(cfg.contact_skip, 0.3))
+            if record is None:
+                se = estimate_contacts(model, est, settings)
+            else:
+                se = estimate_contacts(model, est, settings, torque=record[0],
+                                       valid=record[1], owned=True)
         else:
             # no allowance for model errors (rel_tol): the LPV torque of a point force
             # is not exact, and a noise-free log must pass the chi^2 test on its own

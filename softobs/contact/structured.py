@@ -619,8 +619,8 @@ def _refit_blocks(model: Model, blocks, bq, bz, W, cands, est_pts, settings):
 
 # --------------------------------------------------------------------------- main
 def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
-                      torque=None, valid=None, noise: NoiseModel | None = None
-                      ) -> StructuredEstimate:
+                      torque=None, valid=None, noise: NoiseModel | None = None,
+                      owned: bool = False) -> StructuredEstimate:
     """Find every contact in an observer run and build the structured torque.
 
     Parameters
@@ -639,6 +639,9 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
         Of ``torque``; default its free-motion covariance (:func:`empirical_noise`),
         two passes (the first with a robust model-shaped one,
         :func:`softobs.contact.identify.noise_model`).
+    owned : bool, optional
+        ``torque`` is the caller's to give away (e.g. :func:`offline_torque`'s): it is
+        whitened in place instead of copied.
 
     Returns
     -------
@@ -688,7 +691,8 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
         del proxy
     else:
         nm = noise
-    W, w, runs, score = runs_for(nm, tau_raw, keep="in place" if torque is None else "copy")
+    W, w, runs, score = runs_for(nm, tau_raw,
+                                 keep="in place" if torque is None or owned else "copy")
     del tau_raw                             # from here on the whitened record w is used
     cands = rim_candidates(model, settings.rim_step)
     blocks = block_hypotheses(model, q, w, valid, W, runs, cands, dt, nm.correlation_time,

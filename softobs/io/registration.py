@@ -299,23 +299,61 @@ def noise_floor(x, *, block: int = 65536, columns=None) -> float:
     """
     x = np.asarray(x, dtype=float)
     T = x.shape[0]
-    shape = x.shape[1:] if columns is None else (len(columns), *x.shape[2:])
-    d2 = np.empty(max(T - 2, 0) * int(np.prod(shape, dtype=np.int64)))
-    n = 0
-    for lo in range(0, T - 2, max(int(block), 1)):
-        hi = min(lo + max(int(block), 1), T - 2)
-        w = x[lo:hi + 2] if columns is None else x[lo:hi + 2][:, columns]
-        d = (w[2:] - 2.0 * w[1:-1] + w[:-2]).ravel()
-        d = d[np.isfinite(d)]
-        d2[n:n + d.size] = d
-        n += d.size
+    step = max(int(block), 1)
+
+    def second_differences():
+        for lo in range(0, T - 2, step):
+            hi = min(lo + step, T - 2)
+            w = x[lo:hi + 2] if columns is None else x[lo:hi + 2][:, columns]
+            d = (w[2:] - 2.0 * w[1:-1] + w[:-2]).ravel()
+            yield d[np.isfinite(d)]
+
+    med = median_of_blocks(second_differences)
+    if not np.isfinite(med):
+        return float("nan")
+    mad = median_of_blocks(lambda: (np.abs(d - med) for d in second_differences()))
+    return float(1.4826 * mad / np.sqrt(6.0))
+
+
+def _bins(v: np.ndarray) -> np.ndarray:
+    """Return the top 16 bits of the order-preserving integer keys of floats v, 0..65535."""
+    i = v.view(np.int64)
+    key = np.where(i < 0, i ^ np.int64(0x7FFFFFFFFFFFFFFF), i)
+    return (key >> 48) + 32768
+
+
+def median_of_blocks(blocks) -> float:
+    """Return ``np.median`` of the values that ``blocks()`` yields, without holding them.
+
+    Exact: two passes over the blocks (``blocks`` is called twice). The first counts the
+    values in 65,536 ranges of their bit patterns (ordered as the floats), the second
+    keeps those of the range or two that hold the middle, whose order statistics are
+    then numpy's: the middle value, or the mean of the two middle ones.
+
+    Parameters
+    ----------
+    blocks : callable
+        ``blocks()`` yields 1-D float arrays (finite values), the same each call.
+
+    Returns
+    -------
+    float
+        NaN when there are no values.
+    """
+    counts = np.zeros(65536, np.int64)
+    for v in blocks():
+        counts += np.bincount(_bins(v), minlength=65536)
+    n = int(counts.sum())
     if n == 0:
         return float("nan")
-    d2 = d2[:n]
-    # the medians are order statistics: partitioning in place changes no value
-    np.subtract(d2, np.median(d2, overwrite_input=True), out=d2)
-    np.abs(d2, out=d2)
-    return float(1.4826 * np.median(d2, overwrite_input=True) / np.sqrt(6.0))
+    k1, k2 = (n - 1) // 2, n // 2                          # numpy's middle indices
+    cum = np.cumsum(counts)
+    b1, b2 = (int(np.searchsorted(cum, k, side="right")) for k in (k1, k2))
+    below = int(cum[b1] - counts[b1])                      # values in lower ranges
+    kept = np.concatenate([v[(b >= b1) & (b <= b2)] for v in blocks()
+                           for b in (_bins(v),)])
+    part = np.partition(kept, (k1 - below, k2 - below))
+    return float(np.mean(part[k1 - below:k2 - below + 1]))
 
 
 def _usable(config, present):
