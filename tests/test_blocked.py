@@ -356,5 +356,5 @@ def test_median_of_blocks_is_numpys(rng, kind):
         elif kind == "positive":
             v = np.abs(v)
         parts = np.array_split(v, int(rng.integers(1, 9)))
-        assert registration.median_of_blocks(lambda: iter(parts)) == float(np.median(v))
+        assert registration.median_of_blocks(lambda p=parts: iter(p)) == float(np.median(v))
     assert np.isnan(registration.median_of_blocks(lambda: iter([np.zeros(0)])))
