@@ -201,9 +201,11 @@ def _parse(buf, nf, want, nk, T, p10, tok, toff, max_slow):
     return values, integer, slow[:ns], pos >= n
 
 
-#: the share of cells left to Python's float (17-19 digit reprs, huge exponents) above
-#: which a body is left to pandas, whose parser is then faster
-MAX_SLOW_SHARE = 0.1
+#: the share of cells left to Python's float (17-19 digit reprs, values below 1e-22 or
+#: above 1e22) above which a body is left to pandas, whose parser is then faster (the
+#: break-even point, with pandas' import, on a 50-s log; a log's first seconds of
+#: near-zero true velocities reach 15-20 %)
+MAX_SLOW_SHARE = 0.3
 
 
 def parse_columns(body: bytes, n_fields: int, fields, n_rows: int, *,
