@@ -20,7 +20,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["MAX_SLOW_SHARE", "NA_TOKENS", "integer_zeros", "parse_columns"]
+__all__ = ["MAX_SLOW_CELLS", "MAX_SLOW_SHARE", "NA_TOKENS", "integer_zeros", "parse_columns",
+           "slow_budget"]
 
 #: the cells read as missing (NaN), besides the empty cell: those softobs passes to
 #: pandas as ``na_values`` (``softobs.io.logs``)
@@ -201,15 +202,22 @@ def _parse(buf, nf, want, nk, T, p10, tok, toff, max_slow):
     return values, integer, slow[:ns], pos >= n
 
 
-#: the share of cells left to Python's float (17-19 digit reprs, values below 1e-22 or
-#: above 1e22) above which a body is left to pandas, whose parser is then faster (the
-#: break-even point, with pandas' import, on a 50-s log; a log's first seconds of
-#: near-zero true velocities reach 15-20 %)
-MAX_SLOW_SHARE = 0.3
+#: cells left to Python's float (17-19 digit reprs, values below 1e-22 or above 1e22,
+#: about 1 us each) that a body may have before it is left to pandas, whose parser is
+#: then faster: about what pandas' import costs (0.2 s), plus this share of the cells
+#: (the two parsers' difference a cell). A log's first seconds of near-zero true
+#: velocities reach 15-20 %, a 50-s log 3 %.
+MAX_SLOW_CELLS = 200_000
+MAX_SLOW_SHARE = 0.02
+
+
+def slow_budget(cells: int) -> int:
+    """Return how many of ``cells`` may be left to Python's float (see MAX_SLOW_CELLS)."""
+    return MAX_SLOW_CELLS + int(MAX_SLOW_SHARE * cells)
 
 
 def parse_columns(body: bytes, n_fields: int, fields, n_rows: int, *,
-                  with_integer: bool = False, slow_share: float = MAX_SLOW_SHARE):
+                  with_integer: bool = False, max_slow: int | None = None):
     """Read columns of a plain numeric CSV body, or None where pandas must read it.
 
     Parameters
@@ -223,24 +231,28 @@ def parse_columns(body: bytes, n_fields: int, fields, n_rows: int, *,
     n_rows : int
         Number of lines T.
     with_integer : bool, optional
-        Return the columns' integer flags too and leave their zeros' signs alone, for a
-        caller that reads a body in blocks (see :func:`integer_zeros`).
-    slow_share : float, optional
-        The share of cells beyond the exact fast path above which None is returned.
+        Return the columns' integer flags and the number of slow cells too, and leave
+        the zeros' signs alone, for a caller that reads a body in blocks (see
+        :func:`integer_zeros`).
+    max_slow : int, optional
+        The cells beyond the exact fast path above which None is returned (default
+        :func:`slow_budget` of the body's cells).
 
     Returns
     -------
     values : numpy.ndarray or None
         Shape (T, len(fields)), float64, NaN where missing; None when a cell is not a
         number, a value is infinite, the lines do not hold ``n_rows`` x ``n_fields``
-        fields, more than :data:`MAX_SLOW_SHARE` of the cells are beyond the exact fast
-        path (``slow_share``; pandas is faster then), or the body has quotes.
+        fields, more than ``max_slow`` cells are beyond the exact fast path (pandas is
+        faster then), or the body has quotes.
     integer : numpy.ndarray of bool, shape (len(fields),)
         With ``with_integer``: the columns of integers only (missing cells allowed).
+    slow : int
+        With ``with_integer``: the cells left to Python's float.
     """
     fields = [int(f) for f in fields]
     if b'"' in body or n_rows < 1 or len(set(fields)) != len(fields):
-        return (None, None) if with_integer else None
+        return (None, None, 0) if with_integer else None
     want = np.full(n_fields, -1, np.int64)
     for c, f in enumerate(fields):
         if not 0 <= f < n_fields:
@@ -249,17 +261,18 @@ def parse_columns(body: bytes, n_fields: int, fields, n_rows: int, *,
     buf = np.frombuffer(body, np.uint8)
     p10 = np.array([10.0 ** k for k in range(23)])          # exact: 10^22 < 2^53 5^22
     tok, toff = _tokens()
-    max_slow = max(int(slow_share * n_rows * len(fields)), 16)
+    if max_slow is None:
+        max_slow = slow_budget(n_rows * len(fields))
     values, integer, slow, ok = _parse(buf, n_fields, want, len(fields), n_rows, p10, tok,
-                                       toff, max_slow)
+                                       toff, max(int(max_slow), 0))
     if not ok:
-        return (None, None) if with_integer else None
+        return (None, None, 0) if with_integer else None
     if slow.shape[0]:                          # beyond the exact fast path: Python's float
         values[slow[:, 0], slow[:, 1]] = [float(body[a:b]) for a, b in slow[:, 2:].tolist()]
     if np.isinf(values).any():
-        return (None, None) if with_integer else None
+        return (None, None, 0) if with_integer else None
     if with_integer:
-        return values, integer
+        return values, integer, int(slow.shape[0])
     integer_zeros(values, integer)
     return values
 

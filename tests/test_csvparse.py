@@ -62,27 +62,27 @@ def test_random_cells_equal_pandas_bit_for_bit(seed):
                          if j in ints else _cell(rng) for j in range(nf)) for _ in range(T)]
         body = "\n".join(rows)
         fields = rng.sample(range(nf), rng.randint(1, nf))
-        got = parse_columns(body.encode(), nf, fields, T, slow_share=1.0)
+        got = parse_columns(body.encode(), nf, fields, T, max_slow=T * nf)
         assert got is not None
         assert _same_bits(got, _pandas(body, nf, fields)), body[:400]
 
 
 def test_mostly_long_reprs_are_left_to_pandas():
-    """17-digit cells take Python's float: many of them, and pandas reads the body."""
+    """17-digit cells take Python's float: beyond the budget, pandas reads the body."""
     rng = np.random.default_rng(1)
     rows = [",".join("%.17g" % x for x in rng.standard_normal(4)) for _ in range(200)]  # noqa: UP031
     body = "\n".join(rows)
-    assert parse_columns(body.encode(), 4, range(4), 200) is None
-    got = parse_columns(body.encode(), 4, range(4), 200, slow_share=1.0)
+    assert parse_columns(body.encode(), 4, range(4), 200, max_slow=100) is None
+    got = parse_columns(body.encode(), 4, range(4), 200)
     assert _same_bits(got, _pandas(body, 4, range(4)))
 
 
 def test_a_huge_exponent_is_pythons():
     """Leading zeros cannot cancel a capped exponent: 0.(100001 zeros)1e1000000 is inf."""
     cell = "0." + "0" * 100001 + "1e1000000"
-    assert parse_columns(f"1,{cell}".encode(), 2, [0, 1], 1, slow_share=1.0) is None
+    assert parse_columns(f"1,{cell}".encode(), 2, [0, 1], 1) is None
     cell = "1" + "0" * 30 + "e-1000030"
-    got = parse_columns(f"1,{cell}".encode(), 2, [0, 1], 1, slow_share=1.0)
+    got = parse_columns(f"1,{cell}".encode(), 2, [0, 1], 1)
     assert got[0, 1] == float(cell)
 
 
@@ -151,3 +151,21 @@ def test_cells_pandas_must_read_give_none(body, nf, T):
 def test_fields_are_checked():
     with pytest.raises(ValueError, match="field 3 is not in 0..1"):
         parse_columns(b"1,2", 2, [3], 1)
+
+
+def test_the_slow_cells_budget_is_the_whole_bodys(tmp_path, monkeypatch):
+    """Read in blocks, a log's slow cells count against one budget, not one a block."""
+    import softobs.csvparse as cp
+    from softobs.io.logs import _Csv
+
+    rng = np.random.default_rng(2)
+    lines = ["time,x"] + [f"{k},{rng.standard_normal():.17g}" for k in range(400)]
+    path = tmp_path / "log.csv"
+    path.write_text("\n".join(lines) + "\n")
+    table = _Csv(str(path), "log")
+    monkeypatch.setattr(cp, "MAX_SLOW_SHARE", 0.0)
+    monkeypatch.setattr(cp, "MAX_SLOW_CELLS", 100)         # 400 slow cells in all
+    assert table._load_compiled(table.body, [0, 1], size=300) is None
+    monkeypatch.setattr(cp, "MAX_SLOW_CELLS", 400)
+    got = table._load_compiled(table.body, [0, 1], size=300)
+    assert _same_bits(np.column_stack([got[0], got[1]]), _pandas(table.body.decode(), 2, [0, 1]))

@@ -533,7 +533,7 @@ class _Csv:
         but a number or a missing value (or a value is infinite), for the general parse
         and its messages.
         """
-        from softobs.csvparse import integer_zeros, parse_columns
+        from softobs.csvparse import integer_zeros, parse_columns, slow_budget
 
         size = COMPILED_BLOCK_BYTES if size is None else size
         if b'"' in body:
@@ -541,6 +541,7 @@ class _Csv:
         nf = len(self.names)
         cols = {j: np.empty(self.n_rows) for j in idx}
         integer = np.ones(len(idx), dtype=bool)     # over the whole body, as pandas types
+        budget = slow_budget(self.n_rows * len(idx))   # Python's float for the whole body
         start, row = 0, 0
         while start < len(body):
             end = body.find(b"\n", start + size)
@@ -549,9 +550,11 @@ class _Csv:
             m = block.count(b"\n") + 1
             if row + m > self.n_rows:
                 return None
-            values, ints = parse_columns(block, nf, idx, m, with_integer=True)
+            values, ints, slow = parse_columns(block, nf, idx, m, with_integer=True,
+                                               max_slow=budget)
             if values is None:
                 return None
+            budget -= slow
             for c, j in enumerate(idx):
                 cols[j][row:row + m] = values[:, c]
             integer &= ints
