@@ -57,6 +57,28 @@ def _is_token(buf, s, e, tok, toff):
 
 
 @njit(cache=True)
+def _mantissa(buf, i, n, m, sig, ndig, frac, fraction):
+    """Take the digits from byte i on into m (at most 19 significant ones).
+
+    Returns (i, m, sig, ndig, frac) after the last digit; ``fraction``: the digits are
+    after the point (each one taken counts in ``frac``).
+    """
+    while i < n:
+        d = np.int64(buf[i]) - 48
+        if d < 0 or d > 9:
+            break
+        if sig > 0 or d != 0:
+            sig += 1
+        if sig <= 19:
+            m = m * np.uint64(10) + np.uint64(d)
+            if fraction:
+                frac += 1
+        ndig += 1
+        i += 1
+    return i, m, sig, ndig, frac
+
+
+@njit(cache=True)
 def _cell(buf, s, n, p10, tok, toff):
     """Parse the cell starting at byte s: (code, value, integer-like, end).
 
@@ -67,35 +89,13 @@ def _cell(buf, s, n, p10, tok, toff):
     if i < n and (buf[i] == 43 or buf[i] == 45):          # '+', '-'
         neg = buf[i] == 45
         i += 1
-    m = np.uint64(0)
-    sig = 0              # significant digits taken into m
-    ndig = 0             # mantissa digits seen
-    frac = 0             # fraction digits taken into m
+    # the integer part, then the fraction: m the significant digits taken, sig their
+    # count, ndig every digit seen, frac the fraction digits taken into m
+    i, m, sig, ndig, frac = _mantissa(buf, i, n, np.uint64(0), 0, 0, 0, False)
     integer = True
-    while i < n:
-        d = np.int64(buf[i]) - 48
-        if d < 0 or d > 9:
-            break
-        if sig > 0 or d != 0:
-            sig += 1
-        if sig <= 19:
-            m = m * np.uint64(10) + np.uint64(d)
-        ndig += 1
-        i += 1
     if i < n and buf[i] == 46:                            # '.'
         integer = False
-        i += 1
-        while i < n:
-            d = np.int64(buf[i]) - 48
-            if d < 0 or d > 9:
-                break
-            if sig > 0 or d != 0:
-                sig += 1
-            if sig <= 19:
-                m = m * np.uint64(10) + np.uint64(d)
-                frac += 1
-            ndig += 1
-            i += 1
+        i, m, sig, ndig, frac = _mantissa(buf, i + 1, n, m, sig, ndig, frac, True)
     k = 0
     huge = False
     good = ndig > 0
@@ -273,19 +273,17 @@ def parse_columns(body: bytes, n_fields: int, fields, n_rows: int, *,
         return (None, None, 0) if with_integer else None
     if with_integer:
         return values, integer, int(slow.shape[0])
-    integer_zeros(values, integer)
+    for c in np.nonzero(integer)[0]:
+        integer_zeros(values[:, c])
     return values
 
 
-def integer_zeros(values, integer) -> None:
-    """Make the zeros of the integer columns +0, in place: pandas reads ``-0`` so there.
+def integer_zeros(column) -> None:
+    """Make the zeros of an integer column +0, in place: pandas reads ``-0`` so there.
 
     Parameters
     ----------
-    values : (T, k) float64
-    integer : (k,) bool
-        The columns of integers only (over the whole body).
+    column : (T,) float64
+        A column of integers only (over the whole body).
     """
-    for c in np.nonzero(integer)[0]:
-        col = values[:, c]
-        col[col == 0.0] = 0.0
+    column[column == 0.0] = 0.0

@@ -250,6 +250,17 @@ def test_interrupt_in_python_code_aborts_with_130(tmp_path, monkeypatch):
     assert not list(Path(tmp_path).iterdir())
 
 
+def _four_logs(d, tmp_path):
+    """Four copies of the setup's log, and the `estimate --jobs 2` arguments for them."""
+    logs = []
+    for i in range(4):
+        logs.append(tmp_path / f"log{i}.csv")
+        logs[-1].write_bytes((d / "log.csv").read_bytes())
+    out = tmp_path / "many"
+    return out, ["estimate", *map(str, logs), "--tables", str(d / "t.npz"), "-o", str(out),
+                 "--quiet", "--jobs", "2"]
+
+
 @pytest.mark.parametrize("stage, sig, group", [
     ("computing-slow", signal.SIGINT, True), ("computing-slow", signal.SIGTERM, False),
     ("worker-start", signal.SIGINT, True), ("worker-start", signal.SIGHUP, False)])
@@ -260,13 +271,7 @@ def test_interrupt_of_logs_run_in_processes(setup, tmp_path, stage, sig, group):
     staging folder, no traceback, exit status 128 + the signal, no process left.
     """
     d, args, _, _ = setup
-    logs = []
-    for i in range(4):
-        logs.append(tmp_path / f"log{i}.csv")
-        logs[-1].write_bytes((d / "log.csv").read_bytes())
-    out = tmp_path / "many"
-    jargs = ["estimate", *map(str, logs), "--tables", str(d / "t.npz"), "-o", str(out),
-             "--quiet", "--jobs", "2"]
+    out, jargs = _four_logs(d, tmp_path)
     env = dict(os.environ, SIGTEST_STAGE=stage)
 
     def session():
@@ -315,13 +320,7 @@ def test_a_killed_process_of_a_jobs_run_ends_them_all(setup, tmp_path, victim):
     """kill -9 of the command (the workers end with it) or of one worker (the others are
     ended by the pool): no log runs on, nothing half-written is left."""
     d, args, _, _ = setup
-    logs = []
-    for i in range(4):
-        logs.append(tmp_path / f"log{i}.csv")
-        logs[-1].write_bytes((d / "log.csv").read_bytes())
-    out = tmp_path / "many"
-    jargs = ["estimate", *map(str, logs), "--tables", str(d / "t.npz"), "-o", str(out),
-             "--quiet", "--jobs", "2"]
+    out, jargs = _four_logs(d, tmp_path)
     env = dict(os.environ, SIGTEST_STAGE="computing-slow")
     p = subprocess.Popen([sys.executable, "-c", SHIM, *jargs], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, env=env, text=True, start_new_session=True)

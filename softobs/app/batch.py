@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+from softobs import interrupts
 from softobs.app.pipeline import ReadOptions, run_log
 from softobs.errors import SoftobsError
 
@@ -243,8 +244,6 @@ _WORKER = {"running": False, "stopped": False}
 
 
 def _as_worker() -> None:
-    from softobs import interrupts
-
     interrupts.as_worker(lambda: _WORKER["running"],
                          lambda: _WORKER.__setitem__("stopped", True))
 
@@ -279,17 +278,11 @@ def _pool_one(path: str, out: str) -> LogResult:
             return LogResult(path, out, error="not run: the run was interrupted")
         return run_one(_SHARED[1], path, out)
     except KeyboardInterrupt as exc:
-        if isinstance(exc, _terminate()):       # the log has cleaned up: end the process
+        if isinstance(exc, interrupts.Terminate):   # the log has cleaned up: end the process
             os._exit(128 + int(exc.signum))
         raise
     finally:
         _WORKER["running"] = False
-
-
-def _terminate():
-    from softobs.interrupts import Terminate
-
-    return Terminate
 
 
 def _remote_one(shared: Shared, path: str, out: str) -> LogResult:
@@ -347,8 +340,6 @@ def run_many(shared: Shared, logs: Sequence[str], outs: Sequence[str], *, jobs: 
         from softobs.app.warm import warm
 
         warm(shared)
-    from softobs import interrupts
-
     init = _init_forked if forked else _init_worker
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=init,
                              initargs=(shared,)) as pool:
@@ -376,8 +367,6 @@ def _stop_workers(pool) -> None:
     :func:`softobs.interrupts.as_worker`) and cleans up its staging folder as a run in
     one process does; the waiting logs are cancelled.
     """
-    from softobs import interrupts
-
     interrupts.stop_workers()
     pool.shutdown(wait=True, cancel_futures=True)
 

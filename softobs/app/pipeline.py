@@ -198,12 +198,12 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     # the measurement q_m is not written, and the analysis reads it only for its
     # offline torque: made first, then q_m is dropped (a long log's memory)
     record = offline_record(model, est, ocfg)
-    if record is not None:
-        est = dataclasses.replace(est, q_meas=None)
+    lean = dataclasses.replace(est, q_meas=None)
+    if record is not None:            # the analysis needs q_m no more
+        est = lean
         release_memory()
     contacts = analyse(model, est, ocfg, record)
-    del record
-    est = dataclasses.replace(est, q_meas=None)
+    est, record = lean, None
     release_memory()
     tell("estimated")
     warnings = [*log.warnings,

@@ -347,6 +347,17 @@ def _line_blocks(text: str, size: int | None = None):
         start = end + 1
 
 
+def _body_blocks(body: bytes, size: int):
+    """Yield (block, lines): ``body`` cut after the first newline past every ``size`` bytes."""
+    start = 0
+    while start < len(body):
+        end = body.find(b"\n", start + size)
+        end = len(body) if end < 0 else end
+        block = body[start:end]
+        yield block, block.count(b"\n") + 1
+        start = end + 1
+
+
 class _Csv:
     """One CSV file, split into header and data lines, columns loaded on demand."""
 
@@ -542,12 +553,8 @@ class _Csv:
         cols = {j: np.empty(self.n_rows) for j in idx}
         integer = np.ones(len(idx), dtype=bool)     # over the whole body, as pandas types
         budget = slow_budget(self.n_rows * len(idx))   # Python's float for the whole body
-        start, row = 0, 0
-        while start < len(body):
-            end = body.find(b"\n", start + size)
-            end = len(body) if end < 0 else end
-            block = body[start:end]
-            m = block.count(b"\n") + 1
+        row = 0
+        for block, m in _body_blocks(body, size):
             if row + m > self.n_rows:
                 return None
             values, ints, slow = parse_columns(block, nf, idx, m, with_integer=True,
@@ -559,11 +566,11 @@ class _Csv:
                 cols[j][row:row + m] = values[:, c]
             integer &= ints
             row += m
-            start = end + 1
         if row != self.n_rows:
             return None
         for c, j in enumerate(idx):
-            integer_zeros(cols[j][:, None], integer[c:c + 1])
+            if integer[c]:
+                integer_zeros(cols[j])
         return cols
 
     def _read_csv(self, data: bytes, idx: list[int]) -> pd.DataFrame:
@@ -597,12 +604,10 @@ class _Csv:
         if len(body) <= size or b'"' in body:
             return None
         cols: dict[int, np.ndarray] = {j: np.empty(self.n_rows) for j in idx}
-        start, row = 0, 0
-        while start < len(body):
-            end = body.find(b"\n", start + size)
-            end = len(body) if end < 0 else end
+        row = 0
+        for block, _ in _body_blocks(body, size):
             try:
-                df = self._read_csv(body[start:end], idx)
+                df = self._read_csv(block, idx)
             except Exception:  # noqa: BLE001 - the whole parse says what is wrong
                 return None
             m = len(df)
@@ -611,7 +616,6 @@ class _Csv:
             for j in idx:
                 cols[j][row:row + m] = df[j].to_numpy()
             row += m
-            start = end + 1
         return cols if row == self.n_rows else None
 
     def _parse(self, body: bytes, idx: list[int]) -> pd.DataFrame:
