@@ -259,6 +259,44 @@ def _open_temp(directory: str, name: str) -> tuple[int, str]:
             continue
 
 
+#: bytes written between two flushes of a file's written pages from the page cache
+CACHE_FLUSH_BYTES = 1 << 25
+
+
+class _CacheBounded:
+    """A binary file handle that keeps at most about ``every`` bytes in the page cache.
+
+    Each time ``every`` more bytes have been written, the written part is synced
+    (``fdatasync``) and its pages dropped from the cache (``POSIX_FADV_DONTNEED``). A
+    one-hour log's results (1.3 GB) would otherwise fill the page cache with freshly
+    allocated pages, which costs more than the disk's writes on a virtual machine whose
+    host backs guest memory lazily (about 15 s a GB measured, against 1 s with the
+    pages reused). The bytes are the same; a small file is never synced mid-way. Where
+    the system has no ``posix_fadvise`` (macOS, Windows) it is a plain handle.
+    """
+
+    def __init__(self, fh, every: int = CACHE_FLUSH_BYTES) -> None:
+        self._fh = fh
+        self._every = int(every)
+        self._pending = 0
+        self._drop = hasattr(os, "posix_fadvise") and hasattr(os, "fdatasync")
+
+    def write(self, data) -> int:
+        """Write ``data`` (bytes-like); flush the written pages every ``every`` bytes."""
+        n = self._fh.write(data)
+        self._pending += len(data)
+        if self._drop and self._pending >= self._every:
+            self._fh.flush()
+            fd = self._fh.fileno()
+            os.fdatasync(fd)                                  # the written pages: clean
+            os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)  # ...and back to the system
+            self._pending = 0
+        return n
+
+    def __getattr__(self, name):
+        return getattr(self._fh, name)
+
+
 def atomic_write_stream(path: str | os.PathLike[str], write) -> None:
     """Write a file atomically through ``write(fh)``, a callable given a binary handle.
 
@@ -267,7 +305,8 @@ def atomic_write_stream(path: str | os.PathLike[str], write) -> None:
     :func:`os.replace`. A reader sees the old file or the new one, never a partial one.
     On any exception (KeyboardInterrupt included) the temporary file is removed and the
     exception propagates; an existing `path` is left untouched. Missing parent folders
-    are created.
+    are created. A large file's pages are flushed from the page cache as it is written
+    (:class:`_CacheBounded`).
     """
     path = os.fspath(path)
     if os.path.isdir(path) or path.endswith(("/", os.sep)):
@@ -283,7 +322,7 @@ def atomic_write_stream(path: str | os.PathLike[str], write) -> None:
         raise _write_error(path, exc) from None
     try:
         with os.fdopen(fd, "wb") as fh:
-            write(fh)
+            write(_CacheBounded(fh))
             fh.flush()
             os.fsync(fh.fileno())
         with deferred_signals():
@@ -650,7 +689,7 @@ def csvfmt_precision(float_format) -> int:
     return csvfmt.supported(float_format)
 
 
-def _compiled(cols: list, specs: list[str], float_format: str) -> str | None:
+def _compiled(cols: list, specs: list[str], float_format: str) -> bytes | None:
     """Format the body through the compiled formatter (softobs.csvfmt), or None if it cannot.
 
     ``cols``: the columns of a block of rows, each a 1-D array, shape (T,).
@@ -673,7 +712,30 @@ def _compiled(cols: list, specs: list[str], float_format: str) -> str | None:
             text.append([("" if x != x else repr(x)) for x in arr.tolist()])
         else:
             V[:, c] = arr
-    return csvfmt.format_rows(V, kinds, P, text).decode("ascii")
+    return csvfmt.format_rows(V, kinds, P, text)
+
+
+def _numeric_bytes(names, cols, specs: list[str], float_format: str,
+                   header: bool) -> bytes | None:
+    """Return the compiled formatter's CSV bytes of numeric columns, or None if it cannot.
+
+    ``cols``: 1-D arrays, shape (T,); ``specs``: their printf specs.
+    """
+    head = (",".join(str(c) for c in names) + "\n").encode("ascii") if header else b""
+    T = len(cols[0]) if len(cols) else 0
+    if T == 0:
+        return head
+    if not csvfmt_precision(float_format):
+        return None
+    from softobs.parallel import map_in_threads
+
+    # bounded scratch memory per block; the blocks are formatted in threads (the
+    # formatter releases the GIL) and joined in order: the same bytes
+    parts = map_in_threads(lambda i: _compiled([a[i:i + FORMAT_ROWS] for a in cols], specs,
+                                               float_format), range(0, T, FORMAT_ROWS))
+    if any(p is None for p in parts):
+        return None
+    return head + b"".join(parts)
 
 
 def _numeric_text(names, cols, specs: list[str], float_format: str, header: bool) -> str:
@@ -682,15 +744,10 @@ def _numeric_text(names, cols, specs: list[str], float_format: str, header: bool
     T = len(cols[0]) if len(cols) else 0
     if T == 0:
         return head
-    if csvfmt_precision(float_format):
-        parts = [head]
-        for i in range(0, T, FORMAT_ROWS):    # bounded scratch memory per block
-            fast = _compiled([a[i:i + FORMAT_ROWS] for a in cols], specs, float_format)
-            if fast is None:
-                break
-            parts.append(fast)
-        else:
-            return "".join(parts)
+    if all(str(c).isascii() for c in names):
+        fast = _numeric_bytes(names, cols, specs, float_format, header)
+        if fast is not None:
+            return fast.decode("ascii")
     lists = []
     for arr, spec in zip(cols, specs, strict=True):
         lists.append(arr.astype(np.int64).tolist() if spec == "%d" else arr.tolist())
@@ -797,6 +854,18 @@ def _table_text(t: Table, float_format, header: bool) -> str:
     return buf.getvalue()
 
 
+def _chunk_bytes(df: pd.DataFrame | Table, float_format, header: bool) -> bytes:
+    """Return ``csv_text(df).encode('utf-8')``; a numeric Table's without making the text."""
+    if (isinstance(df, Table) and OTHER not in df.kinds and isinstance(float_format, str)
+            and all(str(c).isascii() for c in df.columns)):
+        specs = _table_numeric(df, float_format)
+        fast = None if specs is None else _numeric_bytes(df.columns, df._cols, specs,
+                                                           float_format, header)
+        if fast is not None:
+            return fast
+    return csv_text(df, float_format=float_format, header=header).encode("utf-8")
+
+
 def csv_bytes(df: pd.DataFrame | Table, *, float_format: str = "%.9g", gz: bool = False) -> bytes:
     r"""Render a data frame as deterministic CSV bytes (what :func:`write_csv` writes).
 
@@ -815,7 +884,7 @@ def csv_bytes(df: pd.DataFrame | Table, *, float_format: str = "%.9g", gz: bool 
     bytes
         UTF-8 CSV, ``'\\n'`` line ends, NaN as an empty cell.
     """
-    data = csv_text(df, float_format=float_format).encode("utf-8")
+    data = _chunk_bytes(df, float_format, header=True)
     return _gzip_bytes(data) if gz else data
 
 
@@ -837,8 +906,7 @@ def write_csv_frames(path: str | os.PathLike[str], frames, *, float_format: str 
             for k, df in enumerate(frames):
                 if k > 0 and len(df) == 0:
                     continue
-                out.write(csv_text(df, float_format=float_format,
-                                   header=(k == 0)).encode("utf-8"))
+                out.write(_chunk_bytes(df, float_format, header=(k == 0)))
         finally:
             if out is not fh:
                 out.close()

@@ -155,7 +155,7 @@ def _put_g(buf, pos, neg, n, e, P, dig):
     return pos
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _scan(V, kinds, P, tol):
     """Per cell: digits n, exponent e and whether the compiled rounding is safe."""
     T, C = V.shape
@@ -177,7 +177,7 @@ def _scan(V, kinds, P, tol):
     return N, E, ok
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _write(V, N, E, kinds, P, text, toff, ntext, width):
     """Assemble the bytes of the lines; text cells copied from ``text[toff[i]:toff[i + 1]]``."""
     T, C = V.shape

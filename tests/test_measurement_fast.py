@@ -108,3 +108,19 @@ def test_batched_inverse_dynamics_equals_the_per_state_terms_bit_for_bit(robot, 
     assert np.isnan(X[3]).all()
     for k in (0, 7, T - 1):
         assert np.array_equal(X[k].reshape(-1), robot.markers(Q[k]).reshape(-1))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_groups_are_those_of_a_row_unique(seed):
+    """The integer-coded groups: np.unique(axis=0)'s rows, order and inverse."""
+    from softobs.observe.measurement import _groups
+
+    rng = np.random.default_rng(seed)
+    T, nm = int(rng.integers(1, 400)), int(rng.integers(1, 12))
+    missing = rng.random((T, nm)) < rng.uniform(0.0, 0.6)
+    sub = rng.integers(0, int(rng.integers(1, 6)), T)
+    uniq, inverse = _groups(missing, sub)
+    key = np.concatenate([sub[:, None], missing.astype(np.int64)], axis=1)
+    expect, expect_inv = np.unique(key, axis=0, return_inverse=True)
+    assert np.array_equal(uniq, expect) and uniq.dtype == expect.dtype
+    assert np.array_equal(inverse, expect_inv.ravel())

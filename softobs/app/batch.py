@@ -218,7 +218,14 @@ def _in_worker(shared: Shared) -> Shared:
 
 
 def _one_blas_thread() -> None:
-    """Limit this worker process to one BLAS thread (the processes share the cores)."""
+    """Limit this worker process to one thread (the processes share the cores).
+
+    One BLAS thread, and one thread for the model's row-parallel batches
+    (:mod:`softobs.parallel`).
+    """
+    from softobs.parallel import ENV
+
+    os.environ[ENV] = "1"
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:       # pragma: no cover - a dependency

@@ -25,6 +25,7 @@ import numpy as np
 from softobs.config.parse import coord_names
 from softobs.errors import ComputationError
 from softobs.model import kernels
+from softobs.parallel import split_rows
 
 
 def rim_point(radius: float, theta_deg: float, height: float = 0.0) -> np.ndarray:
@@ -378,15 +379,31 @@ class Model:
                 f"about one axis (MODEL.md 1)") from None
 
     # ------------------------------------------------------------------ batches
-    def inverse_dynamics(self, Q, V, A, P):
-        """Return tau (T, n) and p (T, n) on a trajectory: tau = M(q) qdd - Theta(q, qd, P)."""
+    # every sample on its own: the rows are split over threads (softobs.parallel), with
+    # the bits of one call over all rows
+    def inverse_dynamics(self, Q, V, A, P, out=None):
+        """Return tau (T, n) and p (T, n) on a trajectory: tau = M(q) qdd - Theta(q, qd, P).
+
+        ``out``: optional (tau, p), C-contiguous float64 (T, n) arrays to fill.
+        """
         Q, V, A = (np.ascontiguousarray(x, dtype=float) for x in (Q, V, A))
-        return kernels.inverse_dynamics_batch(
-            Q, V, A, np.ascontiguousarray(P, dtype=float), self.lengths, self.centroid,
+        P = np.ascontiguousarray(P, dtype=float)
+        if out is None:
+            tau, p = np.empty(Q.shape), np.empty(Q.shape)
+        else:
+            tau, p = out
+            for name, x in (("tau", tau), ("p", p)):
+                if (not isinstance(x, np.ndarray) or x.shape != Q.shape
+                        or x.dtype != np.float64 or not x.flags.c_contiguous):
+                    raise ValueError(f"Model.inverse_dynamics: out {name} must be a "
+                                     f"C-contiguous float64 array of shape {Q.shape}")
+        split_rows(len(Q), lambda a, b: kernels.inverse_dynamics_batch(
+            Q[a:b], V[a:b], A[a:b], P[a:b], self.lengths, self.centroid,
             self.mass, self.inertia, self.gravity, self.spring_pair, self.spring_a,
             self.spring_b, self.spring_k, self.spring_c, self.spring_rest,
             self.joint_stiffness, self.rest, self.joint_damping, self.mass_damping,
-            self.pressure_area)
+            self.pressure_area, tau[a:b], p[a:b]))
+        return tau, p
 
     def static_batch(self, Q, P) -> np.ndarray:
         """Compute the static torques dV/dq(q) - P b(q), (T, n), along a trajectory.
@@ -394,11 +411,16 @@ class Model:
         For Q (T, n) and pressures P (T,) Pa: the inverse dynamics at rest, without its
         mass-matrix cost.
         """
-        return kernels.static_batch(np.ascontiguousarray(Q, dtype=float),
-                                    np.ascontiguousarray(P, dtype=float),
-                                    *self._static_args(), self.pressure_area)
+        Q, P = np.ascontiguousarray(Q, dtype=float), np.ascontiguousarray(P, dtype=float)
+        out, args = np.empty(Q.shape), self._static_args()
+        split_rows(len(Q), lambda a, b: kernels.static_batch(
+            Q[a:b], P[a:b], *args, self.pressure_area, out[a:b]))
+        return out
 
     def markers_batch(self, Q) -> np.ndarray:
-        """Marker positions (T, n_markers, 3) for coordinates Q (T, n)."""
-        return kernels.markers_batch(np.ascontiguousarray(Q, dtype=float), self.lengths,
-                                     self.marker_disc, self.marker_local)
+        """Marker positions (T, n_markers, 3) for coordinates Q (T, n); NaN rows stay NaN."""
+        Q = np.ascontiguousarray(Q, dtype=float)
+        out = np.empty((len(Q), len(self.marker_disc), 3))
+        split_rows(len(Q), lambda a, b: kernels.markers_batch(
+            Q[a:b], self.lengths, self.marker_disc, self.marker_local, out[a:b]))
+        return out

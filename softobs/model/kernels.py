@@ -632,28 +632,25 @@ def _terms_into(q, qd, R, o, axes, origins, lengths, cent, mass, inertia, gravit
                  sp_k, sp_d0, kq, qrest, area, work[n:n + 5], dVdq, b)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def inverse_dynamics_batch(Q, V, A, P, lengths, cent, mass, inertia, gravity, sp_pair, sp_a,
-                           sp_b, sp_k, sp_c, sp_d0, kq, qrest, jd, cm, area):
+                           sp_b, sp_k, sp_c, sp_d0, kq, qrest, jd, cm, area, tau, p):
     """Generalized torque and momentum along a trajectory, full model (MODEL.md 4, 6).
 
     tau = M(q) a + h(q, v) + dV/dq(q) - P b(q) + D(q, v), i.e. tau = M qdd - Theta with
     Theta = -h - dV/dq + P b - D, and p = M(q) v. The terms are those of
     :func:`dynamic_terms` and :func:`static_terms`, bit for bit, computed without
-    allocating per sample.
+    allocating per sample. Each row is computed on its own (rows may be split over
+    threads: the GIL is released).
 
     Parameters
     ----------
     Q, V, A : (T, n) coordinates, velocities and accelerations; P : (T,) Pa
-
-    Returns
-    -------
     tau, p : (T, n)
+        Filled with the torque and the momentum.
     """
     T, n = Q.shape
     N = lengths.shape[0] + 1
-    tau = np.empty((T, n))
-    p = np.empty((T, n))
     R = np.empty((N, 3, 3))
     o = np.empty((N, 3))
     axes = np.empty((n, 3))
@@ -681,21 +678,21 @@ def inverse_dynamics_batch(Q, V, A, P, lengths, cent, mass, inertia, gravity, sp
                 mom += M[i, j] * V[k, j]
             tau[k, i] = acc + h[i] + dVdq[i] - P[k] * b[i] + D[i]
             p[k, i] = mom
-    return tau, p
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def static_batch(Q, P, lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k, sp_d0, kq,
-                 qrest, area):
-    """Compute the static torque dV/dq(q) - P b(q) along a trajectory, (T, n) (MODEL.md 5).
+                 qrest, area, out):
+    """Compute the static torque dV/dq(q) - P b(q) along a trajectory (MODEL.md 5).
 
     Parameters
     ----------
     Q : (T, n) coordinates; P : (T,) Pa
+    out : (T, n)
+        Filled with the torque, row by row (the GIL is released).
     """
     T, n = Q.shape
     N = lengths.shape[0] + 1
-    out = np.empty((T, n))
     R = np.empty((N, 3, 3))
     o = np.empty((N, 3))
     axes = np.empty((n, 3))
@@ -710,19 +707,18 @@ def static_batch(Q, P, lengths, cent, mass, gravity, sp_pair, sp_a, sp_b, sp_k, 
                      sp_b, sp_k, sp_d0, kq, qrest, area, sw, dVdq, b)
         for i in range(n):
             out[k, i] = dVdq[i] - P[k] * b[i]
-    return out
 
 
-@njit(cache=True)
-def markers_batch(Q, lengths, discs, local):
-    """Marker positions along a trajectory, (T, P, 3); NaN rows stay NaN.
+@njit(cache=True, nogil=True)
+def markers_batch(Q, lengths, discs, local, out):
+    """Fill ``out`` (T, P, 3) with the marker positions along a trajectory, NaN for NaN rows.
 
-    The positions of :func:`points`, bit for bit, without allocating per sample.
+    The positions of :func:`points`, bit for bit, without allocating per sample; each
+    row on its own (the GIL is released).
     """
     T = Q.shape[0]
     n = 5 * lengths.shape[0]
     P = discs.shape[0]
-    out = np.full((T, P, 3), np.nan)
     R = np.empty((lengths.shape[0] + 1, 3, 3))
     o = np.empty((lengths.shape[0] + 1, 3))
     axes = np.empty((n, 3))
@@ -736,4 +732,5 @@ def markers_batch(Q, lengths, discs, local):
             for a in range(P):
                 for r in range(3):
                     out[k, a, r] = x[3 * a + r]
-    return out
+        else:
+            out[k] = np.nan

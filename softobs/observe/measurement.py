@@ -33,9 +33,26 @@ class Measurement:
 
 
 def _groups(missing, sub):
-    """Return the unique (subsystem, missing-marker pattern) pairs and each sample's group."""
-    key = np.concatenate([sub[:, None], missing.astype(np.int64)], axis=1)
-    uniq, inverse = np.unique(key, axis=0, return_inverse=True)
+    """Return the unique (subsystem, missing-marker pattern) pairs and each sample's group.
+
+    ``uniq`` (G, 1 + n_markers) in lexicographic order, as ``np.unique(axis=0)`` of the
+    rows (sub, missing...); ``inverse`` (T,). Each row is coded as one integer, the
+    subsystem above the markers' bits (the first marker the highest), whose order is the
+    rows' order: a sort of T integers instead of T rows.
+    """
+    sub = np.asarray(sub, dtype=np.int64)
+    missing = np.asarray(missing, dtype=bool)
+    T, nm = missing.shape
+    if nm > 40 or (T and (sub.min() < 0 or sub.max() >= 1 << 20)):
+        key = np.concatenate([sub[:, None], missing.astype(np.int64)], axis=1)
+        uniq, inverse = np.unique(key, axis=0, return_inverse=True)
+        return uniq, inverse.ravel()
+    weights = np.left_shift(1, np.arange(nm - 1, -1, -1, dtype=np.int64))
+    code = (sub << nm) + missing.astype(np.int64) @ weights
+    codes, inverse = np.unique(code, return_inverse=True)
+    uniq = np.empty((len(codes), 1 + nm), np.int64)
+    uniq[:, 0] = codes >> nm
+    uniq[:, 1:] = (codes[:, None] & weights) != 0
     return uniq, inverse.ravel()
 
 

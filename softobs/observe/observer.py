@@ -244,7 +244,8 @@ def model_torques(model: Model, tables: OperatingTables, model_name: str, sub, q
                   block: int = BLOCK_SAMPLES):
     """Return tau = M a - Theta and p = M qd, (T, n) each, for the model of Theta (step 4).
 
-    ``block``: samples per call of the nonlinear inverse dynamics (memory only).
+    ``block``: samples per call of the nonlinear inverse dynamics (memory only: the
+    blocks of q, qd and a that are not C-contiguous float64 are copied).
     """
     if model_name == "nonlinear":
         T = q.shape[0]
@@ -254,7 +255,7 @@ def model_torques(model: Model, tables: OperatingTables, model_name: str, sub, q
         tau, p = np.empty(q.shape), np.empty(q.shape)
         for lo in range(0, T, block):
             b = slice(lo, min(lo + block, T))
-            tau[b], p[b] = model.inverse_dynamics(q[b], qd[b], a[b], P[b])
+            model.inverse_dynamics(q[b], qd[b], a[b], P[b], out=(tau[b], p[b]))
         return tau, p
     tau = per_subsystem(tables.M, sub, a) - lpv_theta(tables, model_name, sub, q, qd, P)
     return tau, per_subsystem(tables.M, sub, qd)

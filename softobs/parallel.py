@@ -1,0 +1,79 @@
+"""Row-parallel batches: a per-sample kernel's rows split over threads, the same bits.
+
+The batch kernels of the model (inverse dynamics, static torques, marker positions) compute
+every sample on its own and release the GIL, so the rows of a long trajectory can be
+split into contiguous parts, one thread each, with the same results bit for bit as one
+call over all rows. The number of threads is ``SOFTOBS_NUM_THREADS`` if set, else the
+cores this process may run on; ``softobs estimate --jobs N`` runs each log's process on
+one thread.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+__all__ = ["MIN_ROWS", "map_in_threads", "split_rows", "thread_count"]
+
+#: rows a thread gets at least (below it a thread's start-up outweighs its share)
+MIN_ROWS = 4096
+#: the environment variable that sets the threads of a batch (``1``: no threads)
+ENV = "SOFTOBS_NUM_THREADS"
+
+
+def thread_count() -> int:
+    """Return the threads a batch may use: ``SOFTOBS_NUM_THREADS``, else the usable cores."""
+    value = os.environ.get(ENV, "").strip()
+    if value:
+        try:
+            return max(int(value), 1)
+        except ValueError:
+            return 1
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except (AttributeError, OSError):        # not Linux
+        return max(os.cpu_count() or 1, 1)
+
+
+def split_rows(n_rows: int, run: Callable[[int, int], None], *,
+               threads: int | None = None) -> None:
+    """Call ``run(start, stop)`` over contiguous parts of ``range(n_rows)``, in threads.
+
+    Parameters
+    ----------
+    n_rows : int
+        Rows of the batch, T.
+    run : callable
+        ``run(start, stop)`` computes rows ``start .. stop - 1`` (into arrays it owns);
+        the parts do not overlap and together cover every row once.
+    threads : int, optional
+        At most this many threads (default :func:`thread_count`); each gets at least
+        :data:`MIN_ROWS` rows, and a short batch runs in the calling thread.
+    """
+    k = min(thread_count() if threads is None else max(int(threads), 1),
+            max(n_rows // MIN_ROWS, 1))
+    if k <= 1:
+        run(0, n_rows)
+        return
+    edges = [n_rows * i // k for i in range(k + 1)]
+    with ThreadPoolExecutor(max_workers=k - 1) as pool:
+        futures = [pool.submit(run, edges[i], edges[i + 1]) for i in range(1, k)]
+        run(edges[0], edges[1])             # the first part in the calling thread
+        for f in futures:
+            f.result()                      # a worker's exception is raised here
+
+
+def map_in_threads(fn: Callable, items, *, threads: int | None = None) -> list:
+    """Return ``[fn(x) for x in items]``, the calls spread over threads, in order.
+
+    For calls that spend their time in compiled code that releases the GIL (the CSV
+    formatter's blocks); with one thread (``threads``, default :func:`thread_count`) or
+    one item, a plain loop in the calling thread.
+    """
+    items = list(items)
+    k = min(thread_count() if threads is None else max(int(threads), 1), len(items))
+    if k <= 1:
+        return [fn(x) for x in items]
+    with ThreadPoolExecutor(max_workers=k) as pool:
+        return list(pool.map(fn, items))

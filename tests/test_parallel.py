@@ -1,0 +1,130 @@
+"""Row-parallel batches (softobs.parallel): the same bits on any number of threads."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from softobs import parallel
+from softobs.parallel import MIN_ROWS, split_rows, thread_count
+
+
+def _parts(n_rows, threads):
+    seen = []
+    lock = threading.Lock()
+
+    def run(a, b):
+        with lock:
+            seen.append((a, b))
+
+    split_rows(n_rows, run, threads=threads)
+    return sorted(seen)
+
+
+@pytest.mark.parametrize("n_rows", [0, 1, MIN_ROWS - 1, 2 * MIN_ROWS, 5 * MIN_ROWS + 3])
+@pytest.mark.parametrize("threads", [1, 2, 3, 8])
+def test_parts_cover_every_row_once(n_rows, threads):
+    parts = _parts(n_rows, threads)
+    rows = np.concatenate([np.arange(a, b) for a, b in parts]) if parts else np.array([])
+    assert np.array_equal(rows, np.arange(n_rows))
+    assert len(parts) == max(min(threads, n_rows // MIN_ROWS), 1)
+    if len(parts) > 1:
+        assert min(b - a for a, b in parts) >= MIN_ROWS
+
+
+def test_parts_run_in_threads():
+    names = set()
+    together = threading.Barrier(4, timeout=30)     # four parts at once: four threads
+
+    def run(a, b):
+        names.add(threading.current_thread().name)
+        together.wait()
+
+    split_rows(4 * MIN_ROWS, run, threads=4)
+    assert len(names) == 4 and threading.current_thread().name in names
+
+
+def test_a_part_s_exception_reaches_the_caller():
+    def run(a, b):
+        if a > 0:
+            raise ValueError(f"rows {a}..{b}")
+
+    with pytest.raises(ValueError, match="rows"):
+        split_rows(2 * MIN_ROWS, run, threads=2)
+
+
+@pytest.mark.parametrize("value, expected", [("1", 1), ("3", 3), ("0", 1), ("-2", 1),
+                                             ("two", 1), (" 2 ", 2)])
+def test_thread_count_from_the_environment(monkeypatch, value, expected):
+    monkeypatch.setenv(parallel.ENV, value)
+    assert thread_count() == expected
+
+
+def test_thread_count_default_is_the_usable_cores(monkeypatch):
+    monkeypatch.delenv(parallel.ENV, raising=False)
+    assert 1 <= thread_count() <= (__import__("os").cpu_count() or 1)
+
+
+def _trajectory(model, T, seed):
+    rng = np.random.default_rng(seed)
+    n = model.n
+    Q = model.rest + 0.2 * rng.standard_normal((T, n))
+    V = rng.standard_normal((T, n))
+    A = 10.0 * rng.standard_normal((T, n))
+    P = rng.uniform(0.0, 3e4, T)
+    Q[rng.integers(0, T, 7)] = np.nan               # missing samples stay NaN rows
+    return Q, V, A, P
+
+
+@pytest.mark.parametrize("threads", ["2", "3"])
+def test_model_batches_have_the_bits_of_one_thread(model, monkeypatch, threads):
+    T = 3 * MIN_ROWS + 11
+    Q, V, A, P = _trajectory(model, T, seed=7)
+    monkeypatch.setenv(parallel.ENV, "1")
+    one = (*model.inverse_dynamics(Q, V, A, P), model.static_batch(Q, P),
+           model.markers_batch(Q))
+    monkeypatch.setenv(parallel.ENV, threads)
+    many = (*model.inverse_dynamics(Q, V, A, P), model.static_batch(Q, P),
+            model.markers_batch(Q))
+    for a, b in zip(one, many, strict=True):
+        assert a.tobytes() == b.tobytes()
+
+
+def test_model_batches_match_the_per_sample_terms(model, monkeypatch):
+    """The split rows are the per-sample model's: tau = M a + h + dV/dq - P b + D."""
+    monkeypatch.setenv(parallel.ENV, "2")
+    T = 2 * MIN_ROWS
+    Q, V, A, P = _trajectory(model, T, seed=3)
+    tau, p = model.inverse_dynamics(Q, V, A, P)
+    Y = model.markers_batch(Q)
+    for k in (0, MIN_ROWS - 1, MIN_ROWS, T - 1):      # both sides of the split
+        if np.isnan(Q[k]).any():
+            assert np.isnan(Y[k]).all()
+            continue
+        t = model.terms(Q[k], V[k])
+        expect = t.M @ A[k] + t.h + t.dVdq - P[k] * t.b + t.D
+        np.testing.assert_allclose(tau[k], expect, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(p[k], t.M @ V[k], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(Y[k].ravel(), model.markers(Q[k]), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("threads", [1, 2, 5])
+def test_map_in_threads_keeps_the_order(threads):
+    out = parallel.map_in_threads(lambda x: x * x, range(23), threads=threads)
+    assert out == [x * x for x in range(23)]
+    assert parallel.map_in_threads(lambda x: x, [], threads=threads) == []
+
+
+def test_csv_blocks_formatted_in_threads_are_the_bytes_of_one(monkeypatch):
+    from softobs.atomic import FORMAT_ROWS, Table, csv_bytes
+
+    rng = np.random.default_rng(5)
+    T = 3 * FORMAT_ROWS + 17
+    t = Table({"time": np.arange(T) / 240.0, "x": rng.standard_normal(T) * 1e-3,
+               "n": rng.integers(-5, 5, T), "y": np.where(rng.random(T) < 0.1, np.nan,
+                                                         rng.standard_normal(T))})
+    monkeypatch.setenv(parallel.ENV, "1")
+    one = csv_bytes(t)
+    monkeypatch.setenv(parallel.ENV, "3")
+    assert csv_bytes(t) == one
+    assert one.count(b"\n") == T + 1
