@@ -15,7 +15,7 @@ import pytest
 
 from softobs.contact import identify, segment, structured
 from softobs.io import logs, registration
-from softobs.io.results import marker_errors, markers_frame
+from softobs.io.results import estimates_frame, marker_errors, markers_frame
 from softobs.observe import observer, residual, smo_kernels
 
 BLOCKS = (1, 2, 7, 64, 10**6)
@@ -231,6 +231,36 @@ def test_estimate_without_stored_markers(model, tables, observer_cfg, rng):
     assert same(marker_errors(slim, log, model), marker_errors(full, log))
 
 
+def test_estimate_without_stored_momentum(model, tables, observer_cfg, rng):
+    """A long log's p^ is not kept: the writer's p^ rows are the stored ones, bit for bit."""
+    from softobs.io.logs import log_from_arrays
+
+    T = 300
+    t = np.arange(T) / 240.0
+    q = model.rest + 0.02 * np.sin(np.outer(t, np.arange(1, model.n + 1)))
+    y = model.markers_batch(q) + 5e-5 * rng.standard_normal((T, len(model.marker_names), 3))
+    P = np.full(T, 2.5 * 6894.757293168361)
+    cfg = dataclasses.replace(observer_cfg, model="nonlinear")
+    full = observer.run_observer(model, tables, cfg, t, P, y)
+    lean = observer.run_observer(model, tables, cfg, t, P, y, store_momentum=False)
+    assert lean.p is None and full.p is not None
+    assert same(lean.q, full.q) and same(lean.tau, full.tau) and same(lean.qd, full.qd)
+    assert same(model.momentum(full.q, full.qd), full.p)
+    log = log_from_arrays(t, P, y, model.marker_names)
+    for rows in (slice(0, T), slice(17, 230)):
+        a = estimates_frame(lean, model.coord_names, rows=rows, model=model)
+        b = estimates_frame(full, model.coord_names, rows=rows)
+        assert a.columns == b.columns
+        assert all(np.array_equal(a[c], b[c], equal_nan=True) for c in a.columns)
+    with pytest.raises(ValueError, match="pass the model"):
+        estimates_frame(lean, model.coord_names)
+    assert log.markers.shape[0] == T
+    # the LPV models' p^ is kept whatever is asked
+    frozen = dataclasses.replace(observer_cfg, model="frozen")
+    assert observer.run_observer(model, tables, frozen, t, P, y,
+                                 store_momentum=False).p is not None
+
+
 # ----------------------------------------------------------------------- reader
 def write_log(path, rows, header="time,pressure,m1_x,m1_y,m1_z"):
     path.write_text(header + "\n" + "\n".join(rows) + "\n")
@@ -358,3 +388,24 @@ def test_median_of_blocks_is_numpys(rng, kind):
         parts = np.array_split(v, int(rng.integers(1, 9)))
         assert registration.median_of_blocks(lambda p=parts: iter(p)) == float(np.median(v))
     assert np.isnan(registration.median_of_blocks(lambda: iter([np.zeros(0)])))
+
+
+def test_run_without_stored_momentum_writes_the_same_bytes(tmp_path, monkeypatch):
+    """The whole pipeline on a shipped log: a long log's path (p^ recomputed) is the same."""
+    from click.testing import CliRunner
+
+    from softobs.app import pipeline
+    from softobs.cli import main
+    from softobs.resources import shipped
+
+    log = str(shipped("data", "contact.csv.gz"))
+
+    def run(name):
+        r = CliRunner().invoke(main, ["estimate", log, "-o", str(tmp_path / name), "--quiet"])
+        assert r.exit_code == 0, r.output
+        return {f: (tmp_path / name / f).read_bytes()
+                for f in ("estimates.csv", "markers.csv", "contacts.csv", "columns.json")}
+
+    kept = run("kept")
+    monkeypatch.setattr(pipeline, "MOMENTUM_KEPT_BYTES", 0)
+    assert run("recomputed") == kept

@@ -121,13 +121,20 @@ def without_base(log, marker_disc):
     return dataclasses.replace(log, markers=y)
 
 
+#: a momentum array above this (bytes; a 240-Hz log of about 9 minutes) is not kept: the
+#: writer computes p^ a block at a time (one more inverse-dynamics pass, same numbers)
+MOMENTUM_KEPT_BYTES = 1 << 26
+
+
 def estimate(method, model, tables, cfg, log):
     """Step 2: the estimate of one log by ``method`` (``'smo'``: the observer itself)."""
     if method == "smo":        # the default: no need to import the baselines
         # the reconstructed markers are not stored (a long log's largest array): the
-        # residual check and the writer compute them a block of samples at a time
+        # residual check and the writer compute them a block of samples at a time;
+        # likewise a long log's momentum
+        keep_p = log.markers.shape[0] * tables.n * 8 <= MOMENTUM_KEPT_BYTES
         return run_observer(model, tables, cfg, log.time, log.pressure, log.markers,
-                            store_markers=False)
+                            store_markers=False, store_momentum=keep_p)
     from softobs.observe.baselines import run_method
 
     return run_method(method, model, tables, cfg, log.time, log.pressure, log.markers)

@@ -28,24 +28,25 @@ def _blocks(T):
 
 
 def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=None,
-                    tau=None) -> Table:
+                    tau=None, model=None) -> Table:
     """Build the estimates table.
 
     ``time, pressure, subsystem (1-based), measured, q_*, qd_*, p_*, tau_*`` and, with
     ``forces`` (T, 3), ``contact_fx, contact_fy, contact_fz`` (N, NaN outside contacts).
     ``tau`` (T, n): the structured torque estimate for ``tau_*``; the observer's own
-    torque ``est.tau`` then follows as ``tau_observer_*``.
+    torque ``est.tau`` then follows as ``tau_observer_*``. ``model`` computes p^ at
+    ``rows`` when the estimate does not store it.
     """
     scale = PRESSURE_UNITS[pressure_unit]
     cols = {"time": est.time[rows], "pressure": est.pressure[rows] / scale,
             "subsystem": est.subsystem[rows] + 1, "measured": est.measured[rows].astype(int)}
-    pairs = [("q", est.q), ("qd", est.qd), ("p", est.p),
-             ("tau", est.tau if tau is None else tau)]
+    pairs = [("q", est.q[rows]), ("qd", est.qd[rows]), ("p", _momentum(est, model, rows)),
+             ("tau", (est.tau if tau is None else tau)[rows])]
     if tau is not None:
-        pairs.append(("tau_observer", est.tau))
+        pairs.append(("tau_observer", est.tau[rows]))
     for key, arr in pairs:
         for i, c in enumerate(coords):
-            cols[f"{key}_{c}"] = arr[rows, i]
+            cols[f"{key}_{c}"] = arr[:, i]
     if forces is not None:
         for i, ax in enumerate("xyz"):
             cols[f"contact_f{ax}"] = forces[rows, i]
@@ -59,6 +60,15 @@ def _reconstructed(est, model, rows):
     if model is None:
         raise ValueError("the estimate stores no markers: pass the model")
     return model.markers_batch(est.q[rows])
+
+
+def _momentum(est, model, rows):
+    """Return the estimate's p^ at ``rows``, (m, n): stored, or M(q^) qdot^ there."""
+    if est.p is not None:
+        return est.p[rows]
+    if model is None:
+        raise ValueError("the estimate stores no momentum: pass the model")
+    return model.momentum(est.q[rows], est.qd[rows])
 
 
 def marker_errors(est, log, model=None) -> np.ndarray:
@@ -168,10 +178,11 @@ def _rms(x, owned=False):
     return float(np.sqrt(np.nanmean(np.square(x, out=x) if owned else x * x)))
 
 
-def truth_errors(est, log, coords, settle: float = 1.0, tau=None) -> dict:
+def truth_errors(est, log, coords, settle: float = 1.0, tau=None, model=None) -> dict:
     """Compute the errors against the log's ``true_*`` columns.
 
-    Overall and after ``settle`` s; ``tau`` is the reported torque (default ``est.tau``).
+    Overall and after ``settle`` s; ``tau`` is the reported torque (default ``est.tau``);
+    ``model`` computes p^ when the estimate does not store it.
     """
     out = {}
     late = est.time >= est.time[0] + settle
@@ -180,6 +191,8 @@ def truth_errors(est, log, coords, settle: float = 1.0, tau=None) -> dict:
         names = [f"true_{key}_{c}" for c in coords]
         if not all(n in log.truth for n in names):
             continue
+        if arr is None:                        # p^ not stored: computed for the errors
+            arr = _momentum(est, model, slice(None))
         true = np.column_stack([log.truth[n] for n in names])
         err = arr - true
         out[key] = {"rmse": _rms(err), f"rmse_after_{settle:g}s": _rms(err[late]),
@@ -312,7 +325,7 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
     if structured is not None:
         summary["contact_estimator"] = "structured"
         summary["not_point_contacts"] = sum(c.kind != "point" for c in structured.contacts)
-    errors = truth_errors(est, log, coords, tau=tau)
+    errors = truth_errors(est, log, coords, tau=tau, model=model)
     if errors:
         summary["errors_vs_truth"] = errors
     with ResultsFolder(out_dir, force=force) as rf:
@@ -327,7 +340,8 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
                           else structured_frame(structured, coords))
         tabs = dict((
             _write_table(rf, "estimates", (estimates_frame(est, coords, pressure_unit,
-                                                           rows=b, forces=forces, tau=tau)
+                                                           rows=b, forces=forces, tau=tau,
+                                                           model=model)
                                            for b in _blocks(T)), table_format),
             _write_table(rf, "markers", (markers_frame(est, log, rows=b, err=err, model=model)
                                          for b in _blocks(T)), table_format),

@@ -405,6 +405,16 @@ class Model:
             self.pressure_area, tau[a:b], p[a:b]))
         return tau, p
 
+    def momentum(self, Q, V) -> np.ndarray:
+        """Return the momentum p = M(q) v, (T, n), along a trajectory Q, V (T, n).
+
+        The p of :meth:`inverse_dynamics`, bit for bit (its kernel, which computes each
+        row's p from q and v alone): for a caller that did not keep it (a long log's
+        memory).
+        """
+        Q = np.ascontiguousarray(Q, dtype=float)
+        return self.inverse_dynamics(Q, V, np.zeros(Q.shape), np.zeros(len(Q)))[1]
+
     def static_batch(self, Q, P) -> np.ndarray:
         """Compute the static torques dV/dq(q) - P b(q), (T, n), along a trajectory.
 

@@ -241,22 +241,26 @@ BLOCK_SAMPLES = 65536
 
 
 def model_torques(model: Model, tables: OperatingTables, model_name: str, sub, q, qd, a, P, *,
-                  block: int = BLOCK_SAMPLES):
+                  block: int = BLOCK_SAMPLES, momentum: bool = True):
     """Return tau = M a - Theta and p = M qd, (T, n) each, for the model of Theta (step 4).
 
     ``block``: samples per call of the nonlinear inverse dynamics (memory only: the
-    blocks of q, qd and a that are not C-contiguous float64 are copied).
+    blocks of q, qd and a that are not C-contiguous float64 are copied). With
+    ``momentum`` False the nonlinear model's p is not kept (None; ``Model.momentum``
+    computes any rows of it again, with the same bits).
     """
     if model_name == "nonlinear":
         T = q.shape[0]
         block = max(int(block), 1)
-        if T <= block:
+        if T <= block and momentum:
             return model.inverse_dynamics(q, qd, a, P)
-        tau, p = np.empty(q.shape), np.empty(q.shape)
+        tau = np.empty(q.shape)
+        p = np.empty(q.shape) if momentum else np.empty((min(block, T), q.shape[1]))
         for lo in range(0, T, block):
             b = slice(lo, min(lo + block, T))
-            model.inverse_dynamics(q[b], qd[b], a[b], P[b], out=(tau[b], p[b]))
-        return tau, p
+            pb = p[b] if momentum else p[:b.stop - lo]
+            model.inverse_dynamics(q[b], qd[b], a[b], P[b], out=(tau[b], pb))
+        return tau, (p if momentum else None)
     tau = per_subsystem(tables.M, sub, a) - lpv_theta(tables, model_name, sub, q, qd, P)
     return tau, per_subsystem(tables.M, sub, qd)
 
@@ -307,7 +311,7 @@ def _diverged(cfg, t, k):
 
 
 def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, markers, *,
-                 store_markers: bool = True) -> Estimate:
+                 store_markers: bool = True, store_momentum: bool = True) -> Estimate:
     """Run the switched observer over a log.
 
     Parameters
@@ -320,6 +324,9 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
     markers : (T, n_markers, 3) marker positions, m, NaN where missing
     store_markers : keep the forward kinematics of q^ in the estimate (False:
         ``Estimate.markers`` is None, :func:`marker_rows` gives them a block at a time)
+    store_momentum : keep p^ = M(q^) qdot^ of the nonlinear model (False: ``Estimate.p``
+        is None: ``Model.momentum`` gives any rows of it, as the writer does; the LPV
+        models' p^ is always kept)
 
     Returns
     -------
@@ -361,7 +368,8 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
     if cfg.parameterization == "torque":     # frozen (check_settings): tau^, p^ are states
         tau_raw, p_hat = X[:, 2].copy(), X[:, 1].copy()
     else:
-        tau_raw, p_hat = model_torques(model, tables, cfg.model, sub, q_hat, qd_hat, a_hat, P)
+        tau_raw, p_hat = model_torques(model, tables, cfg.model, sub, q_hat, qd_hat, a_hat, P,
+                                       momentum=store_momentum or cfg.model != "nonlinear")
     # the filtered torque takes the place of the spent a^ in the differentiator's state
     # (T, 3, n): q^, qdot^ and tau^ are its three (T, n) views, nothing is copied
     spent = a_hat if cfg.parameterization == "acceleration" else None

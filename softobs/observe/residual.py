@@ -74,8 +74,16 @@ def residual_limit(noise_3d: float) -> float:
 
 def _rms(x) -> float:
     x = np.asarray(x, dtype=float)
-    x = x[np.isfinite(x)]
-    return float(np.sqrt(np.mean(x * x))) if x.size else float("nan")
+    x = x[np.isfinite(x)]                   # a copy of its own: squared in place
+    return float(np.sqrt(np.mean(np.square(x, out=x)))) if x.size else float("nan")
+
+
+def _rows(mask):
+    """Return the rows of a (T,) mask: a slice when they are one run (no copy), else it."""
+    idx = np.flatnonzero(mask)
+    if idx.size and idx[-1] - idx[0] + 1 == idx.size:
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return mask
 
 
 def fit_residual(model, tables, markers, sub, starts) -> np.ndarray:
@@ -272,7 +280,7 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
         Yb = markers[b] if every else markers[b][:, robot]
         err[b] = np.linalg.norm(Yb - marker_rows(model, est, b)[:, robot], axis=2)
         dq[b] = np.abs(est.q[b] - tables.q[est.subsystem[b]]).max(axis=1)
-    A = _rms(err[late])
+    A = _rms(err[_rows(late)])                     # the samples after settle: a view
     noise = float(registration.noise_floor(markers, columns=None if every else robot)
                   * np.sqrt(3.0))
     limit = residual_limit(noise)
