@@ -1,7 +1,7 @@
 """Speed and scale of ``softobs estimate`` (issue 17): prints one table.
 
     python benchmarks/bench_speed.py [--repeat 5] [--minutes 60] [--cold] [--no-dask]
-                                     [--only-long]
+                                     [--only-long] [--steps]
 
 - the whole ``softobs estimate data/experiment.csv.gz`` (50 s at 240 Hz, default settings,
   tables computed in memory), warm numba cache: median wall and CPU time of the runs;
@@ -13,7 +13,10 @@
 - a log of ``--minutes`` minutes (the 50-s log tiled, made in a temporary folder):
   wall time and peak resident memory of the command;
 - with ``--cold``: the first call with an empty numba cache (the compile time);
-- with ``--only-long``: only the long log's row.
+- with ``--only-long``: only the long log's row;
+- with ``--steps``: each step of the 50-s log's estimate (and of the long log's), wall and
+  CPU time, from one run in a fresh process (the configs, model and tables; reading;
+  the observer; the residual check; the offline torque; the contact analysis; writing).
 
 Times are medians of ``--repeat`` runs; the machine's load is printed with them.
 """
@@ -21,6 +24,7 @@ Times are medians of ``--repeat`` runs; the machine's load is printed with them.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import statistics
@@ -166,7 +170,7 @@ def many(tmp: Path, repeat: int, dask: bool) -> list:
     return rows
 
 
-def long_log(tmp: Path, minutes: float) -> list:
+def long_log(tmp: Path, minutes: float, with_steps: bool = False) -> list:
     from bench_scale import tiled_log
 
     log = tmp / f"log_{minutes:g}min.csv"
@@ -180,8 +184,63 @@ def long_log(tmp: Path, minutes: float) -> list:
     if r.returncode != 0:
         raise SystemExit(f"estimate failed on the {minutes:g}-min log: {r.stderr}")
     peak = int(r.stdout.strip().splitlines()[-1]) / 1024.0
-    return [(f"{minutes:g}-min 240 Hz log ({n:,} samples)", f"{wall:.1f} s wall, "
-             f"{peak:.0f} MB peak RSS", "<= 60 s, <= 1 GB (60 min)")]
+    rows = [(f"{minutes:g}-min 240 Hz log ({n:,} samples)", f"{wall:.1f} s wall, "
+             f"{peak:.0f} MiB peak RSS", "<= 60 s, <= 1 GB (60 min)")]
+    if with_steps:
+        rows += steps(tmp, log, f"{minutes:g}-min log", "--tables", tmp / "t.npz")
+    return rows
+
+
+#: the steps of softobs.app.pipeline.run_log (and the configs, model and tables before it)
+STEPS = ("resolve_tables", "read_root", "estimate", "check_residual", "offline_record",
+         "analyse", "write_results")
+
+STEP_TIMER = """
+import json, os, resource, sys, time
+tic0 = time.perf_counter()
+import softobs.cli as cli
+import softobs.app.pipeline as pl
+import softobs.app.batch
+imported = time.perf_counter() - tic0
+steps = {}
+def timed(mod, name):
+    f = getattr(mod, name)
+    def g(*a, **k):
+        t, c = time.perf_counter(), time.process_time()
+        try:
+            return f(*a, **k)
+        finally:
+            w0, c0 = steps.get(name, (0.0, 0.0))
+            steps[name] = (w0 + time.perf_counter() - t, c0 + time.process_time() - c)
+    setattr(mod, name, g)
+for name in json.loads(sys.argv[1]):
+    timed(cli if hasattr(cli, name) and not hasattr(pl, name) else pl, name)
+tic = time.perf_counter()
+try:
+    cli.main(standalone_mode=False, args=sys.argv[2:])
+except SystemExit:
+    pass
+total = time.perf_counter() - tic0
+print(json.dumps({"imports": imported, "total": total, "steps": steps}))
+os._exit(0)
+"""
+
+
+def steps(tmp: Path, log: Path, label: str, *extra) -> list:
+    """Time each step of one estimate in a fresh process (wall and CPU, s)."""
+    cmd = [sys.executable, "-c", STEP_TIMER, json.dumps(STEPS), "estimate", str(log), "-o",
+           str(tmp / "steps"), "--force", "--quiet", *map(str, extra)]
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise SystemExit(f"the step timing failed:\n{r.stderr}")
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    rows = [(f"{label}: imports", f"{got['imports']:.2f} s wall", "")]
+    for name in STEPS:
+        if name in got["steps"]:
+            w, c = got["steps"][name]
+            rows.append((f"{label}: {name}", f"{w:.2f} s wall, {c:.2f} s CPU", ""))
+    rows.append((f"{label}: whole process", f"{got['total']:.2f} s wall", ""))
+    return rows
 
 
 def cold(tmp: Path) -> list:
@@ -200,20 +259,25 @@ def main(argv=None):
     ap.add_argument("--cold", action="store_true", help="also time an empty numba cache")
     ap.add_argument("--no-dask", action="store_true")
     ap.add_argument("--only-long", action="store_true", help="only the long log's row")
+    ap.add_argument("--steps", action="store_true",
+                    help="also time each step of the 50-s log's estimate (and of the long "
+                         "log's, with --minutes), in a fresh process")
     args = ap.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         if args.only_long:
             softobs("precompute", "-o", tmp / "t.npz", "--quiet")
-            rows += long_log(tmp, args.minutes or 60.0)
+            rows += long_log(tmp, args.minutes or 60.0, args.steps)
             return _table(rows, args.repeat)
         rows += whole(tmp, args.repeat)
+        if args.steps:
+            rows += steps(tmp, LOG, "50-s log")
         rows += measurement(args.repeat)
         rows += csv_speed(tmp, args.repeat)
         rows += many(tmp, max(1, args.repeat // 2), not args.no_dask)
         if args.minutes > 0:
-            rows += long_log(tmp, args.minutes)
+            rows += long_log(tmp, args.minutes, args.steps)
         if args.cold:
             rows += cold(tmp)
     _table(rows, args.repeat)
