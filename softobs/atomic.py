@@ -275,9 +275,9 @@ class _CacheBounded:
     the system has no ``posix_fadvise`` (macOS, Windows) it is a plain handle.
     """
 
-    def __init__(self, fh, every: int = CACHE_FLUSH_BYTES) -> None:
+    def __init__(self, fh, every: int | None = None) -> None:
         self._fh = fh
-        self._every = int(every)
+        self._every = int(CACHE_FLUSH_BYTES if every is None else every)   # read at the call
         self._pending = 0
         self._drop = hasattr(os, "posix_fadvise") and hasattr(os, "fdatasync")
 

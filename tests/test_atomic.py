@@ -370,3 +370,29 @@ def test_time_columns_are_written_exactly(tmp_path):
     back = pd.read_csv(p)
     np.testing.assert_array_equal(back["time"].to_numpy(), t)
     assert p.read_text().splitlines()[1].endswith(",0.333333333")
+
+
+@pytest.mark.skipif(not hasattr(os, "posix_fadvise"), reason="no posix_fadvise here")
+@pytest.mark.parametrize("name", ["big.csv", "big.csv.gz"])
+def test_large_files_leave_the_page_cache_as_written(tmp_path, monkeypatch, name):
+    """Every CACHE_FLUSH_BYTES the written pages are synced and dropped; the same bytes."""
+    calls = []
+    real_sync, real_advise = os.fdatasync, os.posix_fadvise
+    monkeypatch.setattr(os, "fdatasync", lambda fd: (calls.append("sync"), real_sync(fd)))
+    monkeypatch.setattr(os, "posix_fadvise", lambda fd, a, b, advice: (
+        calls.append(advice), real_advise(fd, a, b, advice)))
+    df = pd.DataFrame({"t": np.arange(3000) / 240.0, "x": np.linspace(-1, 1, 3000)})
+    atomic.write_csv(tmp_path / "small.csv", df)
+    assert calls == []                                   # a small file: never mid-way
+    monkeypatch.setattr(atomic, "CACHE_FLUSH_BYTES", 1024)
+    monkeypatch.setattr(atomic, "CSV_CHUNK_ROWS", 200)
+    atomic.write_csv(tmp_path / name, df)
+    drops = calls.count(os.POSIX_FADV_DONTNEED)
+    assert drops >= 2 and calls.count("sync") == drops
+    monkeypatch.setattr(atomic, "CACHE_FLUSH_BYTES", 1 << 30)
+    atomic.write_csv(tmp_path / ("again_" + name), df)
+    assert (tmp_path / name).read_bytes() == (tmp_path / ("again_" + name)).read_bytes()
+    if name.endswith(".gz"):
+        assert gzip.decompress((tmp_path / name).read_bytes()) == atomic.csv_bytes(df)
+    else:
+        assert (tmp_path / name).read_bytes() == atomic.csv_bytes(df)
