@@ -381,11 +381,12 @@ def test_large_files_leave_the_page_cache_as_written(tmp_path, monkeypatch, name
     monkeypatch.setattr(os, "fdatasync", lambda fd: (calls.append("sync"), real_sync(fd)))
     monkeypatch.setattr(os, "posix_fadvise", lambda fd, a, b, advice: (
         calls.append(advice), real_advise(fd, a, b, advice)))
-    df = pd.DataFrame({"t": np.arange(3000) / 240.0, "x": np.linspace(-1, 1, 3000)})
+    T = 40000                    # the gzip stream's blocks come tens of KB at a time
+    df = pd.DataFrame({"t": np.arange(T) / 240.0, "x": np.sin(np.arange(T) * 0.37)})
     atomic.write_csv(tmp_path / "small.csv", df)
     assert calls == []                                   # a small file: never mid-way
     monkeypatch.setattr(atomic, "CACHE_FLUSH_BYTES", 1024)
-    monkeypatch.setattr(atomic, "CSV_CHUNK_ROWS", 200)
+    monkeypatch.setattr(atomic, "CSV_CHUNK_ROWS", 2000)
     atomic.write_csv(tmp_path / name, df)
     drops = calls.count(os.POSIX_FADV_DONTNEED)
     assert drops >= 2 and calls.count("sync") == drops
