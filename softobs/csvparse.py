@@ -20,7 +20,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["MAX_SLOW_CELLS", "MAX_SLOW_SHARE", "NA_TOKENS", "integer_zeros", "parse_columns",
+__all__ = ["MAX_SLOW_CELLS", "MAX_SLOW_SHARE", "NA_TOKENS", "gather_lines", "integer_zeros",
+           "parse_block_into", "parse_columns", "scan_lines", "scan_state",
            "slow_budget"]
 
 #: the cells read as missing (NaN), besides the empty cell: those softobs passes to
@@ -151,13 +152,29 @@ def _parse(buf, nf, want, nk, T, p10, tok, toff, max_slow):
     ``float``. ``ok`` is False at the first cell that is neither a number nor missing,
     or when the lines do not hold T x nf fields.
     """
-    values = np.full((T, nk), np.nan)
+    values = np.empty((T, nk))
     integer = np.ones(nk, np.bool_)
+    slow, ok = _parse_into(buf, nf, want, T, p10, tok, toff, max_slow, values,
+                           np.empty((0, 0)), 0, integer)
+    return values, integer, slow, ok
+
+
+@njit(cache=True)
+def _parse_into(buf, nf, want, T, p10, tok, toff, max_slow, da, db, row0, integer):
+    """Write the cells of the wanted fields into rows row0.. of two arrays: (slow, ok).
+
+    Column ``c = want[f]`` of the wanted field f is column c of ``da`` when
+    ``c < da.shape[1]``, else column ``c - da.shape[1]`` of ``db``; ``integer`` (nk,) is
+    cleared for a column with a cell that is not an integer. ``slow`` and ``ok`` as
+    :func:`_parse`'s (the slow cells hold NaN until the caller converts them).
+    """
+    na = da.shape[1]
     slow = np.empty((16, 4), np.int64)
     ns = 0
     n = buf.shape[0]
     pos = 0
     for t in range(T):
+        r = row0 + t
         for f in range(nf):
             s = pos
             c = want[f]
@@ -171,35 +188,38 @@ def _parse(buf, nf, want, nk, T, p10, tok, toff, max_slow):
             last = f == nf - 1
             if pos < n:
                 if (buf[pos] == 10) != last:
-                    return values, integer, slow[:ns], False
+                    return slow[:ns], False
                 pos += 1
             elif not (last and t == T - 1):
-                return values, integer, slow[:ns], False
+                return slow[:ns], False
             if c < 0:
                 continue
             if code == MISSING:
                 if nf == 1 and e == s:                     # a blank line: pandas skips it
-                    return values, integer, slow[:ns], False
-                continue
-            if code == OTHER:
-                return values, integer, slow[:ns], False
-            if not isint:
+                    return slow[:ns], False
+                x = np.nan
+            elif code == OTHER:
+                return slow[:ns], False
+            elif not isint:
                 integer[c] = False
-            if code == NUMBER:
-                values[t, c] = x
-                continue
-            if ns >= max_slow:                       # mostly slow cells: pandas is faster
-                return values, integer, slow[:ns], False
-            if ns == slow.shape[0]:                  # grow the list of slow cells
-                more = np.empty((2 * ns, 4), np.int64)
-                more[:ns] = slow
-                slow = more
-            slow[ns, 0] = t
-            slow[ns, 1] = c
-            slow[ns, 2] = s
-            slow[ns, 3] = e
-            ns += 1
-    return values, integer, slow[:ns], pos >= n
+            if code == PYTHON:
+                x = np.nan
+                if ns >= max_slow:                   # mostly slow cells: pandas is faster
+                    return slow[:ns], False
+                if ns == slow.shape[0]:              # grow the list of slow cells
+                    more = np.empty((2 * ns, 4), np.int64)
+                    more[:ns] = slow
+                    slow = more
+                slow[ns, 0] = t
+                slow[ns, 1] = c
+                slow[ns, 2] = s
+                slow[ns, 3] = e
+                ns += 1
+            if c < na:
+                da[r, c] = x
+            else:
+                db[r, c - na] = x
+    return slow[:ns], pos >= n
 
 
 #: cells left to Python's float (17-19 digit reprs, values below 1e-22 or above 1e22,
@@ -287,3 +307,172 @@ def integer_zeros(column) -> None:
         A column of integers only (over the whole body).
     """
     column[column == 0.0] = 0.0
+
+
+# ---------------------------------------------------------------------------------------
+# Plain ASCII text: its lines found in one compiled pass, a block of bytes at a time
+# ---------------------------------------------------------------------------------------
+#: the fields of :func:`scan_lines`' state (int64 array of SCAN_STATE): the line count
+#: (newlines seen), a byte that is not plain (0/1), the current line's blankness, commas
+#: and first byte, the header's line, first and end byte and field count, the body's line
+#: count, first and last line, the first body line whose field count is not the header's
+#: (its line and field count; -1 if none), and the body's first and end byte
+(NL, NOT_PLAIN, BLANK, COMMAS, START, HEADER, HEADER_START, HEADER_END, N_FIELDS, ROWS,
+ FIRST_BODY, LAST_BODY, BAD_LINE, BAD_FIELDS, BODY_START, BODY_END, SCAN_STATE) = range(17)
+
+
+def scan_state() -> np.ndarray:
+    """Return the state of :func:`scan_lines` before the first byte, (SCAN_STATE,) int64."""
+    state = np.full(SCAN_STATE, -1, np.int64)
+    state[[NL, NOT_PLAIN, COMMAS, START, ROWS]] = 0
+    state[BLANK] = 1
+    return state
+
+
+@njit(cache=True)
+def _blank_byte(b):
+    """Whitespace for ``str.strip`` among the plain bytes (tab, VT, FF, FS..US, space)."""
+    return b == 32 or b == 9 or b == 11 or b == 12 or (28 <= b <= 31)
+
+
+@njit(cache=True)
+def _end_line(state, end):
+    if state[BLANK]:
+        return
+    line = state[NL]
+    if state[HEADER] < 0:
+        state[HEADER] = line
+        state[HEADER_START] = state[START]
+        state[HEADER_END] = end
+        state[N_FIELDS] = state[COMMAS] + 1
+        return
+    state[ROWS] += 1
+    if state[FIRST_BODY] < 0:
+        state[FIRST_BODY] = line
+        state[BODY_START] = state[START]
+    state[LAST_BODY] = line
+    state[BODY_END] = end
+    if state[BAD_LINE] < 0 and state[COMMAS] + 1 != state[N_FIELDS]:
+        state[BAD_LINE] = line
+        state[BAD_FIELDS] = state[COMMAS] + 1
+
+
+@njit(cache=True)
+def scan_lines(buf, offset, state, final):
+    r"""Take the bytes ``buf`` (from byte ``offset`` of the text on) into the line state.
+
+    The lines are the text's ``split("\n")``; those of whitespace only (``str.strip``)
+    are skipped, the first other one is the header, the rest the body. A NUL, a carriage
+    return, a quote or a byte above 127 sets NOT_PLAIN and stops (the text is then read
+    the general way). ``final``: ``buf`` ends the text (its last line ends there).
+    """
+    n = buf.shape[0]
+    blank = state[BLANK]
+    commas = state[COMMAS]
+    for i in range(n):
+        b = buf[i]
+        if b == 10:
+            state[BLANK] = blank
+            state[COMMAS] = commas
+            _end_line(state, offset + i)
+            state[NL] += 1
+            state[START] = offset + i + 1
+            blank = 1
+            commas = 0
+        elif b == 0 or b == 13 or b == 34 or b > 127:
+            state[NOT_PLAIN] = 1
+            return
+        elif b == 44:
+            commas += 1
+            blank = 0
+        elif blank and not _blank_byte(b):
+            blank = 0
+    state[BLANK] = blank
+    state[COMMAS] = commas
+    if final:
+        _end_line(state, offset + n)
+
+
+@njit(cache=True)
+def gather_lines(buf, line0, out, row_lines, k0):
+    r"""Copy the lines of ``buf`` that are not blank into ``out``, each ended by ``\n``.
+
+    ``buf`` holds whole lines, the first being line ``line0`` (0-based) of the text; the
+    1-based number of each line kept goes into ``row_lines[k0:]``. Returns the bytes and
+    lines written into ``out`` (whose size is at least ``buf``'s plus one; lines -1 when
+    ``row_lines`` is too short) and the line after ``buf``'s last.
+    """
+    n = buf.shape[0]
+    w = 0
+    k = k0
+    line = line0
+    s = 0
+    while s < n:
+        e = s
+        blank = True
+        while e < n and buf[e] != 10:
+            if blank and not _blank_byte(buf[e]):
+                blank = False
+            e += 1
+        if not blank:
+            if k >= row_lines.shape[0]:
+                return w, -1, line
+            for j in range(s, e):
+                out[w] = buf[j]
+                w += 1
+            out[w] = 10
+            w += 1
+            row_lines[k] = line + 1
+            k += 1
+        line += 1
+        s = e + 1
+    return w, k - k0, line
+
+
+def parse_block_into(block, n_fields: int, want: np.ndarray, n_rows: int, da: np.ndarray,
+                     db: np.ndarray, row0: int, integer: np.ndarray, max_slow: int):
+    """Parse ``n_rows`` lines of ``block`` into rows ``row0..`` of ``da`` and ``db``.
+
+    Parameters
+    ----------
+    block : (n,) uint8
+        Lines of a plain body (no quotes), each ended by a newline but perhaps the last.
+    n_fields : int
+        Fields per line.
+    want : (n_fields,) int64
+        The column of each field (-1: not read): columns ``0..na-1`` are ``da``'s, the
+        next ``db``'s (``na = da.shape[1]``).
+    n_rows : int
+        The lines of ``block``.
+    da, db : (T, na), (T, nb) float64
+        The destinations, C-contiguous.
+    row0 : int
+        The row of the block's first line.
+    integer : (na + nb,) bool
+        Cleared, in place, for the columns with a cell that is not an integer.
+    max_slow : int
+        The cells beyond the exact fast path allowed in this block.
+
+    Returns
+    -------
+    int or None
+        The cells converted by Python's ``float``; None when a cell is not a number, a
+        value is infinite or the lines do not hold ``n_rows`` x ``n_fields`` fields
+        (pandas must read the body).
+    """
+    p10 = np.array([10.0 ** k for k in range(23)])
+    tok, toff = _tokens()
+    slow, ok = _parse_into(block, n_fields, want, n_rows, p10, tok, toff,
+                           max(int(max_slow), 0), da, db, row0, integer)
+    if not ok:
+        return None
+    na = da.shape[1]
+    for t, c, a, b in slow.tolist():
+        x = float(block[a:b].tobytes())
+        if x in (np.inf, -np.inf):
+            return None
+        if c < na:
+            da[row0 + t, c] = x
+        else:
+            db[row0 + t, c - na] = x
+    return int(slow.shape[0])

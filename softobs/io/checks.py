@@ -181,6 +181,10 @@ def check_each_marker_scale(log, tables, marker_unit: str) -> None:
                         f"to one unit")
 
 
+#: samples per block of check_plausible
+_BLOCK = 1 << 16
+
+
 def check_plausible(log) -> None:
     """DataError for values no tracker or sensor gives, whatever the log's format.
 
@@ -190,9 +194,12 @@ def check_plausible(log) -> None:
     """
     from softobs.errors import DataError
 
-    big = np.abs(np.nan_to_num(log.markers)) > 1e9
-    if big.any():
+    for s in range(0, log.markers.shape[0], _BLOCK):        # a block of samples at a time
+        big = np.abs(np.nan_to_num(log.markers[s:s + _BLOCK])) > 1e9
+        if not big.any():
+            continue
         r, i, _ = np.argwhere(big)[0]
+        r += s
         raise DataError(f"{log.path}: marker {log.marker_names[i]} at t = {log.time[r]:.6g} s "
                         f"(sample {r + 1}): {np.abs(log.markers[r, i]).max():.3g} m is not a "
                         "plausible position; correct the export")

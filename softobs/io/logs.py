@@ -275,6 +275,11 @@ def read_log_text(path: str) -> str:
     The bytes read and those decompressed are capped (``softobs.limits``,
     ``SOFTOBS_MAX_INPUT_MB``): a gzip bomb or an endless stream stops with an error.
     """
+    return _decode_text(_read_raw(path), path)
+
+
+def _read_raw(path: str) -> bytes:
+    """Return the file's bytes, gunzipped if gzip (capped: ``softobs.limits``)."""
     cap = int(limits.value("input_bytes"))
     _check_regular(path)
     raw = read_bytes(path, cap + 1)             # the file errors of every reader
@@ -294,7 +299,11 @@ def read_log_text(path: str) -> str:
             f"{path}: the name ends in .gz but the file is not gzip-compressed; "
             "rename it to .csv or compress it with gzip"
         )
+    return raw
 
+
+def _decode_text(raw: bytes, path: str) -> str:
+    r"""Return the text of a file's bytes: decoded, newlines normalized to ``'\n'``."""
     # every line becomes a string: bound their number before splitting (blank-line bombs)
     limits.check("samples", raw.count(b"\n"), f"{path}: the lines of the file")
     if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
@@ -358,13 +367,234 @@ def _body_blocks(body: bytes, size: int):
         start = end + 1
 
 
+#: read a plain ASCII log (no quote, carriage return, NUL or byte above 127) by the
+#: plain reader (:class:`_PlainText`); False: always the general way (read at the call)
+STREAM_PLAIN = True
+#: bytes of a file read at a time by the plain reader
+STREAM_BLOCK_BYTES = 1 << 22
+_BOM = b"\xef\xbb\xbf"
+
+
+class _PlainText:
+    """A log's bytes for the plain reader, read a block at a time and never held whole.
+
+    An uncompressed regular file is read into one reused buffer (no copy of the file in
+    memory: on a machine where first-touched memory is costly, that is most of the
+    time); the bytes of a gzip-compressed file are sliced. ``start``: the first byte of
+    the text (3 after a UTF-8 byte order mark).
+    """
+
+    def __init__(self, path: str | None = None, raw: bytes | None = None) -> None:
+        self.path = path
+        self.raw = raw
+        head = raw[:3] if raw is not None else b""
+        if path is not None:
+            with open(path, "rb") as fh:
+                head = fh.read(3)
+        self.start = 3 if head == _BOM else 0
+
+    @classmethod
+    def of_file(cls, path: str, cap: int) -> _PlainText | None:
+        """Return the file when it is regular, uncompressed and <= ``cap`` bytes, else None."""
+        try:
+            mode = os.stat(path)
+        except OSError:
+            return None                 # the general way reports it
+        if not stat.S_ISREG(mode.st_mode) or mode.st_size > cap or path.lower().endswith(".gz"):
+            return None
+        try:
+            with open(path, "rb") as fh:
+                if fh.read(2) == b"\x1f\x8b":
+                    return None
+            return cls(path=path)
+        except OSError:
+            return None
+
+    def blocks(self, start: int, end: int | None, size: int):
+        """Yield the bytes ``start:end`` (None: to the end) as uint8 arrays of ``size`` at most.
+
+        A file's blocks are views of one buffer: each is valid until the next is asked for.
+        """
+        if self.raw is not None:
+            a = np.frombuffer(self.raw, np.uint8)
+            end = a.shape[0] if end is None else end
+            for s in range(start, end, size):
+                yield a[s:min(s + size, end)]
+            return
+        buf = bytearray(size)
+        a = np.frombuffer(buf, np.uint8)
+        with open(self.path, "rb", buffering=0) as fh:
+            fh.seek(start)
+            left = math.inf if end is None else end - start
+            while left > 0:
+                n = fh.readinto(memoryview(buf)[:int(min(size, left))])
+                if not n:
+                    return
+                left -= n
+                yield a[:n]
+
+    def lines(self, start: int, end: int, size: int):
+        """Yield the bytes ``start:end`` as uint8 arrays of whole lines (each cut after a newline).
+
+        The last ends at ``end``; a line longer than ``size`` makes its array longer.
+        """
+        if self.raw is not None:
+            a = np.frombuffer(self.raw, np.uint8)
+            s = start
+            while s < end:
+                e = self.raw.find(b"\n", min(s + size, end) - 1, end)
+                e = end if e < 0 else e + 1
+                yield a[s:e]
+                s = e
+            return
+        buf = bytearray(size)
+        a = np.frombuffer(buf, np.uint8)
+        carry = 0
+        with open(self.path, "rb", buffering=0) as fh:
+            fh.seek(start)
+            left = end - start
+            while left > 0:
+                if carry == len(buf):                       # a line longer than the buffer
+                    buf = buf + bytearray(len(buf))
+                    a = np.frombuffer(buf, np.uint8)
+                n = fh.readinto(memoryview(buf)[carry:carry + min(len(buf) - carry, left)])
+                if not n:
+                    raise DataError(f"{self.path}: the file changed while it was read; "
+                                    "read it again when it is complete")
+                left -= n
+                have = carry + n
+                if left == 0:
+                    yield a[:have]
+                    return
+                k = buf.rfind(b"\n", 0, have) + 1
+                if k == 0:
+                    carry = have
+                    continue
+                yield a[:k]
+                carry = have - k
+                a[:carry] = a[k:have].copy()
+
+    def read(self, start: int, end: int) -> bytes:
+        """Return the bytes ``start:end``."""
+        if self.raw is not None:
+            return self.raw[start:end]
+        with open(self.path, "rb") as fh:
+            fh.seek(start)
+            return fh.read(end - start)
+
+    def scan(self, cap: int) -> np.ndarray | None:
+        """Find the lines (:func:`softobs.csvparse.scan_lines`): the state, None if not plain."""
+        from softobs import csvparse as cp
+
+        state = cp.scan_state()
+        offset = state[cp.START] = self.start
+        for block in self.blocks(self.start, None, STREAM_BLOCK_BYTES):
+            cp.scan_lines(block, offset, state, False)
+            offset += block.shape[0]
+            if state[cp.NOT_PLAIN] or offset > cap:
+                return None
+        cp.scan_lines(np.empty(0, np.uint8), offset, state, True)
+        return state
+
+
 class _Csv:
     """One CSV file, split into header and data lines, columns loaded on demand."""
 
     def __init__(self, path: str, role: str) -> None:
         self.path = path
         self.role = role  # "log", "marker file" or "pressure file", for messages
-        text = read_log_text(path)
+        self._plain: _PlainText | None = None     # the plain reader's bytes, or None
+        self._body = b""
+        self._bad_count: tuple[int, int] | None = None    # (line index, fields) of the first
+        raw = None
+        if STREAM_PLAIN:
+            cap = int(limits.value("input_bytes"))
+            src = _PlainText.of_file(path, cap)
+            if src is None:
+                raw = _read_raw(path)
+                src = _PlainText(raw=raw)
+            state = src.scan(cap)
+            if state is not None and self._init_plain(src, state):
+                return
+        self._plain = None
+        self._init_text(_decode_text(_read_raw(path) if raw is None else raw, path))
+
+    def _init_plain(self, src: _PlainText, state: np.ndarray) -> bool:
+        """Take the lines of a plain text as the general reading would (False: read it so)."""
+        from softobs import csvparse as cp
+
+        path = self.path
+        limits.check("samples", int(state[cp.NL]), f"{path}: the lines of the file")
+        if state[cp.HEADER] < 0:
+            raise DataError(
+                f"{path}: the file is empty; expected a CSV {self.role} with a header line "
+                f"({self._expected_header()}) and one line per sample"
+            )
+        self.header_line = int(state[cp.HEADER]) + 1
+        header = src.read(int(state[cp.HEADER_START]), int(state[cp.HEADER_END]))
+        if len(self._parse_header(header.decode("ascii"))) != state[cp.N_FIELDS]:
+            return False
+        self.n_rows = int(state[cp.ROWS])
+        if state[cp.BAD_LINE] >= 0:
+            self._bad_count = (int(state[cp.BAD_LINE]), int(state[cp.BAD_FIELDS]))
+        if self.n_rows == 0:
+            raise DataError(
+                f"{path}: has a header (line {self.header_line}) but no data lines; "
+                "a log needs at least 2 samples"
+            )
+        self._plain = src
+        self._span = (int(state[cp.BODY_START]), int(state[cp.BODY_END]),
+                      int(state[cp.FIRST_BODY]))
+        first, last = int(state[cp.FIRST_BODY]), int(state[cp.LAST_BODY])
+        if last - first + 1 == self.n_rows:           # no blank line inside the body
+            self.row_lines = np.arange(first + 1, last + 2, dtype=np.int64)
+        else:
+            self.row_lines = np.empty(self.n_rows, np.int64)
+            for _ in self._kept_blocks():
+                pass
+        self._check_field_counts(last)
+        return True
+
+    def _kept_blocks(self, size: int | None = None):
+        r"""Yield (bytes, lines): the body's lines, blank ones left out, each ended by ``\n``.
+
+        Blocks of about ``size`` bytes (default :data:`COMPILED_BLOCK_BYTES`), views of one
+        buffer; the lines' numbers go into ``row_lines``.
+        """
+        from softobs.csvparse import gather_lines
+
+        size = COMPILED_BLOCK_BYTES if size is None else size
+        start, end, line = self._span
+        out = np.empty(0, np.uint8)
+        row = 0
+        for block in self._plain.lines(start, end, size):
+            if out.shape[0] < block.shape[0] + 1:
+                out = np.empty(max(block.shape[0] + 1, size + size // 4), np.uint8)
+            w, m, line = gather_lines(block, line, out, self.row_lines, row)
+            if m < 0:
+                raise DataError(f"{self.path}: the file changed while it was read; "
+                                "read it again when it is complete")
+            row += m
+            if m:
+                yield out[:w], m
+        if row != self.n_rows:
+            raise DataError(f"{self.path}: the file changed while it was read; "
+                            "read it again when it is complete")
+
+    @property
+    def body(self) -> bytes:
+        r"""The body's lines that are not blank, joined by ``\n`` (UTF-8)."""
+        if self._plain is None:
+            return self._body
+        return b"\n".join(bytes(b[:-1]) for b, _ in self._kept_blocks())
+
+    @body.setter
+    def body(self, value: bytes) -> None:
+        self._plain = None
+        self._body = value
+
+    def _init_text(self, text: str) -> None:
+        path, role = self.path, self.role
         # the lines, a block at a time (a one-hour log has about 860,000): the kept ones
         # (not blank) of the body become one UTF-8 byte string, the text is then dropped
         header = None
@@ -497,19 +727,27 @@ class _Csv:
             msg += " " + hint
         return DataError(msg)
 
-    def load(self, columns: Mapping[str, str]) -> dict[str, np.ndarray]:
+    def load(self, columns: Mapping[str, str], matrix: Sequence[str] = ()
+             ) -> dict[str, np.ndarray]:
         """Parse `columns` (name -> what the column should hold) to float arrays (T,).
 
         Empty and NaN cells become NaN; the first non-numeric or infinite cell (lowest line,
         then leftmost column) is a DataError. Called once: the body's text is then dropped.
+        The columns named in ``matrix`` (some of `columns`, each once) are the columns of
+        one C-contiguous (T, len(matrix)) array, ``self.matrix`` (the plain reader parses
+        into it: no copy).
         """
         idx = [self.names.index(c) for c in columns]
-        body, self.body = self.body, b""      # parsed once: its text is not kept
-        cells = self._load_compiled(body, idx)
-        if cells is None:                     # anything but plain numbers: pandas reads it
-            fast = self._load_blocks(body, idx)
-            cells = fast if fast is not None else self._parse(body, idx)
-        del body
+        mat_idx = [self.names.index(c) for c in matrix]
+        cells = self._load_plain(idx, mat_idx) if self._plain is not None else None
+        if cells is None:
+            body, self.body = self.body, b""      # parsed once: its text is not kept
+            cells = self._load_compiled(body, idx)
+            if cells is None:                     # anything but plain numbers: pandas reads it
+                fast = self._load_blocks(body, idx)
+                cells = fast if fast is not None else self._parse(body, idx)
+            del body
+        self._plain = None
         if len(cells[idx[0]]) != self.n_rows:  # quoted cells spanning lines: lines unknown
             self.row_lines = None
             self.n_rows = len(cells[idx[0]])
@@ -534,7 +772,51 @@ class _Csv:
                     else ", or leave it empty for a missing sample"
                 )
             )
+        if matrix:
+            mat = getattr(self, "matrix", None)
+            if mat is None or mat.shape != (self.n_rows, len(matrix)):
+                mat = np.empty((self.n_rows, len(matrix)))
+                for c, name in enumerate(matrix):
+                    mat[:, c] = out[name]
+            self.matrix = mat
+            for c, name in enumerate(matrix):
+                out[name] = mat[:, c]
         return out
+
+    def _load_plain(self, idx: list[int], mat_idx: list[int]) -> dict[int, np.ndarray] | None:
+        """Parse the plain reader's body with the compiled reader, straight into the columns.
+
+        As :meth:`_load_compiled` (the same values, None in the same cases); the fields
+        ``mat_idx`` go into ``self.matrix`` (T, len(mat_idx)), the others into one
+        (len, T) array whose rows are the columns.
+        """
+        from softobs.csvparse import integer_zeros, parse_block_into, slow_budget
+
+        T, nf = self.n_rows, len(self.names)
+        others = [j for j in idx if j not in set(mat_idx)]
+        want = np.full(nf, -1, np.int64)
+        for c, j in enumerate(mat_idx + others):
+            want[j] = c
+        da = np.empty((T, len(mat_idx)))
+        rows = np.empty((len(others), T))
+        db = rows.T                             # (T, len(others)), its columns contiguous
+        integer = np.ones(len(mat_idx) + len(others), dtype=bool)
+        budget = slow_budget(T * len(idx))   # Python's float for the whole body
+        row = 0
+        for block, m in self._kept_blocks():
+            slow = parse_block_into(block, nf, want, m, da, db, row, integer, budget)
+            if slow is None:
+                return None
+            budget -= slow
+            row += m
+        cols = {j: da[:, c] for c, j in enumerate(mat_idx)}
+        cols.update({j: rows[c] for c, j in enumerate(others)})
+        for c, j in enumerate(mat_idx + others):
+            if integer[c]:
+                integer_zeros(cols[j])
+        if mat_idx:
+            self.matrix = da
+        return cols
 
     def _load_compiled(self, body: bytes, idx: list[int],
                        size: int | None = None) -> dict[int, np.ndarray] | None:
@@ -697,14 +979,27 @@ def _check_pressure(table: _Csv, p: np.ndarray, unit: str, warnings: list | None
     return p
 
 
+#: samples per block of the marker range check
+_RANGE_BLOCK = 1 << 16
+
+
 def check_marker_range(path: str, markers_m: np.ndarray, unit: str) -> None:
     """DataError if the median marker distance from the origin suggests a wrong unit."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        dist = np.sqrt(np.sum(markers_m * markers_m, axis=2)).ravel()
-    dist = dist[~np.isnan(dist)]
-    if dist.size == 0:
+    # the distances a block of samples at a time into one array, NaN left out (a long
+    # log's temporaries would be several times the markers' size)
+    T = markers_m.shape[0]
+    dist = np.empty(markers_m.shape[0] * markers_m.shape[1])
+    k = 0
+    for s in range(0, T, _RANGE_BLOCK):
+        b = markers_m[s:s + _RANGE_BLOCK]
+        with np.errstate(over="ignore", invalid="ignore"):
+            d = np.sqrt(np.sum(b * b, axis=2)).ravel()
+        d = d[~np.isnan(d)]
+        dist[k:k + d.size] = d
+        k += d.size
+    if k == 0:
         return
-    median = float(np.median(dist))
+    median = float(np.median(dist[:k], overwrite_input=True))
     if _MARKER_MIN_M <= median <= _MARKER_MAX_M:
         return
     raw = median / LENGTH_UNITS[unit]
@@ -839,7 +1134,9 @@ def read_log(
             spec[f"{m}_{ax}"] = f"a marker coordinate in {l_unit}"
     for c in truth_cols:
         spec[c] = "a number (ground truth)"
-    cols = table.load(spec)
+    mcols = [f"{m}_{ax}" for m in names for ax in "xyz"]
+    direct = bool(mcols) and not any(c.startswith("true_") for c in mcols)  # parsed in place
+    cols = table.load(spec, mcols if direct else ())
     n = table.n_rows
     t = cols["time"]
     check_time(table.path, t, table.where, "column 'time'")
@@ -852,11 +1149,17 @@ def read_log(
         pressure_pa = _check_pressure(table, cols["pressure"], p_unit, warnings) * p_factor
 
     _check_marker_cells(table, cols, names, l_unit)
-    markers = np.empty((n, len(names), 3))
-    for k, m in enumerate(names):
-        for a, ax in enumerate("xyz"):
-            c = f"{m}_{ax}"
-            markers[:, k, a] = cols[c] if c.startswith("true_") else cols.pop(c)  # dropped
+    if direct:
+        markers = table.matrix.reshape(n, len(names), 3)
+        del table.matrix
+        for c in mcols:
+            del cols[c]
+    else:
+        markers = np.empty((n, len(names), 3))
+        for k, m in enumerate(names):
+            for a, ax in enumerate("xyz"):
+                c = f"{m}_{ax}"
+                markers[:, k, a] = cols[c] if c.startswith("true_") else cols.pop(c)
     markers *= l_factor
     markers[np.isnan(markers).any(axis=2)] = np.nan
     check_marker_range(path, markers, l_unit)

@@ -1,0 +1,206 @@
+"""The plain reader (ASCII text read a block at a time) against the general reader.
+
+Every input is read both ways (``softobs.io.logs.STREAM_PLAIN``): the same Log bit for
+bit, or the same error, and the same lines, header and body in the table.
+"""
+
+from __future__ import annotations
+
+import gzip
+
+import numpy as np
+import pytest
+
+from softobs.errors import DataError, LimitError
+from softobs.io import logs
+
+WHITE = [" ", "\t", "\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\x1f", "  \t "]
+
+
+def _outcome(path, names, monkeypatch, plain):
+    monkeypatch.setattr(logs, "STREAM_PLAIN", plain)
+    try:
+        log = logs.read_log(path, names)
+    except (DataError, LimitError) as exc:
+        return type(exc).__name__, str(exc)
+    return log
+
+
+def _same(a, b):
+    if isinstance(a, tuple) or isinstance(b, tuple):
+        return a == b
+    arrays = [(a.time, b.time), (a.pressure, b.pressure), (a.markers, b.markers)]
+    arrays += [(a.truth[k], b.truth[k]) for k in a.truth]
+    return (a.warnings == b.warnings and a.marker_names == b.marker_names
+            and a.truth.keys() == b.truth.keys()
+            and all(x.shape == y.shape and np.array_equal(x.view(np.uint64), y.view(np.uint64))
+                    for x, y in arrays))
+
+
+def _table(path, monkeypatch, plain):
+    monkeypatch.setattr(logs, "STREAM_PLAIN", plain)
+    try:
+        t = logs._Csv(path, "log")
+    except (DataError, LimitError) as exc:
+        return str(exc)
+    return t.header_line, t.names, t.n_rows, t.row_lines.tolist(), t.body
+
+
+def check_both_ways(path, monkeypatch, names=("m1",)):
+    """Read ``path`` both ways; return the plain reader's outcome."""
+    old = _outcome(path, names, monkeypatch, False)
+    new = _outcome(path, names, monkeypatch, True)
+    assert _same(old, new), (old, new)
+    assert _table(path, monkeypatch, False) == _table(path, monkeypatch, True)
+    return new
+
+
+def _row(rng, k):
+    a, b, c = rng.standard_normal(3) * 0.01 + 0.1
+    return f"{k / 240:.9g},{2.0 + 0.001 * k:.9g},{a:.9g},{b:.9g},{c:.9g},{k}"
+
+
+def _random_text(rng):
+    """A small log with blank and whitespace-only lines, odd cells and endings."""
+    T = int(rng.integers(2, 12))
+    rows = [_row(rng, k) for k in range(T)]
+    for _ in range(int(rng.integers(0, 4))):                 # odd cells
+        r, kind = int(rng.integers(T)), int(rng.integers(6))
+        cells = rows[r].split(",")
+        if kind == 0:
+            cells[int(rng.integers(2, 5))] = ""                # a missing coordinate
+        elif kind == 1:
+            cells[5] = "-0"                                  # -0 in an integer column
+        elif kind == 2:
+            cells[int(rng.integers(2, 5))] = rng.choice(["nan", "NaN", "-nan", "1e-30",
+                                                          "0.10000000000000001", "abc",
+                                                          "inf", " 0.1", "1e400"])
+        elif kind == 3:
+            cells = cells[:-1]                               # one field short
+        elif kind == 4:
+            cells.append("7")                                # one field more
+        else:
+            cells[5] = "12345678901234567890123"             # beyond the fast path
+        rows[r] = ",".join(cells)
+    lines = ["time,pressure,m1_x,m1_y,m1_z,note"] + rows
+    for _ in range(int(rng.integers(0, 5))):                 # blank lines anywhere
+        lines.insert(int(rng.integers(0, len(lines) + 1)), rng.choice(["", *WHITE]))
+    text = "\n".join(lines)
+    ending = int(rng.integers(4))
+    if ending == 1:
+        text += "\n"
+    elif ending == 2:
+        text += "\n" + rng.choice(["", " ", "\t\n", "\n\n"])   # trailing blank lines
+    elif ending == 3:
+        text = text[: -int(rng.integers(1, 6))]              # a truncated last line
+    return text
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_random_small_logs_read_the_same_both_ways(tmp_path, monkeypatch, seed):
+    rng = np.random.default_rng(seed)
+    text = _random_text(rng)
+    path = tmp_path / "log.csv"
+    path.write_bytes(text.encode("ascii"))
+    check_both_ways(str(path), monkeypatch)
+    gz = tmp_path / "log.csv.gz"
+    gz.write_bytes(gzip.compress(text.encode("ascii"), mtime=0))
+    check_both_ways(str(gz), monkeypatch)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_blocks_cut_anywhere_read_the_same(tmp_path, monkeypatch, seed):
+    """Blocks of a few bytes: lines span blocks and are longer than the buffer."""
+    rng = np.random.default_rng(100 + seed)
+    text = _random_text(rng)
+    path = tmp_path / "log.csv"
+    path.write_bytes(text.encode("ascii"))
+    old = _outcome(str(path), ["m1"], monkeypatch, False)
+    monkeypatch.setattr(logs, "STREAM_BLOCK_BYTES", int(rng.integers(1, 40)))
+    monkeypatch.setattr(logs, "COMPILED_BLOCK_BYTES", int(rng.integers(1, 40)))
+    assert _same(old, _outcome(str(path), ["m1"], monkeypatch, True))
+
+
+def test_a_clean_log_is_read_by_the_plain_reader(tmp_path, monkeypatch):
+    rows = [_row(np.random.default_rng(1), k) for k in range(20)]
+    path = tmp_path / "log.csv"
+    path.write_text("\n\n \t\ntime,pressure,m1_x,m1_y,m1_z,note\n" + "\n".join(rows) + "\n\n")
+    monkeypatch.setattr(logs, "STREAM_PLAIN", True)
+    table = logs._Csv(str(path), "log")
+    assert table._plain is not None                  # not the general way
+    assert table.header_line == 4 and table.row_lines.tolist() == list(range(5, 25))
+    log = check_both_ways(str(path), monkeypatch)
+    assert log.n_samples == 20
+
+
+@pytest.mark.parametrize("text", [
+    "time,pressure,m1_x,m1_y,m1_z\r\n0,1,0.1,0.1,0.1\r\n1,1,0.1,0.1,0.1\r\n",   # CRLF
+    "time,pressure,m1_x,m1_y,m1_z\r0,1,0.1,0.1,0.1\r1,1,0.1,0.1,0.1",           # lone CR
+    "\ufefftime,pressure,m1_x,m1_y,m1_z\n0,1,0.1,0.1,0.1\n1,1,0.1,0.1,0.1\n",   # BOM
+    "time,pressure,m1_x,m1_y,m1_z,c\n0,1,0.1,0.1,0.1,\xe9\n1,1,0.1,0.1,0.1,x\n",  # UTF-8
+    'time,pressure,m1_x,m1_y,m1_z\n0,1,"0.1",0.1,0.1\n1,1,0.1,0.1,0.1\n',     # quotes
+    'time,"pressure",m1_x,m1_y,m1_z\n0,1,0.1,0.1,0.1\n1,1,0.1,0.1,0.1\n',     # a quoted name
+    "time,pressure,m1_x,m1_y,m1_z\n0,1,0.1,0.1,0.1\n1,1,0.1,0\x00.1,0.1\n",   # NUL
+    "time,time,m1_x,m1_y,m1_z\n0,1,0.1,0.1,0.1\n1,1,0.1,0.1,0.1\n",           # duplicated
+    "time,pressure,m1_x,m1_y,m1_z\n0,1,0.1,0.1,0.1\n\n1,1,0.1,0.1\n\n \n",    # truncated
+    "time,pressure,m1_x,m1_y,m1_z\n0,1,0.1,0.1\n1,1,0.1,0.1,0.1\n",           # short line
+    "time,pressure,m1_x,m1_y,m1_z\n \n\t\n",                                 # no data
+    " \n\x0c\n\n",                                                          # empty
+    "",                                                                    # nothing
+    "time,pressure,m1_x,m1_y,m1_z\n0,1,-0,,0.1\n1,1,0,0.1,0.1",               # -0, empty
+    "time,pressure,m1_x,m1_y,m1_z\n0,1,0.1,0.1,0.1\n1,1,0.1,0.1,abc\n",       # text cell
+])
+def test_special_texts_read_the_same_both_ways(tmp_path, monkeypatch, text):
+    path = tmp_path / "log.csv"
+    path.write_bytes(text.encode("utf-8"))
+    check_both_ways(str(path), monkeypatch)
+
+
+def test_latin1_and_gzip_refusals_are_the_general_readers(tmp_path, monkeypatch):
+    path = tmp_path / "log.csv"
+    path.write_bytes(b"time,pressure,m1_x,m1_y,m1_z,c\n0,1,0.1,0.1,0.1,\xe9\n1,1,0.1,0.1,0.1,x\n")
+    check_both_ways(str(path), monkeypatch)
+    fake = tmp_path / "fake.csv.gz"
+    fake.write_bytes(path.read_bytes())
+    assert "not gzip-compressed" in check_both_ways(str(fake), monkeypatch)[1]
+    cut = tmp_path / "cut.csv.gz"
+    cut.write_bytes(gzip.compress(path.read_bytes())[:-6])
+    assert "corrupt or truncated" in check_both_ways(str(cut), monkeypatch)[1]
+    utf16 = tmp_path / "u16.csv"
+    utf16.write_bytes("time,pressure\n0,1\n".encode("utf-16"))
+    assert "UTF-16" in check_both_ways(str(utf16), monkeypatch)[1]
+
+
+def test_blank_line_bombs_stop_at_the_samples_limit(tmp_path, monkeypatch):
+    monkeypatch.setenv("SOFTOBS_MAX_SAMPLES", "50")
+    path = tmp_path / "log.csv"
+    path.write_text("time,pressure,m1_x,m1_y,m1_z\n" + " \n" * 60 + "0,1,0.1,0.1,0.1\n")
+    kind, msg = check_both_ways(str(path), monkeypatch)
+    assert kind == "LimitError"
+    gz = tmp_path / "log.csv.gz"
+    gz.write_bytes(gzip.compress(path.read_bytes()))
+    assert check_both_ways(str(gz), monkeypatch)[0] == "LimitError"
+
+
+def test_the_input_cap_holds(tmp_path, monkeypatch):
+    monkeypatch.setenv("SOFTOBS_MAX_INPUT_MB", "0.001")
+    path = tmp_path / "log.csv"
+    path.write_text("time,pressure,m1_x,m1_y,m1_z\n" + "0,1,0.1,0.1,0.1\n" * 200)
+    assert check_both_ways(str(path), monkeypatch)[0] == "LimitError"
+
+
+def test_truth_columns_and_a_separate_pressure_file(tmp_path, monkeypatch):
+    rng = np.random.default_rng(5)
+    rows = [f"{k / 10},{rng.random():.6g},{rng.random():.6g},0.1,0.1,{('-0', 1, -2)[k % 3]}"
+            for k in range(30)]
+    path = tmp_path / "log.csv"
+    path.write_text("time,true_q,m1_x,m1_y,m1_z,true_i\n" + "\n".join(rows) + "\n")
+    press = tmp_path / "p.csv"
+    press.write_text("time,pressure\n" + "\n".join(f"{k / 5},{k}" for k in range(20)))
+    monkeypatch.setattr(logs, "STREAM_PLAIN", False)
+    old = logs.read_log(str(path), ["m1"], pressure_path=str(press))
+    monkeypatch.setattr(logs, "STREAM_PLAIN", True)
+    new = logs.read_log(str(path), ["m1"], pressure_path=str(press))
+    assert _same(old, new) and set(new.truth) == {"true_q", "true_i"}
+    zeros = new.truth["true_i"][::3]
+    assert (zeros == 0).all() and not np.signbit(zeros).any()   # an integer column: no -0
