@@ -204,3 +204,36 @@ def test_truth_columns_and_a_separate_pressure_file(tmp_path, monkeypatch):
     assert _same(old, new) and set(new.truth) == {"true_q", "true_i"}
     zeros = new.truth["true_i"][::3]
     assert (zeros == 0).all() and not np.signbit(zeros).any()   # an integer column: no -0
+
+
+@pytest.mark.parametrize("blank_inside", [False, True])
+@pytest.mark.parametrize("size", [7, 64, 1 << 22])
+def test_the_plain_parse_reads_the_body_itself(tmp_path, monkeypatch, blank_inside, size):
+    """Not by falling back: the columns of the blocks, equal to the general reader's."""
+    rng = np.random.default_rng(size)
+    rows = [_row(rng, k) for k in range(40)]
+    rows[3] = ",".join(c if i != 2 else "-0.0" for i, c in enumerate(rows[3].split(",")))
+    rows[9] = ",".join(c if i != 5 else "-0" for i, c in enumerate(rows[9].split(",")))
+    if blank_inside:
+        rows[11:11] = ["", " \x1f\t"]
+    text = "\n \ntime,pressure,m1_x,m1_y,m1_z,note\n" + "\n".join(rows) + "\n\x0c\n"
+    path = tmp_path / "log.csv"
+    path.write_text(text)
+    monkeypatch.setattr(logs, "STREAM_PLAIN", False)
+    old = logs._Csv(str(path), "log")
+    body = old.body
+    want = old.load({n: "" for n in old.names})
+    monkeypatch.setattr(logs, "STREAM_PLAIN", True)
+    monkeypatch.setattr(logs, "STREAM_BLOCK_BYTES", size)
+    monkeypatch.setattr(logs, "COMPILED_BLOCK_BYTES", size)
+    new = logs._Csv(str(path), "log")
+    assert new._contiguous is not blank_inside
+    assert new.body == body
+    got = new._load_plain(list(range(6)), [2, 3, 4])
+    assert got is not None
+    assert new.row_lines.tolist() == old.row_lines.tolist()
+    for j, name in enumerate(new.names):
+        assert np.array_equal(got[j].view(np.uint64), want[name].view(np.uint64)), name
+    assert got[5][9] == 0 and not np.signbit(got[5][9])      # an integer column: no -0
+    assert got[2][3] == 0 and np.signbit(got[2][3])          # a float column keeps it
+    assert new.matrix.flags.c_contiguous and new.matrix.shape == (40, 3)

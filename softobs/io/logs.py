@@ -38,6 +38,7 @@ import numpy as np
 
 from softobs import limits
 from softobs.errors import DataError, LimitError
+from softobs.io.registration import median_of_blocks
 from softobs.io.text import check_time, read_bytes, to_float
 from softobs.units import LENGTH_UNITS, PRESSURE_UNITS, PSI
 
@@ -546,7 +547,8 @@ class _Csv:
         self._span = (int(state[cp.BODY_START]), int(state[cp.BODY_END]),
                       int(state[cp.FIRST_BODY]))
         first, last = int(state[cp.FIRST_BODY]), int(state[cp.LAST_BODY])
-        if last - first + 1 == self.n_rows:           # no blank line inside the body
+        self._contiguous = last - first + 1 == self.n_rows   # no blank line in the body
+        if self._contiguous:
             self.row_lines = np.arange(first + 1, last + 2, dtype=np.int64)
         else:
             self.row_lines = np.empty(self.n_rows, np.int64)
@@ -567,6 +569,17 @@ class _Csv:
         start, end, line = self._span
         out = np.empty(0, np.uint8)
         row = 0
+        if self._contiguous:                 # no blank line inside the body: as it is
+            for block in self._plain.lines(start, end, size):
+                m = int(np.count_nonzero(block == 10)) + (block[-1] != 10)
+                row += m
+                if row > self.n_rows:
+                    break
+                yield block, m
+            if row != self.n_rows:
+                raise DataError(f"{self.path}: the file changed while it was read; "
+                                "read it again when it is complete")
+            return
         for block in self._plain.lines(start, end, size):
             if out.shape[0] < block.shape[0] + 1:
                 out = np.empty(max(block.shape[0] + 1, size + size // 4), np.uint8)
@@ -586,7 +599,7 @@ class _Csv:
         r"""The body's lines that are not blank, joined by ``\n`` (UTF-8)."""
         if self._plain is None:
             return self._body
-        return b"\n".join(bytes(b[:-1]) for b, _ in self._kept_blocks())
+        return b"\n".join(bytes(b[:-1] if b[-1] == 10 else b) for b, _ in self._kept_blocks())
 
     @body.setter
     def body(self, value: bytes) -> None:
@@ -985,21 +998,18 @@ _RANGE_BLOCK = 1 << 16
 
 def check_marker_range(path: str, markers_m: np.ndarray, unit: str) -> None:
     """DataError if the median marker distance from the origin suggests a wrong unit."""
-    # the distances a block of samples at a time into one array, NaN left out (a long
-    # log's temporaries would be several times the markers' size)
-    T = markers_m.shape[0]
-    dist = np.empty(markers_m.shape[0] * markers_m.shape[1])
-    k = 0
-    for s in range(0, T, _RANGE_BLOCK):
-        b = markers_m[s:s + _RANGE_BLOCK]
-        with np.errstate(over="ignore", invalid="ignore"):
-            d = np.sqrt(np.sum(b * b, axis=2)).ravel()
-        d = d[~np.isnan(d)]
-        dist[k:k + d.size] = d
-        k += d.size
-    if k == 0:
+    # np.median of the distances, computed a block of samples at a time (exact): a long
+    # log's distances and their temporaries would be several times the markers' size
+    def distances():
+        for s in range(0, markers_m.shape[0], _RANGE_BLOCK):
+            b = markers_m[s:s + _RANGE_BLOCK]
+            with np.errstate(over="ignore", invalid="ignore"):
+                d = np.sqrt(np.sum(b * b, axis=2)).ravel()
+            yield d[~np.isnan(d)]
+
+    median = median_of_blocks(distances)
+    if math.isnan(median):
         return
-    median = float(np.median(dist[:k], overwrite_input=True))
     if _MARKER_MIN_M <= median <= _MARKER_MAX_M:
         return
     raw = median / LENGTH_UNITS[unit]

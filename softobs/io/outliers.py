@@ -44,6 +44,31 @@ def running_median(pad: np.ndarray, width: int) -> np.ndarray:
                     np.minimum(np.maximum(a, b), np.maximum(c, d)))
 
 
+#: samples per block of :func:`_distances`
+BLOCK = 1 << 16
+
+
+def _distances(xs: np.ndarray, h: int, block: int | None = None) -> np.ndarray:
+    """Distance of each sample from the running median around it, (n,) for xs (n, 3).
+
+    The median of the ``2 h + 1`` samples centred on each (the ends repeated, as
+    ``np.pad``'s edge mode), a block of samples at a time: the same values as the whole
+    array's, without its padded copy and full-size temporaries.
+    """
+    block = BLOCK if block is None else block
+    n = xs.shape[0]
+    width = 2 * h + 1
+    if np.isnan(xs).any():                    # not blockwise: running_median's NaN path
+        pad = np.pad(xs, ((h, h), (0, 0)), mode="edge")
+        return np.linalg.norm(xs - running_median(pad, width), axis=1)
+    dist = np.empty(n)
+    for s in range(0, n, block):
+        e = min(s + block, n)
+        pad = xs[np.clip(np.arange(s - h, e + h), 0, n - 1)]
+        dist[s:e] = np.linalg.norm(xs[s:e] - running_median(pad, width), axis=1)
+    return dist
+
+
 def find_outliers(markers: np.ndarray) -> np.ndarray:
     """Outlying marker samples.
 
@@ -67,9 +92,8 @@ def find_outliers(markers: np.ndarray) -> np.ndarray:
         ok = ~np.isnan(x[:, 0])
         if ok.sum() < WINDOW:
             continue
-        xs = x[ok]                                   # the marker's valid samples in order
-        pad = np.pad(xs, ((h, h), (0, 0)), mode="edge")
-        dist = np.linalg.norm(xs - running_median(pad, WINDOW), axis=1)
+        xs = x if ok.all() else x[ok]                # the marker's valid samples in order
+        dist = _distances(xs, h)
         sigma = 1.4826 * np.median(dist) + 1e-12
         bad = dist > max(NOISE_FLOORS * sigma, FLOOR_M)
         out[np.flatnonzero(ok)[bad], k] = True
