@@ -159,7 +159,7 @@ def _parse(buf, nf, want, nk, T, p10, tok, toff, max_slow):
     return values, integer, slow, ok
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _parse_into(buf, nf, want, T, p10, tok, toff, max_slow, da, db, row0, integer):
     """Write the cells of the wanted fields into rows row0.. of two arrays: (slow, ok).
 

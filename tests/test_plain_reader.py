@@ -237,3 +237,42 @@ def test_the_plain_parse_reads_the_body_itself(tmp_path, monkeypatch, blank_insi
     assert got[5][9] == 0 and not np.signbit(got[5][9])      # an integer column: no -0
     assert got[2][3] == 0 and np.signbit(got[2][3])          # a float column keeps it
     assert new.matrix.flags.c_contiguous and new.matrix.shape == (40, 3)
+
+
+@pytest.mark.parametrize("threads", ["1", "2", "3"])
+def test_threads_parse_the_same_values(tmp_path, monkeypatch, threads):
+    rng = np.random.default_rng(7)
+    rows = [_row(rng, k) for k in range(300)]
+    rows[150] = ",".join(c if i != 5 else "-0" for i, c in enumerate(rows[150].split(",")))
+    rows[20:20] = ["", "  "]
+    path = tmp_path / "log.csv"
+    path.write_text("time,pressure,m1_x,m1_y,m1_z,note\n" + "\n".join(rows) + "\n")
+    monkeypatch.setenv("SOFTOBS_NUM_THREADS", "1")
+    monkeypatch.setattr(logs, "COMPILED_BLOCK_BYTES", 1 << 22)
+    whole = logs.read_log(str(path), ["m1"])
+    monkeypatch.setenv("SOFTOBS_NUM_THREADS", threads)
+    monkeypatch.setattr(logs, "COMPILED_BLOCK_BYTES", 500)
+    table = logs._Csv(str(path), "log")
+    got = table._load_plain(list(range(6)), [2, 3, 4])
+    assert got is not None and not np.signbit(got[5][150])   # integers over the whole body
+    assert _same(whole, logs.read_log(str(path), ["m1"]))
+
+
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_threads_hold_the_whole_bodys_slow_budget(tmp_path, monkeypatch, threads):
+    import softobs.csvparse as cp
+
+    rng = np.random.default_rng(2)
+    lines = ["time,x"] + [f"{k},{rng.standard_normal():.17g}" for k in range(400)]
+    path = tmp_path / "log.csv"
+    path.write_text("\n".join(lines) + "\n")
+    monkeypatch.setenv("SOFTOBS_NUM_THREADS", threads)
+    monkeypatch.setattr(logs, "COMPILED_BLOCK_BYTES", 300)
+    monkeypatch.setattr(cp, "MAX_SLOW_SHARE", 0.0)
+    body = "\n".join(lines[1:]).encode()
+    slow = cp.parse_columns(body, 2, [0, 1], 400, with_integer=True, max_slow=10**6)[2]
+    assert slow > 100                                  # the cells Python's float converts
+    monkeypatch.setattr(cp, "MAX_SLOW_CELLS", slow - 1)
+    assert logs._Csv(str(path), "log")._load_plain([0, 1], []) is None
+    monkeypatch.setattr(cp, "MAX_SLOW_CELLS", slow)
+    assert logs._Csv(str(path), "log")._load_plain([0, 1], []) is not None

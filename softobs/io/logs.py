@@ -368,6 +368,24 @@ def _body_blocks(body: bytes, size: int):
         start = end + 1
 
 
+#: the environment variable that sets the reader's threads (``1``: none)
+THREADS_ENV = "SOFTOBS_NUM_THREADS"
+
+
+def _thread_count() -> int:
+    """Return the threads the plain reader may parse in: ``SOFTOBS_NUM_THREADS``, else the cores."""
+    value = os.environ.get(THREADS_ENV, "").strip()
+    if value:
+        try:
+            return max(int(value), 1)
+        except ValueError:
+            return 1
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except (AttributeError, OSError):        # not Linux
+        return max(os.cpu_count() or 1, 1)
+
+
 #: read a plain ASCII log (no quote, carriage return, NUL or byte above 127) by the
 #: plain reader (:class:`_PlainText`); False: always the general way (read at the call)
 STREAM_PLAIN = True
@@ -815,13 +833,19 @@ class _Csv:
         db = rows.T                             # (T, len(others)), its columns contiguous
         integer = np.ones(len(mat_idx) + len(others), dtype=bool)
         budget = slow_budget(T * len(idx))   # Python's float for the whole body
-        row = 0
-        for block, m in self._kept_blocks():
-            slow = parse_block_into(block, nf, want, m, da, db, row, integer, budget)
-            if slow is None:
+        threads = _thread_count()
+        start, end, _ = self._span
+        if threads > 1 and end - start > COMPILED_BLOCK_BYTES:
+            if not self._parse_in_threads(threads, nf, want, da, db, integer, budget):
                 return None
-            budget -= slow
-            row += m
+        else:
+            row = 0
+            for block, m in self._kept_blocks():
+                slow = parse_block_into(block, nf, want, m, da, db, row, integer, budget)
+                if slow is None:
+                    return None
+                budget -= slow
+                row += m
         cols = {j: da[:, c] for c, j in enumerate(mat_idx)}
         cols.update({j: rows[c] for c, j in enumerate(others)})
         for c, j in enumerate(mat_idx + others):
@@ -867,6 +891,59 @@ class _Csv:
             if integer[c]:
                 integer_zeros(cols[j])
         return cols
+
+    def _parse_in_threads(self, threads: int, nf: int, want: np.ndarray, da: np.ndarray,
+                          db: np.ndarray, integer: np.ndarray, budget: int) -> bool:
+        """Parse the blocks of :meth:`_load_plain` in ``threads`` threads (False: pandas).
+
+        Each block is copied out of the reader's buffer and parsed into its own rows (the
+        compiled parser releases the GIL), while the next is read: the same values and
+        integer flags as one block after the other. A block may use the budget of slow
+        cells left when it starts; the sum is then held against the whole budget, so
+        the result is None exactly when it is one block after the other.
+        """
+        from concurrent.futures import ThreadPoolExecutor
+
+        from softobs.csvparse import parse_block_into
+
+        left = budget
+        used = 0
+        ok = True
+        spare: list[np.ndarray] = []
+        running: list = []
+
+        def finish() -> None:
+            nonlocal left, used, ok
+            fut, buf, ints = running.pop(0)
+            slow = fut.result()
+            spare.append(buf)
+            if slow is None:
+                ok = False
+                return
+            left -= slow
+            used += slow
+            integer[:] &= ints
+
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            row = 0
+            for block, m in self._kept_blocks():
+                n = block.shape[0]
+                buf = spare.pop() if spare else np.empty(0, np.uint8)
+                if buf.shape[0] < n:
+                    buf = np.empty(n + n // 4, np.uint8)
+                buf[:n] = block
+                ints = np.ones(integer.shape[0], dtype=bool)
+                fut = pool.submit(parse_block_into, buf[:n], nf, want, m, da, db, row, ints,
+                                  left)
+                running.append((fut, buf, ints))
+                row += m
+                while len(running) >= threads:
+                    finish()
+                if not ok:
+                    break
+            while running:
+                finish()
+        return ok and used <= budget
 
     def _read_csv(self, data: bytes, idx: list[int]) -> pd.DataFrame:
         import pandas as pd  # the general parse only: plain logs do without it
