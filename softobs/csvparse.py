@@ -163,8 +163,8 @@ def _parse(buf, nf, want, nk, T, p10, tok, toff, max_slow):
 def _parse_into(buf, nf, want, T, p10, tok, toff, max_slow, da, db, row0, integer):
     """Write the cells of the wanted fields into rows row0.. of two arrays: (slow, ok).
 
-    Column ``c = want[f]`` of the wanted field f is column c of ``da`` when
-    ``c < da.shape[1]``, else column ``c - da.shape[1]`` of ``db``; ``integer`` (nk,) is
+    Column ``c = want[f]`` of the wanted field f is column c of ``da`` (T, na) when
+    ``c < na = da.shape[1]``, else row ``c - na`` of ``db`` (nb, T); ``integer`` (nk,) is
     cleared for a column with a cell that is not an integer. ``slow`` and ``ok`` as
     :func:`_parse`'s (the slow cells hold NaN until the caller converts them).
     """
@@ -218,7 +218,7 @@ def _parse_into(buf, nf, want, T, p10, tok, toff, max_slow, da, db, row0, intege
             if c < na:
                 da[r, c] = x
             else:
-                db[r, c - na] = x
+                db[c - na, r] = x
     return slow[:ns], pos >= n
 
 
@@ -440,12 +440,12 @@ def parse_block_into(block, n_fields: int, want: np.ndarray, n_rows: int, da: np
     n_fields : int
         Fields per line.
     want : (n_fields,) int64
-        The column of each field (-1: not read): columns ``0..na-1`` are ``da``'s, the
-        next ``db``'s (``na = da.shape[1]``).
+        The column of each field (-1: not read): columns ``0..na-1`` are ``da``'s
+        columns, the next ``db``'s rows (``na = da.shape[1]``).
     n_rows : int
         The lines of ``block``.
-    da, db : (T, na), (T, nb) float64
-        The destinations, C-contiguous.
+    da, db : (T, na), (nb, T) float64
+        The destinations, C-contiguous: ``da``'s columns, ``db``'s rows.
     row0 : int
         The row of the block's first line.
     integer : (na + nb,) bool
@@ -474,5 +474,5 @@ def parse_block_into(block, n_fields: int, want: np.ndarray, n_rows: int, da: np
         if c < na:
             da[row0 + t, c] = x
         else:
-            db[row0 + t, c - na] = x
+            db[c - na, row0 + t] = x
     return int(slow.shape[0])

@@ -818,8 +818,8 @@ class _Csv:
         """Parse the plain reader's body with the compiled reader, straight into the columns.
 
         As :meth:`_load_compiled` (the same values, None in the same cases); the fields
-        ``mat_idx`` go into ``self.matrix`` (T, len(mat_idx)), the others into one
-        (len, T) array whose rows are the columns.
+        ``mat_idx`` go into ``self.matrix`` (T, len(mat_idx)), the others into the rows
+        of one (len, T) array.
         """
         from softobs.csvparse import integer_zeros, parse_block_into, slow_budget
 
@@ -829,8 +829,7 @@ class _Csv:
         for c, j in enumerate(mat_idx + others):
             want[j] = c
         da = np.empty((T, len(mat_idx)))
-        rows = np.empty((len(others), T))
-        db = rows.T                             # (T, len(others)), its columns contiguous
+        db = np.empty((len(others), T))         # its rows are the columns
         integer = np.ones(len(mat_idx) + len(others), dtype=bool)
         budget = slow_budget(T * len(idx))   # Python's float for the whole body
         threads = _thread_count()
@@ -847,7 +846,7 @@ class _Csv:
                 budget -= slow
                 row += m
         cols = {j: da[:, c] for c, j in enumerate(mat_idx)}
-        cols.update({j: rows[c] for c, j in enumerate(others)})
+        cols.update({j: db[c] for c, j in enumerate(others)})
         for c, j in enumerate(mat_idx + others):
             if integer[c]:
                 integer_zeros(cols[j])
