@@ -13,6 +13,11 @@ significant digits whose value is ``m 10^k`` with ``m <= 2^53`` and ``|k| <= 22`
 path); the few others (17-digit reprs, large exponents) are converted by Python's
 ``float``. A column of integers only (no point, no exponent; missing cells allowed) is
 integer-typed in pandas, where ``-0`` reads as ``0``: so it does here.
+
+For a plain ASCII file (``softobs.io.logs``' plain reader) :func:`scan_lines` finds
+the lines, the header and the field counts in one pass over the bytes, a block at a
+time; :func:`gather_lines` leaves out the blank lines of a block, and
+:func:`parse_block_into` parses it straight into the caller's arrays.
 """
 
 from __future__ import annotations
@@ -365,6 +370,17 @@ def scan_lines(buf, offset, state, final):
     are skipped, the first other one is the header, the rest the body. A NUL, a carriage
     return, a quote or a byte above 127 sets NOT_PLAIN and stops (the text is then read
     the general way). ``final``: ``buf`` ends the text (its last line ends there).
+
+    Parameters
+    ----------
+    buf : (n,) uint8
+        The next bytes of the text.
+    offset : int
+        Their position in the file.
+    state : (SCAN_STATE,) int64
+        The state (:func:`scan_state` before the first bytes), updated in place.
+    final : bool
+        ``buf`` ends the text.
     """
     n = buf.shape[0]
     blank = state[BLANK]
@@ -401,6 +417,19 @@ def gather_lines(buf, line0, out, row_lines, k0):
     1-based number of each line kept goes into ``row_lines[k0:]``. Returns the bytes and
     lines written into ``out`` (whose size is at least ``buf``'s plus one; lines -1 when
     ``row_lines`` is too short) and the line after ``buf``'s last.
+
+    Parameters
+    ----------
+    buf : (n,) uint8
+        Whole lines of the text (the last one may lack its newline).
+    line0 : int
+        The 0-based line of ``buf``'s first byte.
+    out : (>= n + 1,) uint8
+        Where the kept lines go.
+    row_lines : (T,) int64
+        The 1-based line of every kept line, filled from ``k0`` on.
+    k0 : int
+        The kept lines before ``buf``.
     """
     n = buf.shape[0]
     w = 0
