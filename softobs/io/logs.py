@@ -40,6 +40,7 @@ from softobs import limits
 from softobs.errors import DataError, LimitError
 from softobs.io.registration import median_of_blocks
 from softobs.io.text import check_time, read_bytes, to_float
+from softobs.parallel import thread_count
 from softobs.units import LENGTH_UNITS, PRESSURE_UNITS, PSI
 
 if TYPE_CHECKING:      # pandas parses only what the compiled reader does not
@@ -366,24 +367,6 @@ def _body_blocks(body: bytes, size: int):
         block = body[start:end]
         yield block, block.count(b"\n") + 1
         start = end + 1
-
-
-#: the environment variable that sets the reader's threads (``1``: none)
-THREADS_ENV = "SOFTOBS_NUM_THREADS"
-
-
-def _thread_count() -> int:
-    """Return the threads the plain reader may parse in: ``SOFTOBS_NUM_THREADS``, else the cores."""
-    value = os.environ.get(THREADS_ENV, "").strip()
-    if value:
-        try:
-            return max(int(value), 1)
-        except ValueError:
-            return 1
-    try:
-        return max(len(os.sched_getaffinity(0)), 1)
-    except (AttributeError, OSError):        # not Linux
-        return max(os.cpu_count() or 1, 1)
 
 
 #: read a plain ASCII log (no quote, carriage return, NUL or byte above 127) by the
@@ -832,7 +815,7 @@ class _Csv:
         db = np.empty((len(others), T))         # its rows are the columns
         integer = np.ones(len(mat_idx) + len(others), dtype=bool)
         budget = slow_budget(T * len(idx))   # Python's float for the whole body
-        threads = _thread_count()
+        threads = thread_count()
         start, end, _ = self._span
         if threads > 1 and end - start > COMPILED_BLOCK_BYTES:
             if not self._parse_in_threads(threads, nf, want, da, db, integer, budget):
