@@ -49,7 +49,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_methods.py
 	$(BIN)/python benchmarks/bench_calibrate.py
 	$(BIN)/python benchmarks/bench_contacts.py
-	$(BIN)/python benchmarks/bench_speed.py --cold
+	$(BIN)/python benchmarks/bench_speed.py --cold --steps
+	$(BIN)/python benchmarks/bench_read.py --repeat 1
 
 # calibrate the shipped lab robot from its four logs; before/after numbers on the held-out logs
 calibrate-demo: $(STAMP)

@@ -264,15 +264,18 @@ CACHE_FLUSH_BYTES = 1 << 25
 
 
 class _CacheBounded:
-    """A binary file handle that keeps at most about ``every`` bytes in the page cache.
+    """The write side of a binary file handle that keeps about ``every`` bytes in the cache.
 
     Each time ``every`` more bytes have been written, the written part is synced
     (``fdatasync``) and its pages dropped from the cache (``POSIX_FADV_DONTNEED``). A
     one-hour log's results (1.3 GB) would otherwise fill the page cache with freshly
     allocated pages, which costs more than the disk's writes on a virtual machine whose
-    host backs guest memory lazily (about 15 s a GB measured, against 1 s with the
-    pages reused). The bytes are the same; a small file is never synced mid-way. Where
-    the system has no ``posix_fadvise`` (macOS, Windows) it is a plain handle.
+    host backs guest memory lazily. The bytes are the same; a small file is never synced
+    mid-way, and a single write larger than ``every`` is dropped after it. Where the
+    system has no ``posix_fadvise`` (macOS, Windows), or it fails (a file system or a
+    sandbox that does not implement it), the pages are simply left in the cache. Used by
+    :func:`atomic_write_stream` for its ``write(fh)`` callable: ``write``,
+    ``writelines`` and ``flush`` are the handle's, any other attribute is delegated.
     """
 
     def __init__(self, fh, every: int | None = None) -> None:
@@ -284,14 +287,22 @@ class _CacheBounded:
     def write(self, data) -> int:
         """Write ``data`` (bytes-like); flush the written pages every ``every`` bytes."""
         n = self._fh.write(data)
-        self._pending += len(data)
+        self._pending += memoryview(data).nbytes
         if self._drop and self._pending >= self._every:
             self._fh.flush()
             fd = self._fh.fileno()
-            os.fdatasync(fd)                                  # the written pages: clean
-            os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)  # ...and back to the system
+            os.fdatasync(fd)                        # the written pages: clean (an error is
+            try:                                    # the final fsync's too: raised)
+                os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)   # ...back to the system
+            except OSError:                         # only a hint: never again for this file
+                self._drop = False
             self._pending = 0
         return n
+
+    def writelines(self, lines) -> None:
+        """Write each bytes-like item of ``lines`` (see :meth:`write`)."""
+        for line in lines:
+            self.write(line)
 
     def __getattr__(self, name):
         return getattr(self._fh, name)

@@ -480,6 +480,9 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
     if compress and parquet:
         raise click.UsageError("--compress and --parquet exclude each other")
     table_format = "parquet" if parquet else "csv.gz" if compress else "csv"
+    from softobs.parallel import thread_count
+
+    thread_count()                            # a bad SOFTOBS_NUM_THREADS: before any work
     _check_folders(outs, force)               # --force replaces only what softobs wrote
     for out in outs:
         if force and os.path.isdir(os.path.join(out, "report")):

@@ -4,8 +4,9 @@ The batch kernels of the model (inverse dynamics, static torques, marker positio
 every sample on its own and release the GIL, so the rows of a long trajectory can be
 split into contiguous parts, one thread each, with the same results bit for bit as one
 call over all rows. The number of threads is ``SOFTOBS_NUM_THREADS`` if set, else the
-cores this process may run on; ``softobs estimate --jobs N`` runs each log's process on
-one thread.
+cores this process may run on (its CPU affinity; a container's CPU quota is not read);
+the processes of ``softobs estimate --jobs N`` and of dask run on one thread unless
+``SOFTOBS_NUM_THREADS`` says otherwise.
 """
 
 from __future__ import annotations
@@ -14,7 +15,9 @@ import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
-__all__ = ["MIN_ROWS", "map_in_threads", "split_rows", "thread_count"]
+from softobs.errors import ConfigError
+
+__all__ = ["ENV", "MIN_ROWS", "map_in_threads", "split_rows", "thread_count"]
 
 #: rows a thread gets at least (below it a thread's start-up outweighs its share)
 MIN_ROWS = 4096
@@ -23,13 +26,23 @@ ENV = "SOFTOBS_NUM_THREADS"
 
 
 def thread_count() -> int:
-    """Return the threads a batch may use: ``SOFTOBS_NUM_THREADS``, else the usable cores."""
+    """Return the threads a batch may use: ``SOFTOBS_NUM_THREADS``, else the usable cores.
+
+    Raises
+    ------
+    ConfigError
+        When ``SOFTOBS_NUM_THREADS`` is set to anything but a whole number >= 1.
+    """
     value = os.environ.get(ENV, "").strip()
     if value:
         try:
-            return max(int(value), 1)
+            threads = int(value)
         except ValueError:
-            return 1
+            threads = 0
+        if threads < 1:
+            raise ConfigError(f"{ENV}={value!r}: not a whole number of threads >= 1; set it "
+                              f"to 1 (no threads) or more, or unset it to use every core")
+        return threads
     try:
         return max(len(os.sched_getaffinity(0)), 1)
     except (AttributeError, OSError):        # not Linux
@@ -68,8 +81,21 @@ def map_in_threads(fn: Callable, items, *, threads: int | None = None) -> list:
     """Return ``[fn(x) for x in items]``, the calls spread over threads, in order.
 
     For calls that spend their time in compiled code that releases the GIL (the CSV
-    formatter's blocks); with one thread (``threads``, default :func:`thread_count`) or
-    one item, a plain loop in the calling thread.
+    formatter's blocks); with one thread or one item, a plain loop in the calling thread.
+
+    Parameters
+    ----------
+    fn : callable
+        Called once per item.
+    items : iterable
+        The arguments.
+    threads : int, optional
+        At most this many threads (default :func:`thread_count`).
+
+    Returns
+    -------
+    list
+        ``fn``'s results, in the order of ``items``; a call's exception is raised here.
     """
     items = list(items)
     k = min(thread_count() if threads is None else max(int(threads), 1), len(items))

@@ -397,3 +397,25 @@ def test_large_files_leave_the_page_cache_as_written(tmp_path, monkeypatch, name
         assert gzip.decompress((tmp_path / name).read_bytes()) == atomic.csv_bytes(df)
     else:
         assert (tmp_path / name).read_bytes() == atomic.csv_bytes(df)
+
+
+@pytest.mark.skipif(not hasattr(os, "posix_fadvise"), reason="no posix_fadvise here")
+def test_a_failing_cache_hint_does_not_fail_the_write(tmp_path, monkeypatch):
+    """posix_fadvise is a hint: where it fails (ENOSYS) the file is written all the same."""
+    import errno
+
+    calls = []
+
+    def refuse(fd, a, b, advice):
+        calls.append(advice)
+        raise OSError(errno.ENOSYS, "Function not implemented")
+
+    monkeypatch.setattr(os, "posix_fadvise", refuse)
+    monkeypatch.setattr(atomic, "CACHE_FLUSH_BYTES", 1024)
+    data = bytes(range(256)) * 64
+    atomic_write_bytes(tmp_path / "f.bin", data)
+    assert (tmp_path / "f.bin").read_bytes() == data
+    assert len(calls) == 1                               # tried once, then not again
+    atomic.atomic_write_stream(tmp_path / "g.bin", lambda fh: fh.writelines(
+        [data[:5000], data[5000:]]))
+    assert (tmp_path / "g.bin").read_bytes() == data and len(calls) == 2

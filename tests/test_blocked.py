@@ -401,10 +401,17 @@ def test_run_without_stored_momentum_writes_the_same_bytes(tmp_path, monkeypatch
     log = str(shipped("data", "contact.csv.gz"))
 
     def run(name):
+        import json
+
         r = CliRunner().invoke(main, ["estimate", log, "-o", str(tmp_path / name), "--quiet"])
         assert r.exit_code == 0, r.output
-        return {f: (tmp_path / name / f).read_bytes()
-                for f in ("estimates.csv", "markers.csv", "contacts.csv", "columns.json")}
+        got = {f: (tmp_path / name / f).read_bytes()
+               for f in ("estimates.csv", "markers.csv", "contacts.csv", "columns.json")}
+        summary = json.loads((tmp_path / name / "summary.json").read_text())
+        summary.pop("timings")
+        assert "p" in summary["errors_vs_truth"]              # p^'s errors against the truth
+        got["summary"] = summary
+        return got
 
     kept = run("kept")
     monkeypatch.setattr(pipeline, "MOMENTUM_KEPT_BYTES", 0)

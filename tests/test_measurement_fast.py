@@ -124,3 +124,21 @@ def test_groups_are_those_of_a_row_unique(seed):
     expect, expect_inv = np.unique(key, axis=0, return_inverse=True)
     assert np.array_equal(uniq, expect) and uniq.dtype == expect.dtype
     assert np.array_equal(inverse, expect_inv.ravel())
+
+
+
+@pytest.mark.parametrize("T, nm, lo, hi", [(0, 7, 0, 3), (5, 0, 0, 3), (50, 45, 0, 3),
+                                           (60, 3, -4, 3), (60, 3, 2**20, 2**20 + 5),
+                                           (80, 40, 0, 2**20 - 1)])
+def test_groups_edge_cases_are_those_of_a_row_unique(T, nm, lo, hi):
+    """No samples, no markers, many markers, negative or large subsystems (the fallback)."""
+    from softobs.observe.measurement import _groups
+
+    rng = np.random.default_rng(T + nm)
+    missing = rng.random((T, nm)) < 0.3
+    sub = rng.integers(lo, hi, T)
+    uniq, inverse = _groups(missing, sub)
+    key = np.concatenate([sub[:, None], missing.astype(np.int64)], axis=1)
+    expect, expect_inv = np.unique(key, axis=0, return_inverse=True)
+    assert uniq.shape == expect.shape and np.array_equal(uniq, expect)
+    assert np.array_equal(inverse, expect_inv.ravel())

@@ -53,16 +53,48 @@ def test_a_part_s_exception_reaches_the_caller():
         split_rows(2 * MIN_ROWS, run, threads=2)
 
 
-@pytest.mark.parametrize("value, expected", [("1", 1), ("3", 3), ("0", 1), ("-2", 1),
-                                             ("two", 1), (" 2 ", 2)])
+@pytest.mark.parametrize("value, expected", [("1", 1), ("3", 3), (" 2 ", 2)])
 def test_thread_count_from_the_environment(monkeypatch, value, expected):
     monkeypatch.setenv(parallel.ENV, value)
     assert thread_count() == expected
 
 
-def test_thread_count_default_is_the_usable_cores(monkeypatch):
-    monkeypatch.delenv(parallel.ENV, raising=False)
-    assert 1 <= thread_count() <= (__import__("os").cpu_count() or 1)
+@pytest.mark.parametrize("value", ["0", "-2", "two", "1.5"])
+def test_a_bad_thread_count_is_a_config_error_naming_the_variable(monkeypatch, value):
+    from softobs.errors import ConfigError
+
+    monkeypatch.setenv(parallel.ENV, value)
+    with pytest.raises(ConfigError, match=rf"SOFTOBS_NUM_THREADS='{value}': not a whole "):
+        thread_count()
+
+
+def test_the_command_refuses_a_bad_thread_count_before_any_work(tmp_path, monkeypatch):
+    from click.testing import CliRunner
+
+    from softobs.cli import main
+    from softobs.resources import shipped
+
+    monkeypatch.setenv(parallel.ENV, "four")
+    out = tmp_path / "out"
+    log = str(shipped("data", "case1.csv.gz"))
+    r = CliRunner().invoke(main, ["estimate", log, "-o", str(out)])
+    assert r.exit_code == 1
+    assert r.output.strip().splitlines()[-1] == (
+        "Error: SOFTOBS_NUM_THREADS='four': not a whole number of threads >= 1; set it to "
+        "1 (no threads) or more, or unset it to use every core")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("unset", [True, False])
+def test_thread_count_default_is_the_usable_cores(monkeypatch, unset):
+    import os
+
+    if unset:
+        monkeypatch.delenv(parallel.ENV, raising=False)
+    else:
+        monkeypatch.setenv(parallel.ENV, " ")            # blank: as if unset
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    assert thread_count() == max(cores or 1, 1)
 
 
 def _trajectory(model, T, seed):
@@ -128,3 +160,20 @@ def test_csv_blocks_formatted_in_threads_are_the_bytes_of_one(monkeypatch):
     monkeypatch.setenv(parallel.ENV, "3")
     assert csv_bytes(t) == one
     assert one.count(b"\n") == T + 1
+
+
+def test_model_torques_without_momentum_have_the_torque_bits(model, tables, monkeypatch):
+    """p^ left out: tau over blocks (the p scratch reused) is the stored run's, in threads."""
+    from softobs.observe.observer import model_torques
+
+    monkeypatch.setenv(parallel.ENV, "2")
+    T = 2 * MIN_ROWS + 5
+    Q, V, A, P = _trajectory(model, T, seed=11)
+    Q = np.nan_to_num(Q, nan=0.1)
+    sub = np.zeros(T, dtype=int)
+    tau, p = model_torques(model, tables, "nonlinear", sub, Q, V, A, P)
+    for block in (7, MIN_ROWS + 1, 10**6):
+        got, none = model_torques(model, tables, "nonlinear", sub, Q, V, A, P, block=block,
+                                  momentum=False)
+        assert none is None and got.tobytes() == tau.tobytes()
+    assert model.momentum(Q, V).tobytes() == p.tobytes()

@@ -225,7 +225,7 @@ def _one_blas_thread() -> None:
     """
     from softobs.parallel import ENV
 
-    os.environ[ENV] = "1"
+    os.environ.setdefault(ENV, "1")         # unless the environment says otherwise
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:       # pragma: no cover - a dependency

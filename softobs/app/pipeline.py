@@ -121,8 +121,9 @@ def without_base(log, marker_disc):
     return dataclasses.replace(log, markers=y)
 
 
-#: a momentum array above this (bytes; a 240-Hz log of about 9 minutes) is not kept: the
-#: writer computes p^ a block at a time (one more inverse-dynamics pass, same numbers)
+#: a momentum array above this (bytes; for the 15 coordinates of the shipped robot, a
+#: 240-Hz log of about 39 minutes) is not kept: the writer computes p^ a block at a time
+#: (one more inverse-dynamics pass, the same numbers)
 MOMENTUM_KEPT_BYTES = 1 << 26
 
 

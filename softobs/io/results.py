@@ -191,8 +191,10 @@ def truth_errors(est, log, coords, settle: float = 1.0, tau=None, model=None) ->
         names = [f"true_{key}_{c}" for c in coords]
         if not all(n in log.truth for n in names):
             continue
-        if arr is None:                        # p^ not stored: computed for the errors
-            arr = _momentum(est, model, slice(None))
+        if arr is None:                        # p^ not stored: computed for the errors,
+            arr = np.empty(est.q.shape)        # a block of samples at a time
+            for b in _blocks(arr.shape[0]):
+                arr[b] = _momentum(est, model, b)
         true = np.column_stack([log.truth[n] for n in names])
         err = arr - true
         out[key] = {"rmse": _rms(err), f"rmse_after_{settle:g}s": _rms(err[late]),

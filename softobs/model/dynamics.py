@@ -406,11 +406,21 @@ class Model:
         return tau, p
 
     def momentum(self, Q, V) -> np.ndarray:
-        """Return the momentum p = M(q) v, (T, n), along a trajectory Q, V (T, n).
+        """Return the momentum p = M(q) v along a trajectory.
 
         The p of :meth:`inverse_dynamics`, bit for bit (its kernel, which computes each
         row's p from q and v alone): for a caller that did not keep it (a long log's
         memory).
+
+        Parameters
+        ----------
+        Q, V : (T, n) array_like
+            Coordinates (rad) and their rates (rad/s).
+
+        Returns
+        -------
+        (T, n) ndarray
+            p, in kg m^2/s (the units of M qdot).
         """
         Q = np.ascontiguousarray(Q, dtype=float)
         return self.inverse_dynamics(Q, V, np.zeros(Q.shape), np.zeros(len(Q)))[1]

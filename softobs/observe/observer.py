@@ -49,8 +49,9 @@ class Estimate:
     """The observer's output along a log (T samples, n coordinates, SI units).
 
     time (T,); pressure (T,) Pa; subsystem (T,) 0-based; measured (T,) bool;
-    q, qd, p, tau (T, n); tau_raw (T, n) before the torque filter (None in a pipeline run
-    whose contact analysis does not read it); q_meas (T, n) the
+    q, qd, tau (T, n); p (T, n), or None when not stored (a long log's nonlinear model:
+    ``Model.momentum(q, qd)`` computes any rows of it); tau_raw (T, n) before the torque
+    filter (None in a pipeline run whose contact analysis does not read it); q_meas (T, n) the
     measurement (NaN where not measured; None in a pipeline run once its contacts are
     analysed); cond (T,) of the marker rows used;
     markers (T, n_markers, 3) the forward kinematics of q^, or None when not stored
@@ -63,7 +64,7 @@ class Estimate:
     measured: np.ndarray
     q: np.ndarray
     qd: np.ndarray
-    p: np.ndarray
+    p: np.ndarray | None
     tau: np.ndarray
     tau_raw: np.ndarray
     q_meas: np.ndarray
