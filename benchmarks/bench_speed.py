@@ -55,14 +55,14 @@ sys.exit(r.returncode)
 
 #: the console script, as users run it (its start-up settles the BLAS threads)
 SCRIPT = Path(sys.executable).with_name("softobs")
+COMMAND = [str(SCRIPT)] if SCRIPT.exists() else [sys.executable, "-m", "softobs.cli"]
 
 
 def softobs(*args, env=None) -> tuple[float, float]:
     """Run the command line; (wall s, CPU s of the child)."""
-    cmd = [str(SCRIPT)] if SCRIPT.exists() else [sys.executable, "-m", "softobs.cli"]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     tic = time.perf_counter()
-    r = subprocess.run([*cmd, *map(str, args)], cwd=ROOT, capture_output=True, text=True,
+    r = subprocess.run([*COMMAND, *map(str, args)], cwd=ROOT, capture_output=True, text=True,
                        env=env)
     wall = time.perf_counter() - tic
     if r.returncode != 0:
@@ -175,8 +175,7 @@ def long_log(tmp: Path, minutes: float, with_steps: bool = False) -> list:
 
     log = tmp / f"log_{minutes:g}min.csv"
     n = tiled_log(minutes, log)
-    run = [str(SCRIPT)] if SCRIPT.exists() else [sys.executable, "-m", "softobs.cli"]
-    cmd = [sys.executable, "-c", MEASURE, *run, "estimate", str(log), "--tables",
+    cmd = [sys.executable, "-c", MEASURE, *COMMAND, "estimate", str(log), "--tables",
            str(tmp / "t.npz"), "-o", str(tmp / "long"), "--force", "--quiet"]
     tic = time.perf_counter()
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
@@ -196,7 +195,7 @@ STEPS = ("resolve_tables", "read_root", "estimate", "check_residual", "offline_r
          "analyse", "write_results")
 
 STEP_TIMER = """
-import json, os, resource, sys, time
+import json, os, sys, time
 tic0 = time.perf_counter()
 import softobs.cli as cli
 import softobs.app.pipeline as pl

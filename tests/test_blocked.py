@@ -15,8 +15,8 @@ import pytest
 
 from softobs.contact import identify, segment, structured
 from softobs.io import logs, registration
-from softobs.io.results import estimates_frame, marker_errors, markers_frame
-from softobs.observe import observer, residual, smo_kernels
+from softobs.io.results import estimates_frame, marker_errors, marker_rows, markers_frame
+from softobs.observe import observer, residual
 
 BLOCKS = (1, 2, 7, 64, 10**6)
 
@@ -179,8 +179,15 @@ def test_abs_max_in_blocks(rng):
 def test_zero_phase_filter_in_place_is_the_reversed_copy_filter(rng):
     t, x = record(rng, 500, 6, gaps=0.0)
     alpha = 1.0 - np.exp(-np.diff(t) / 0.25)
-    y = smo_kernels.first_order_filter(x, alpha)
-    want = smo_kernels.first_order_filter(np.ascontiguousarray(y[::-1]), alpha[::-1])[::-1]
+    def forward(x, alpha):                      # y_k = y_{k-1} + a_{k-1} (x_k - y_{k-1})
+        y = np.empty_like(x)
+        y[0] = x[0]
+        for k in range(1, len(x)):
+            y[k] = y[k - 1] + alpha[k - 1] * (x[k] - y[k - 1])
+        return y
+
+    y = forward(x, alpha)
+    want = forward(y[::-1], alpha[::-1])[::-1]
     assert same(observer.low_pass(t, x, 0.25, zero_phase=True), np.ascontiguousarray(want))
     assert same(observer.low_pass(t, x, 0.25), y)
     # into a strided part of a larger array (the differentiator's spent state)
@@ -215,7 +222,7 @@ def test_estimate_without_stored_markers(model, tables, observer_cfg, rng):
     full = observer.run_observer(model, tables, observer_cfg, t, P, y)
     lean = observer.run_observer(model, tables, observer_cfg, t, P, y, store_markers=False)
     assert lean.markers is None and same(lean.q, full.q) and same(lean.tau, full.tau)
-    assert same(observer.marker_rows(model, lean, slice(40, 77)), full.markers[40:77])
+    assert same(marker_rows(model, lean, slice(40, 77)), full.markers[40:77])
     log = log_from_arrays(t, P, y, model.marker_names)
     assert residual.check_residual(log, lean, model, tables) == \
         residual.check_residual(log, full, model, tables)

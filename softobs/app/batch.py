@@ -213,11 +213,11 @@ def _in_worker(shared: Shared) -> Shared:
 
     local = dataclasses.replace(shared, model=Model.from_config(shared.rcfg))
     _SHARED[:] = [shared, local]
-    _one_blas_thread()
+    _one_thread()
     return local
 
 
-def _one_blas_thread() -> None:
+def _one_thread() -> None:
     """Limit this worker process to one thread (the processes share the cores).
 
     One BLAS thread, and one thread for the model's row-parallel batches
@@ -243,7 +243,7 @@ def _init_forked(shared: Shared) -> None:
     """Pool initializer of a forked worker: the parent's model and kernels are its own."""
     _as_worker()
     _SHARED[:] = [shared, shared]
-    _one_blas_thread()
+    _one_thread()
 
 
 #: this worker process's state: running a log now, told to stop (its stop signal's)

@@ -25,8 +25,8 @@ from softobs.contact.analysis import analyse, offline_record, reads_raw_torque
 from softobs.io import checks, registration
 from softobs.io.outliers import reject_outliers
 from softobs.io.readers import read_any
-from softobs.io.results import write_results
-from softobs.observe.observer import marker_rows, run_observer
+from softobs.io.results import marker_rows, write_results
+from softobs.observe.observer import run_observer
 from softobs.observe.residual import check_residual
 
 __all__ = ["LogRun", "ReadOptions", "estimate", "read_root", "run_log", "without_base"]

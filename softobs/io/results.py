@@ -40,7 +40,7 @@ def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=N
     scale = PRESSURE_UNITS[pressure_unit]
     cols = {"time": est.time[rows], "pressure": est.pressure[rows] / scale,
             "subsystem": est.subsystem[rows] + 1, "measured": est.measured[rows].astype(int)}
-    pairs = [("q", est.q[rows]), ("qd", est.qd[rows]), ("p", _momentum(est, model, rows)),
+    pairs = [("q", est.q[rows]), ("qd", est.qd[rows]), ("p", momentum_rows(model, est, rows)),
              ("tau", (est.tau if tau is None else tau)[rows])]
     if tau is not None:
         pairs.append(("tau_observer", est.tau[rows]))
@@ -53,8 +53,12 @@ def estimates_frame(est, coords, pressure_unit="psi", rows=slice(None), forces=N
     return Table(cols)
 
 
-def _reconstructed(est, model, rows):
-    """Return the estimate's markers at ``rows`` (stored, or the kinematics of q^ there)."""
+def marker_rows(model, est, rows=slice(None)) -> np.ndarray:
+    """Return the estimate's markers at ``rows``, (m, n_markers, 3) m.
+
+    ``est.markers[rows]``, or the forward kinematics of ``est.q[rows]`` when the
+    estimate does not store them (the same numbers: each sample on its own).
+    """
     if est.markers is not None:
         return est.markers[rows]
     if model is None:
@@ -62,8 +66,12 @@ def _reconstructed(est, model, rows):
     return model.markers_batch(est.q[rows])
 
 
-def _momentum(est, model, rows):
-    """Return the estimate's p^ at ``rows``, (m, n): stored, or M(q^) qdot^ there."""
+def momentum_rows(model, est, rows=slice(None)) -> np.ndarray:
+    """Return the estimate's momentum p^ at ``rows``, (m, n).
+
+    ``est.p[rows]``, or ``M(q^) qdot^`` there (``Model.momentum``, the same numbers) when
+    the estimate does not store it.
+    """
     if est.p is not None:
         return est.p[rows]
     if model is None:
@@ -82,14 +90,14 @@ def marker_errors(est, log, model=None) -> np.ndarray:
     T = log.markers.shape[0]
     out = np.empty(log.markers.shape[:2])
     for b in _blocks(T):
-        out[b] = np.linalg.norm(log.markers[b] - _reconstructed(est, model, b), axis=2)
+        out[b] = np.linalg.norm(log.markers[b] - marker_rows(model, est, b), axis=2)
     return out
 
 
 def markers_frame(est, log, rows=slice(None), err=None, model=None) -> Table:
     """Measured and reconstructed markers with their distance ``<m>_err`` (m)."""
     cols = {"time": est.time[rows]}
-    meas, rec = log.markers[rows], _reconstructed(est, model, rows)
+    meas, rec = log.markers[rows], marker_rows(model, est, rows)
     err = marker_errors(est, log, model)[rows] if err is None else err[rows]
     for i, m in enumerate(log.marker_names):
         for a, ax in enumerate("xyz"):
@@ -194,7 +202,7 @@ def truth_errors(est, log, coords, settle: float = 1.0, tau=None, model=None) ->
         if arr is None:                        # p^ not stored: computed for the errors,
             arr = np.empty(est.q.shape)        # a block of samples at a time
             for b in _blocks(arr.shape[0]):
-                arr[b] = _momentum(est, model, b)
+                arr[b] = momentum_rows(model, est, b)
         true = np.column_stack([log.truth[n] for n in names])
         err = arr - true
         out[key] = {"rmse": _rms(err), f"rmse_after_{settle:g}s": _rms(err[late]),

@@ -50,12 +50,12 @@ class Estimate:
 
     time (T,); pressure (T,) Pa; subsystem (T,) 0-based; measured (T,) bool;
     q, qd, tau (T, n); p (T, n), or None when not stored (a long log's nonlinear model:
-    ``Model.momentum(q, qd)`` computes any rows of it); tau_raw (T, n) before the torque
+    ``softobs.io.results.momentum_rows`` gives any rows of it); tau_raw (T, n) before the torque
     filter (None in a pipeline run whose contact analysis does not read it); q_meas (T, n) the
     measurement (NaN where not measured; None in a pipeline run once its contacts are
     analysed); cond (T,) of the marker rows used;
     markers (T, n_markers, 3) the forward kinematics of q^, or None when not stored
-    (:func:`marker_rows` computes any rows of it).
+    (:func:`softobs.io.results.marker_rows` computes any rows of it).
     """
 
     time: np.ndarray
@@ -72,17 +72,6 @@ class Estimate:
     markers: np.ndarray
     scheme: str
     timings: dict = field(default_factory=dict)
-
-
-def marker_rows(model: Model, est, rows=slice(None)) -> np.ndarray:
-    """Return the estimate's markers at ``rows``, (m, n_markers, 3) m.
-
-    ``est.markers[rows]``, or the forward kinematics of ``est.q[rows]`` when the
-    estimate does not store them (the same numbers: each sample on its own).
-    """
-    if est.markers is not None:
-        return est.markers[rows]
-    return model.markers_batch(est.q[rows])
 
 
 def check_settings(cfg) -> None:
@@ -324,9 +313,10 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
     pressure : (T,) measured pressure, Pa
     markers : (T, n_markers, 3) marker positions, m, NaN where missing
     store_markers : keep the forward kinematics of q^ in the estimate (False:
-        ``Estimate.markers`` is None, :func:`marker_rows` gives them a block at a time)
+        ``Estimate.markers`` is None, :func:`softobs.io.results.marker_rows` gives them a
+        block at a time)
     store_momentum : keep p^ = M(q^) qdot^ of the nonlinear model (False: ``Estimate.p``
-        is None: ``Model.momentum`` gives any rows of it, as the writer does; the LPV
+        is None: :func:`softobs.io.results.momentum_rows` gives any rows of it; the LPV
         models' p^ is always kept)
 
     Returns

@@ -35,8 +35,8 @@ import numpy as np
 
 from softobs.errors import DataError
 from softobs.io import registration
+from softobs.io.results import marker_rows
 from softobs.observe.measurement import measure_nonlinear
-from softobs.observe.observer import marker_rows
 
 __all__ = ["LIMIT_FLOOR_M", "LIMIT_NOISE", "check_residual", "diagnose", "fit_residual",
            "residual_limit"]

@@ -197,7 +197,10 @@ def torque_form_loop(t, qm, measured, sub, gains, M, Minv, Theta, x0, scaled, su
 
 @njit(cache=True)
 def first_order_filter_into(x, alpha, out):
-    """Write :func:`first_order_filter` of x (T, n) into ``out`` (T, n), which may be x."""
+    """Write y_k = y_{k-1} + alpha_{k-1} (x_k - y_{k-1}), y_0 = x_0 into ``out``.
+
+    x and ``out`` (T, n), ``out`` may be x; alpha (T-1,).
+    """
     for i in range(x.shape[1]):
         out[0, i] = x[0, i]
     for k in range(1, x.shape[0]):
@@ -209,19 +212,8 @@ def first_order_filter_into(x, alpha, out):
 def first_order_filter_backward(y, alpha):
     """Filter y (T, n) in place from its end: y_k <- y_{k+1} + alpha_k (y_k - y_{k+1}).
 
-    The same numbers as ``first_order_filter(y[::-1], alpha[::-1])[::-1]``.
+    The same numbers as :func:`first_order_filter_into` of the reversed record, reversed.
     """
     for k in range(y.shape[0] - 2, -1, -1):
         for i in range(y.shape[1]):
             y[k, i] = y[k + 1, i] + alpha[k] * (y[k, i] - y[k + 1, i])
-
-
-@njit(cache=True)
-def first_order_filter(x, alpha):
-    """y_k = y_{k-1} + alpha_{k-1} (x_k - y_{k-1}), y_0 = x_0; x (T, n), alpha (T-1,)."""
-    y = np.empty_like(x)
-    y[0] = x[0]
-    for k in range(1, x.shape[0]):
-        for i in range(x.shape[1]):
-            y[k, i] = y[k - 1, i] + alpha[k - 1] * (x[k, i] - y[k - 1, i])
-    return y
