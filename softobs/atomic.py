@@ -726,39 +726,26 @@ def _compiled(cols: list, specs: list[str], float_format: str) -> bytes | None:
     return csvfmt.format_rows(V, kinds, P, text)
 
 
-def _numeric_bytes(names, cols, specs: list[str], float_format: str,
-                   header: bool) -> bytes | None:
-    """Return the compiled formatter's CSV bytes of numeric columns, or None if it cannot.
+def _numeric_bytes(names, cols, specs: list[str], float_format: str, header: bool) -> bytes:
+    """Return the UTF-8 CSV bytes of numeric columns (1-D arrays, shape (T,)) with their specs.
 
-    ``cols``: 1-D arrays, shape (T,); ``specs``: their printf specs.
+    The compiled formatter's where it can (ASCII after the header), else one ``%``
+    format per row.
     """
-    head = (",".join(str(c) for c in names) + "\n").encode("ascii") if header else b""
+    head = (",".join(str(c) for c in names) + "\n").encode("utf-8") if header else b""
     T = len(cols[0]) if len(cols) else 0
     if T == 0:
         return head
-    if not csvfmt_precision(float_format):
-        return None
-    from softobs.parallel import map_in_threads
+    if csvfmt_precision(float_format):
+        from softobs.parallel import map_in_threads
 
-    # bounded scratch memory per block; the blocks are formatted in threads (the
-    # formatter releases the GIL) and joined in order: the same bytes
-    parts = map_in_threads(lambda i: _compiled([a[i:i + FORMAT_ROWS] for a in cols], specs,
-                                               float_format), range(0, T, FORMAT_ROWS))
-    if any(p is None for p in parts):
-        return None
-    return head + b"".join(parts)
-
-
-def _numeric_text(names, cols, specs: list[str], float_format: str, header: bool) -> str:
-    """Return the CSV text of numeric columns (1-D arrays, shape (T,)) with their specs."""
-    head = ",".join(str(c) for c in names) + "\n" if header else ""
-    T = len(cols[0]) if len(cols) else 0
-    if T == 0:
-        return head
-    if all(str(c).isascii() for c in names):
-        fast = _numeric_bytes(names, cols, specs, float_format, header)
-        if fast is not None:
-            return fast.decode("ascii")
+        # bounded scratch memory per block; the blocks are formatted in threads (the
+        # formatter releases the GIL) and joined in order: the same bytes
+        parts = map_in_threads(lambda i: _compiled([a[i:i + FORMAT_ROWS] for a in cols],
+                                                   specs, float_format),
+                               range(0, T, FORMAT_ROWS))
+        if all(p is not None for p in parts):
+            return head + b"".join(parts)
     lists = []
     for arr, spec in zip(cols, specs, strict=True):
         lists.append(arr.astype(np.int64).tolist() if spec == "%d" else arr.tolist())
@@ -767,7 +754,12 @@ def _numeric_text(names, cols, specs: list[str], float_format: str, header: bool
     if "nan" in body:
         # the only letters a formatted number has are e, inf and nan: 'nan' is a NaN cell
         body = body.replace("nan", "")
-    return head + body
+    return head + body.encode("utf-8")
+
+
+def _numeric_text(names, cols, specs: list[str], float_format: str, header: bool) -> str:
+    """Return the CSV text of numeric columns (1-D arrays, shape (T,)) with their specs."""
+    return _numeric_bytes(names, cols, specs, float_format, header).decode("utf-8")
 
 
 def csv_text(df: pd.DataFrame | Table, *, float_format: str = "%.9g", header: bool = True) -> str:
@@ -867,13 +859,9 @@ def _table_text(t: Table, float_format, header: bool) -> str:
 
 def _chunk_bytes(df: pd.DataFrame | Table, float_format, header: bool) -> bytes:
     """Return ``csv_text(df).encode('utf-8')``; a numeric Table's without making the text."""
-    if (isinstance(df, Table) and OTHER not in df.kinds and isinstance(float_format, str)
-            and all(str(c).isascii() for c in df.columns)):
-        specs = _table_numeric(df, float_format)
-        fast = None if specs is None else _numeric_bytes(df.columns, df._cols, specs,
-                                                           float_format, header)
-        if fast is not None:
-            return fast
+    specs = _table_numeric(df, float_format) if isinstance(df, Table) else None
+    if specs is not None:               # the numeric Table of _table_text, as bytes
+        return _numeric_bytes(df.columns, df._cols, specs, float_format, header)
     return csv_text(df, float_format=float_format, header=header).encode("utf-8")
 
 

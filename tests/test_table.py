@@ -311,3 +311,16 @@ def test_estimate_does_not_import_pandas(tmp_path):
     assert out == "[] False"
     assert (tmp_path / "out" / "contacts.csv").read_text().count("\n") >= 2
     assert (tmp_path / "out" / "estimates.csv").read_text().count("\n") == 1 + 5 * 240
+
+
+def test_numeric_table_with_non_ascii_names_is_pandas_bytes(tmp_path):
+    """A UTF-8 header over the compiled (ASCII) body: the bytes of pandas' writer."""
+    rng = np.random.default_rng(4)
+    cols = {"t": np.arange(20) / 240.0, "Δq_µ": rng.standard_normal(20),
+            "n": rng.integers(-3, 3, 20)}
+    t = Table(cols)
+    want = pd.DataFrame(cols).to_csv(index=False, lineterminator="\n",
+                                     float_format=lambda x: f"{x:.9g}").encode("utf-8")
+    assert csv_bytes(t) == csv_bytes(pd.DataFrame(cols)) == want
+    write_csv(tmp_path / "t.csv", t)
+    assert (tmp_path / "t.csv").read_bytes() == want
