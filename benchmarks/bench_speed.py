@@ -34,13 +34,15 @@ import tempfile
 import time
 from pathlib import Path
 
-# as in the softobs command: one BLAS thread (a spinning one would count in the CPU times)
-for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_name, "1")
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from softobs import BLAS_THREADS  # noqa: E402 - the package's start, without numpy
+
+# as in the softobs command: one BLAS thread (a spinning one would count in the CPU times)
+for _name in BLAS_THREADS:
+    os.environ.setdefault(_name, "1")
 
 LOG = ROOT / "data" / "experiment.csv.gz"
 COMPARED = ("estimates.csv", "markers.csv", "contacts.csv")
