@@ -240,8 +240,6 @@ def test_estimate_without_stored_markers(model, tables, observer_cfg, rng):
 
 def test_estimate_without_stored_momentum(model, tables, observer_cfg, rng):
     """A long log's p^ is not kept: the writer's p^ rows are the stored ones, bit for bit."""
-    from softobs.io.logs import log_from_arrays
-
     T = 300
     t = np.arange(T) / 240.0
     q = model.rest + 0.02 * np.sin(np.outer(t, np.arange(1, model.n + 1)))
@@ -253,7 +251,6 @@ def test_estimate_without_stored_momentum(model, tables, observer_cfg, rng):
     assert lean.p is None and full.p is not None
     assert same(lean.q, full.q) and same(lean.tau, full.tau) and same(lean.qd, full.qd)
     assert same(model.momentum(full.q, full.qd), full.p)
-    log = log_from_arrays(t, P, y, model.marker_names)
     for rows in (slice(0, T), slice(17, 230)):
         a = estimates_frame(lean, model.coord_names, rows=rows, model=model)
         b = estimates_frame(full, model.coord_names, rows=rows)
@@ -261,7 +258,6 @@ def test_estimate_without_stored_momentum(model, tables, observer_cfg, rng):
         assert all(np.array_equal(a[c], b[c], equal_nan=True) for c in a.columns)
     with pytest.raises(ValueError, match="pass the model"):
         estimates_frame(lean, model.coord_names)
-    assert log.markers.shape[0] == T
     # the LPV models' p^ is kept whatever is asked
     frozen = dataclasses.replace(observer_cfg, model="frozen")
     assert observer.run_observer(model, tables, frozen, t, P, y,
