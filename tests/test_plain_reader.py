@@ -17,12 +17,22 @@ from softobs.io import logs
 WHITE = [" ", "\t", "\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\x1f", "  \t "]
 
 
+def _by_pandas(monkeypatch):
+    """The general reader with pandas' parse: the independent reference of the plain one."""
+    monkeypatch.setattr(logs, "STREAM_PLAIN", False)
+    monkeypatch.setattr(logs._Csv, "_load_compiled", lambda self, body, idx, size=None: None)
+
+
 def _outcome(path, names, monkeypatch, plain):
-    monkeypatch.setattr(logs, "STREAM_PLAIN", plain)
-    try:
-        log = logs.read_log(path, names)
-    except (DataError, LimitError) as exc:
-        return type(exc).__name__, str(exc)
+    with monkeypatch.context() as m:
+        if plain:
+            m.setattr(logs, "STREAM_PLAIN", True)
+        else:
+            _by_pandas(m)
+        try:
+            log = logs.read_log(path, names)
+        except (DataError, LimitError) as exc:
+            return type(exc).__name__, str(exc)
     return log
 
 
@@ -219,10 +229,11 @@ def test_the_plain_parse_reads_the_body_itself(tmp_path, monkeypatch, blank_insi
     text = "\n \ntime,pressure,m1_x,m1_y,m1_z,note\n" + "\n".join(rows) + "\n\x0c\n"
     path = tmp_path / "log.csv"
     path.write_text(text)
-    monkeypatch.setattr(logs, "STREAM_PLAIN", False)
-    old = logs._Csv(str(path), "log")
-    body = old.body
-    want = old.load({n: "" for n in old.names})
+    with monkeypatch.context() as m:
+        _by_pandas(m)
+        old = logs._Csv(str(path), "log")
+        body = old.body
+        want = old.load({n: "" for n in old.names})
     monkeypatch.setattr(logs, "STREAM_PLAIN", True)
     monkeypatch.setattr(logs, "STREAM_BLOCK_BYTES", size)
     monkeypatch.setattr(logs, "COMPILED_BLOCK_BYTES", size)

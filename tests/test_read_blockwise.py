@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
@@ -76,6 +75,7 @@ def test_the_first_implausible_marker_is_named(monkeypatch):
     y[40, 0, 0] = 3e9
     bad = dataclasses.replace(log, markers=y)
     monkeypatch.setattr(checks, "_BLOCK", 7)
+    before = y.copy()
     with pytest.raises(DataError, match=r"marker c at t = 0\.31 s \(sample 32\): 2e\+09 m"):
         checks.check_plausible(bad)
-    assert not math.isnan(float(y[31, 2, 1]))
+    assert np.array_equal(y, before, equal_nan=True)          # the log is left as it was

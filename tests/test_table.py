@@ -183,10 +183,13 @@ def contact_runs(tmp_path_factory, model, tables, robot_cfg, observer_cfg):
     log = d / "short.csv"
     log.write_text("".join(lines))
     none = dataclasses.replace(observer_cfg, contact_estimator="none")
+    from types import SimpleNamespace
+
     runs = {}
     for key, ocfg in (("structured", observer_cfg), ("none", none)):
-        runs[key] = run_log(str(log), d / key, rcfg=robot_cfg, ocfg=ocfg, model=model,
-                            tables=tables, force=True, force_residual=True)
+        run = run_log(str(log), d / key, rcfg=robot_cfg, ocfg=ocfg, model=model,
+                      tables=tables, force=True, force_residual=True)
+        runs[key] = SimpleNamespace(run=run, folder=d / key)
     return runs
 
 
@@ -199,7 +202,7 @@ def test_contacts_tables_of_both_estimators_write_main_bytes(contact_runs, model
     )
 
     coords = model.coord_names
-    s = contact_runs["structured"].contacts.structured
+    s = contact_runs["structured"].run.contacts.structured
     assert s is not None and len(s.contacts) >= 1
     rows = [c.row(coords) for c in s.contacts]
     old = pd.DataFrame(rows, columns=STRUCTURED_COLUMNS)              # main's frame
@@ -208,7 +211,7 @@ def test_contacts_tables_of_both_estimators_write_main_bytes(contact_runs, model
     pd.testing.assert_frame_equal(new.to_pandas(), old)
     assert new.kinds[STRUCTURED_COLUMNS.index("coord")] == "text"
 
-    c = contact_runs["none"].contacts
+    c = contact_runs["none"].run.contacts
     assert c.identified and len(c.intervals) >= 1
     new = contacts_frame(c.intervals, coords, c.identified)
     assert new.kinds[CONTACT_COLUMNS.index("disc")] == "int"
@@ -227,9 +230,11 @@ def test_contacts_tables_of_both_estimators_write_main_bytes(contact_runs, model
         [{"start": iv.start, "end": iv.end, "peak_tau": iv.peak_tau,
           "coord": coords[iv.coord]} for iv in c.intervals], columns=CONTACT_COLUMNS))
     # the files written are those bytes
-    for key in ("structured", "none"):
-        out = contact_runs[key]
-        assert out.summary["contacts"] >= 1
+    written = {key: (contact_runs[key].folder / "contacts.csv").read_bytes()
+               for key in ("structured", "none")}
+    assert written["structured"] == csv_bytes(structured_frame(s, coords))
+    assert written["none"] == csv_bytes(new)
+    assert contact_runs["structured"].run.summary["contacts"] >= 1
 
 
 def test_structured_rows_with_a_not_point_contact(contact_runs, model):
@@ -238,7 +243,7 @@ def test_structured_rows_with_a_not_point_contact(contact_runs, model):
 
     from softobs.io.results import STRUCTURED_COLUMNS, structured_frame
 
-    s = contact_runs["structured"].contacts.structured
+    s = contact_runs["structured"].run.contacts.structured
     first = s.contacts[0]
     other = dataclasses.replace(first, kind="not a point contact")
     s2 = dataclasses.replace(s, contacts=(first, other, first))

@@ -753,10 +753,13 @@ class _Csv:
         """
         idx = [self.names.index(c) for c in columns]
         mat_idx = [self.names.index(c) for c in matrix]
-        cells = self._load_plain(idx, mat_idx) if self._plain is not None else None
+        plain = self._plain is not None
+        cells = self._load_plain(idx, mat_idx) if plain else None
         if cells is None:
             body, self.body = self.body, b""      # parsed once: its text is not kept
-            cells = self._load_compiled(body, idx)
+            # the plain reader's refusal is the compiled parser's (the same kernel, blocks
+            # and budget): not tried twice
+            cells = None if plain else self._load_compiled(body, idx)
             if cells is None:                     # anything but plain numbers: pandas reads it
                 fast = self._load_blocks(body, idx)
                 cells = fast if fast is not None else self._parse(body, idx)
