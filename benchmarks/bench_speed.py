@@ -193,7 +193,7 @@ def long_log(tmp: Path, minutes: float, with_steps: bool = False) -> list:
 
 
 #: the steps of softobs.app.pipeline.run_log (and the configs, model and tables before it)
-STEPS = ("resolve_tables", "read_root", "estimate", "check_residual", "offline_record",
+STEPS = ("resolve_tables", "read_root", "estimate", "check_residual", "offline_torque",
          "analyse", "write_results")
 
 STEP_TIMER = """

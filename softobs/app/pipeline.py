@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from softobs.contact.analysis import analyse, offline_record, reads_raw_torque
+from softobs.contact.analysis import analyse, reads_raw_torque
+from softobs.contact.structured import offline_torque
 from softobs.io import checks, registration
 from softobs.io.outliers import reject_outliers
 from softobs.io.readers import read_any
@@ -196,7 +197,8 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     release_memory()
     tell("read")
     est = estimate(method, model, tables, ocfg, without_base(log, model.marker_disc))
-    if not reads_raw_torque(ocfg, est):
+    raw = reads_raw_torque(ocfg, est)
+    if not raw:
         # nothing after this reads the unfiltered torque: not kept (a long log's memory)
         est = dataclasses.replace(est, tau_raw=None)
     release_memory()
@@ -205,7 +207,7 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     release_memory()
     # the measurement q_m is not written, and the analysis reads it only for its
     # offline torque: made first, then q_m is dropped (a long log's memory)
-    record = offline_record(model, est, ocfg)
+    record = None if raw else offline_torque(model, est)
     lean = dataclasses.replace(est, q_meas=None)
     if record is not None:            # the analysis needs q_m no more
         est = lean

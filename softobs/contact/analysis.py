@@ -22,10 +22,9 @@ from softobs.contact.structured import (
     Settings,
     StructuredEstimate,
     estimate_contacts,
-    offline_torque,
 )
 
-__all__ = ["ContactAnalysis", "analyse", "offline_record", "reads_raw_torque"]
+__all__ = ["ContactAnalysis", "analyse", "reads_raw_torque"]
 
 
 @dataclass(frozen=True)
@@ -77,21 +76,6 @@ def reads_raw_torque(cfg, est) -> bool:
     return int(np.count_nonzero(ok)) < 2
 
 
-def offline_record(model, est, cfg):
-    """Return the offline torque the analysis will explain, or None where it reads tau_raw.
-
-    For a caller that then drops the measurement q_m (a long log's memory) and hands
-    the record to :func:`analyse`.
-
-    Returns
-    -------
-    tuple of (T, n) torque and (T,) valid, or None
-    """
-    if reads_raw_torque(cfg, est):
-        return None
-    return offline_torque(model, est)
-
-
 def analyse(model, est, cfg, record=None) -> ContactAnalysis:
     """Detect the contact intervals of an estimate and identify each contact.
 
@@ -105,7 +89,8 @@ def analyse(model, est, cfg, record=None) -> ContactAnalysis:
         Its ``contact_estimator`` chooses the analysis; with ``none`` its ``contact_*``
         settings drive the detection.
     record : tuple, optional
-        :func:`offline_record`'s, given away (whitened in place); by default the
+        :func:`softobs.contact.structured.offline_torque`'s (tau, valid), where
+        :func:`reads_raw_torque` is False, given away (whitened in place); by default the
         analysis makes it from the estimate's ``q_meas``.
 
     Returns
