@@ -42,34 +42,13 @@ __all__ = ["Block", "active_intervals", "block_hypotheses", "centred_sum", "fit_
 BLOCK_SAMPLES = 65536
 
 
-def _cumsum_rows(x, valid=None, block: int = BLOCK_SAMPLES) -> np.ndarray:
-    """Return the running sums c (T + 1, ...) of x (T, ...): c[0] = 0, c[k] = sum x[:k].
-
-    Added in np.cumsum's order (row after row), in blocks of ``block`` rows; with
-    ``valid`` (T,) bool the rows where it is False count as zeros.
-    """
-    T = x.shape[0]
-    c = np.empty((T + 1,) + x.shape[1:])
-    c[0] = 0.0
-    block = max(int(block), 1)
-    for lo in range(0, T, block):
-        hi = min(lo + block, T)
-        xb = x[lo:hi]
-        if valid is not None:
-            xb = np.where(valid[lo:hi].reshape((-1,) + (1,) * (x.ndim - 1)), xb, 0.0)
-        if lo == 0:
-            c[1:hi + 1] = np.cumsum(xb, axis=0)
-        else:                               # the running sum continues from c[lo]
-            c[lo + 1:hi + 1] = np.cumsum(np.concatenate([c[lo:lo + 1], xb]), axis=0)[1:]
-    return c
-
-
 def _centred_blocks(x, valid, half: int, block: int = BLOCK_SAMPLES):
-    """Yield (lo, hi, s): the centred sums s (hi - lo, n) of the valid rows of x (T, n).
+    """Yield (lo, hi, s): the centred sums s (hi - lo, ...) of the valid rows of x (T, ...).
 
-    :func:`centred_sum` of ``np.where(valid[:, None], x, 0)`` a block at a time: the
-    running sums are carried from block to block (added in the same order), and only
-    the ones a block's windows reach are kept.
+    The sums over samples k - half .. k + half of ``np.where(valid[:, None], x, 0)``
+    (``valid`` (T,) bool for a 2-D x, or None: every row), a block at a time: the running
+    sums (np.cumsum's order, row after row) are carried from block to block, and only the
+    ones a block's windows reach are kept.
     """
     T = x.shape[0]
     block = max(int(block), 1)
@@ -80,7 +59,8 @@ def _centred_blocks(x, valid, half: int, block: int = BLOCK_SAMPLES):
         top = min(hi + half, T)             # the windows of lo .. hi - 1 reach c[top]
         have = c0 + c.shape[0] - 1          # the last running sum computed
         if top > have:
-            xb = np.where(valid[have:top, None], x[have:top], 0.0)
+            xb = (x[have:top] if valid is None else
+                  np.where(valid[have:top, None], x[have:top], 0.0))
             new = (np.cumsum(xb, axis=0) if have == 0 else
                    np.cumsum(np.concatenate([c[-1:], xb]), axis=0)[1:])
             c = np.concatenate([c, new])
@@ -114,12 +94,9 @@ def centred_sum(x, half: int, *, block: int = BLOCK_SAMPLES) -> tuple[np.ndarray
     """
     x = np.asarray(x, dtype=float)
     T = x.shape[0]
-    c = _cumsum_rows(x, block=block)
     s = np.empty_like(x)
-    for lo in range(0, T, max(int(block), 1)):
-        hi = min(lo + max(int(block), 1), T)
-        a, b = _window(T, half, lo, hi)
-        s[lo:hi] = c[b] - c[a]
+    for lo, hi, sb in _centred_blocks(x, None, half, block):
+        s[lo:hi] = sb
     a, b = _window(T, half, 0, T)
     return s, (b - a).astype(float)
 
