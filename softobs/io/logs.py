@@ -333,14 +333,6 @@ PARSE_BLOCK_BYTES = 1 << 25
 COMPILED_BLOCK_BYTES = 1 << 22
 
 
-def _float_cells(cells) -> tuple[np.ndarray, np.ndarray, object]:
-    """Convert a column as :func:`softobs.io.text.to_float` (a Series, or parsed floats)."""
-    if isinstance(cells, np.ndarray):           # float64 from the parser: to_float's path
-        bad = np.isinf(cells)
-        return cells, bad, lambda r: repr(float(cells[r]))
-    return to_float(cells)
-
-
 def _line_blocks(text: str, size: int | None = None):
     r"""Yield the lines of ``text`` as lists of about ``size`` characters each.
 
@@ -772,7 +764,7 @@ class _Csv:
         out: dict[str, np.ndarray] = {}
         first_bad: tuple[int, int, str, str] | None = None  # (row, column index, name, value)
         for name, j in zip(columns, idx, strict=True):
-            values, bad, raw = _float_cells(cells[j])
+            values, bad, raw = to_float(cells[j])
             out[name] = values
             if bad.any():
                 r = int(np.argmax(bad))

@@ -128,8 +128,8 @@ def to_float(series: pd.Series) -> tuple[np.ndarray, np.ndarray, Callable[[int],
 
     Parameters
     ----------
-    series : pandas.Series, length T
-        The cells, numeric (parsed by pandas) or text.
+    series : pandas.Series or float64 ndarray, length T
+        The cells, numeric (parsed by pandas or by softobs's compiled reader) or text.
 
     Returns
     -------
@@ -140,17 +140,23 @@ def to_float(series: pd.Series) -> tuple[np.ndarray, np.ndarray, Callable[[int],
     raw : callable
         Row -> the cell's text, for messages.
     """
-    import pandas as pd
+    if isinstance(series, np.ndarray) and series.dtype == np.float64:
+        values = series                              # parsed floats: without pandas
+    else:
+        import pandas as pd
 
-    dtype = series.dtype
-    if (
-        pd.api.types.is_numeric_dtype(dtype)
-        and not pd.api.types.is_bool_dtype(dtype)
-        and not (pd.api.types.is_complex_dtype(dtype))
-    ):
+        dtype = series.dtype
+        if not (pd.api.types.is_numeric_dtype(dtype) and not pd.api.types.is_bool_dtype(dtype)
+                and not pd.api.types.is_complex_dtype(dtype)):
+            return _text_to_float(series)
         values = series.to_numpy(dtype=float, na_value=np.nan)
-        bad = np.isinf(values)
-        return values, bad, lambda r: repr(float(values[r]))
+    bad = np.isinf(values)
+    return values, bad, lambda r: repr(float(values[r]))
+
+
+def _text_to_float(series) -> tuple[np.ndarray, np.ndarray, Callable[[int], str]]:
+    """:func:`to_float` of a column of text cells (a pandas Series)."""
+    import pandas as pd
 
     texts = [
         "" if (v is None or (isinstance(v, float) and math.isnan(v))) else str(v).strip()
