@@ -12,6 +12,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[dev]'
+	# an editable install is not byte-compiled; where Python may not write bytecode
+	# (PYTHONDONTWRITEBYTECODE) every command would compile the package again
+	$(BIN)/python -m compileall -q softobs
 	touch $(STAMP)
 
 install: $(STAMP)

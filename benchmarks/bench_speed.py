@@ -24,6 +24,7 @@ Times are medians of ``--repeat`` runs; the machine's load is printed with them.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import resource
@@ -284,10 +285,34 @@ def main(argv=None):
     _table(rows, args.repeat)
 
 
+def stale_bytecode() -> list[str]:
+    """The package's modules without a current ``.pyc`` (each run then compiles them)."""
+    stale = []
+    for source in sorted((ROOT / "softobs").rglob("*.py")):
+        cached = Path(importlib.util.cache_from_source(str(source)))
+        try:
+            header = cached.read_bytes()[:16]
+        except OSError:
+            stale.append(str(source.relative_to(ROOT)))
+            continue
+        stat = source.stat()
+        # a timestamp pyc: magic, flags 0, then the source's mtime and size (PEP 552)
+        if (header[:4] != importlib.util.MAGIC_NUMBER or header[4:8] != bytes(4)
+                or int.from_bytes(header[8:12], "little") != int(stat.st_mtime) & 0xFFFFFFFF
+                or int.from_bytes(header[12:16], "little") != stat.st_size & 0xFFFFFFFF):
+            stale.append(str(source.relative_to(ROOT)))
+    return stale
+
+
 def _table(rows, repeat: int) -> None:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"softobs estimate, speed and scale ({os.cpu_count()} cores, load average "
-          f"{load:.1f}; medians of {repeat} runs)\n")
+          f"{load:.1f}; medians of {repeat} runs)")
+    stale = stale_bytecode()
+    if stale:
+        print(f"{len(stale)} of the package's modules have no current bytecode: every run "
+              f"compiles them (`make install` or `python -m compileall softobs` writes it)")
+    print()
     print("| quantity | measured | target |")
     print("|---|---|---|")
     for name, value, target in rows:
