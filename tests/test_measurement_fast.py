@@ -13,7 +13,7 @@ from scipy.optimize import least_squares
 
 from softobs.model import kernels
 from softobs.model.dynamics import Model
-from softobs.observe.measurement import _lm_loop
+from softobs.observe.measurement import _lm_loop, _normal_equations
 
 
 @pytest.fixture(scope="module")
@@ -85,6 +85,46 @@ def test_noisy_markers_give_the_least_squares_minimiser_with_missing_rows(robot,
         assert cost <= np.sum(ref.fun ** 2) * (1 + 1e-9) + 1e-24, k
         if ok.all():                         # a flat valley without the marker
             np.testing.assert_allclose(got[k], ref.x, atol=1e-6)
+
+
+def _normal_equations_by_rows(J, rows, width, r):
+    """J^T J and J^T r as the measurement first formed them: Python floats, row after
+    row, the upper triangle only, then mirrored."""
+    n = J.shape[1]
+    A = [[0.0] * n for _ in range(n)]
+    g = [0.0] * n
+    for i, row in enumerate(rows):
+        w = int(width[row])
+        for a in range(w):
+            g[a] += float(J[row, a]) * float(r[i])
+            for b in range(a, w):
+                A[a][b] += float(J[row, a]) * float(J[row, b])
+    for a in range(n):
+        for b in range(a):
+            A[a][b] = A[b][a]
+    return np.array(A), np.array(g)
+
+
+@pytest.mark.parametrize("missing", [(), (0,), (2, 5)])
+def test_normal_equations_are_the_row_by_row_sums_bit_for_bit(robot, rng, missing):
+    """Both triangles summed (issue 17): the same bits as the upper triangle mirrored."""
+    R, o, axes, origins = _arrays(robot)
+    m, n = 3 * robot.marker_disc.shape[0], robot.n
+    x, J = np.empty(m), np.empty((m, n))
+    q = robot.rest + 0.3 * rng.standard_normal(n)
+    kernels.chain_into(q, robot.lengths, R, o, axes, origins)
+    kernels.points_into(R, o, axes, origins, robot.marker_disc, robot.marker_local, x, J,
+                        True)
+    width = np.minimum(5 * np.repeat(robot.marker_disc, 3), n).astype(np.int64)
+    rows = np.array([i for i in range(m) if i // 3 not in missing], dtype=np.int64)
+    r = np.zeros(m)
+    r[:len(rows)] = 1e-3 * rng.standard_normal(len(rows))
+    A, g = np.full((n, n), np.nan), np.full(n, np.nan)
+    _normal_equations(J, rows, len(rows), width, r, A, g)
+    A_ref, g_ref = _normal_equations_by_rows(J, rows, width, r)
+    assert A.tobytes() == A_ref.tobytes()
+    assert g.tobytes() == g_ref.tobytes()
+    assert A.tobytes() == A.T.copy().tobytes()          # exactly symmetric
 
 
 def test_batched_inverse_dynamics_equals_the_per_state_terms_bit_for_bit(robot, rng):

@@ -147,6 +147,34 @@ def _cost(Yk, rows, nr, x, r) -> float:
 
 
 @njit(cache=True)
+def _normal_equations(J, rows, nr, width, r, A, g):
+    """Form A = J^T J and g = J^T r over the rows present, in place.
+
+    J (m, n), with J[row, j] = 0 for j >= width[row]; rows (m,) int, the first ``nr``
+    used, in order; r (m,) the residuals of those rows; A (n, n), g (n,) overwritten.
+    Each entry is the sum of its products row after row, from 0. Each row adds a rank-one
+    update over its whole width, both triangles: A[b, a] adds the same products as
+    A[a, b] (commuted) in the same order, so A is exactly symmetric with no copy, and
+    the loop is plain enough for the compiler to vectorize.
+    """
+    n = A.shape[0]
+    for a in range(n):
+        g[a] = 0.0
+        for b in range(n):
+            A[a, b] = 0.0
+    for i in range(nr):
+        Jrow = J[rows[i]]
+        w = width[rows[i]]
+        ri = r[i]
+        for a in range(w):
+            Ja = Jrow[a]
+            g[a] += Ja * ri                 # g = J^T r
+            Aa = A[a]
+            for b in range(w):
+                Aa[b] += Ja * Jrow[b]       # A = J^T J
+
+
+@njit(cache=True)
 def _lm_loop(Yflat, use, q_start, lengths, mdisc, mlocal, max_iter, tol):
     """Damped Gauss-Newton (Levenberg-Marquardt) per sample, warm-started.
 
@@ -198,21 +226,7 @@ def _lm_loop(Yflat, use, q_start, lengths, mdisc, mlocal, max_iter, tol):
         cost = _cost(Yk, rows, nr, x, r)
         mu = 0.0
         for it in range(max_iter):
-            for a in range(n):              # A = J^T J, g = J^T r (rows present)
-                g[a] = 0.0
-                for b in range(n):
-                    A[a, b] = 0.0
-            for i in range(nr):
-                row = rows[i]
-                w = width[row]
-                for a in range(w):
-                    Ja = J[row, a]
-                    g[a] += Ja * r[i]
-                    for b in range(a, w):
-                        A[a, b] += Ja * J[row, b]
-            for a in range(n):
-                for b in range(a):
-                    A[a, b] = A[b, a]
+            _normal_equations(J, rows, nr, width, r, A, g)
             accepted = False
             small = False
             for _ in range(10):
