@@ -278,9 +278,9 @@ class _CacheBounded:
     ``writelines`` and ``flush`` are the handle's, any other attribute is delegated.
     """
 
-    def __init__(self, fh, every: int | None = None) -> None:
+    def __init__(self, fh) -> None:
         self._fh = fh
-        self._every = int(CACHE_FLUSH_BYTES if every is None else every)   # read at the call
+        self._every = int(CACHE_FLUSH_BYTES)    # read at the call (tests set it)
         self._pending = 0
         self._drop = hasattr(os, "posix_fadvise") and hasattr(os, "fdatasync")
 

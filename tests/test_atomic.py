@@ -413,7 +413,8 @@ def test_a_failing_cache_hint_does_not_fail_the_write(tmp_path, monkeypatch):
     monkeypatch.setattr(os, "posix_fadvise", refuse)
     monkeypatch.setattr(atomic, "CACHE_FLUSH_BYTES", 1024)
     data = bytes(range(256)) * 64
-    atomic_write_bytes(tmp_path / "f.bin", data)
+    chunks = [data[i:i + 2048] for i in range(0, len(data), 2048)]   # each past the bound
+    atomic.atomic_write_stream(tmp_path / "f.bin", lambda fh: fh.writelines(chunks))
     assert (tmp_path / "f.bin").read_bytes() == data
     assert len(calls) == 1                               # tried once, then not again
     atomic.atomic_write_stream(tmp_path / "g.bin", lambda fh: fh.writelines(

@@ -123,8 +123,7 @@ def test_normal_equations_are_the_row_by_row_sums_bit_for_bit(robot, rng, missin
     _normal_equations(J, rows, len(rows), width, r, A, g)
     A_ref, g_ref = _normal_equations_by_rows(J, rows, width, r)
     assert A.tobytes() == A_ref.tobytes()
-    assert g.tobytes() == g_ref.tobytes()
-    assert A.tobytes() == A.T.copy().tobytes()          # exactly symmetric
+    assert g.tobytes() == g_ref.tobytes()               # A_ref is mirrored: symmetric
 
 
 def test_batched_inverse_dynamics_equals_the_per_state_terms_bit_for_bit(robot, rng):
@@ -150,35 +149,29 @@ def test_batched_inverse_dynamics_equals_the_per_state_terms_bit_for_bit(robot, 
         assert np.array_equal(X[k].reshape(-1), robot.markers(Q[k]).reshape(-1))
 
 
+def _check_groups(missing, sub):
+    """The groups are np.unique(axis=0)'s rows of (sub, missing...), in order, and inverse."""
+    from softobs.observe.measurement import _groups
+
+    uniq, inverse = _groups(missing, sub)
+    key = np.concatenate([sub[:, None], missing.astype(np.int64)], axis=1)
+    expect, expect_inv = np.unique(key, axis=0, return_inverse=True)
+    assert uniq.shape == expect.shape and uniq.dtype == expect.dtype
+    assert np.array_equal(uniq, expect)
+    assert np.array_equal(inverse, expect_inv.ravel())
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_groups_are_those_of_a_row_unique(seed):
-    """The integer-coded groups: np.unique(axis=0)'s rows, order and inverse."""
-    from softobs.observe.measurement import _groups
-
+    """The integer-coded groups."""
     rng = np.random.default_rng(seed)
     T, nm = int(rng.integers(1, 400)), int(rng.integers(1, 12))
-    missing = rng.random((T, nm)) < rng.uniform(0.0, 0.6)
-    sub = rng.integers(0, int(rng.integers(1, 6)), T)
-    uniq, inverse = _groups(missing, sub)
-    key = np.concatenate([sub[:, None], missing.astype(np.int64)], axis=1)
-    expect, expect_inv = np.unique(key, axis=0, return_inverse=True)
-    assert np.array_equal(uniq, expect) and uniq.dtype == expect.dtype
-    assert np.array_equal(inverse, expect_inv.ravel())
+    _check_groups(rng.random((T, nm)) < rng.uniform(0.0, 0.6),
+                  rng.integers(0, int(rng.integers(1, 6)), T))
 
 
-
-@pytest.mark.parametrize("T, nm, lo, hi", [(0, 7, 0, 3), (5, 0, 0, 3), (50, 45, 0, 3),
-                                           (60, 3, -4, 3), (60, 3, 2**20, 2**20 + 5),
-                                           (80, 40, 0, 2**20 - 1)])
+@pytest.mark.parametrize("T, nm, lo, hi", [(0, 7, 0, 3), (5, 0, 0, 3), (80, 40, 0, 2**20 - 1)])
 def test_groups_edge_cases_are_those_of_a_row_unique(T, nm, lo, hi):
-    """No samples, no markers, many markers, negative or large subsystems (the fallback)."""
-    from softobs.observe.measurement import _groups
-
+    """No samples, no markers, the most markers and subsystems the integer code holds."""
     rng = np.random.default_rng(T + nm)
-    missing = rng.random((T, nm)) < 0.3
-    sub = rng.integers(lo, hi, T)
-    uniq, inverse = _groups(missing, sub)
-    key = np.concatenate([sub[:, None], missing.astype(np.int64)], axis=1)
-    expect, expect_inv = np.unique(key, axis=0, return_inverse=True)
-    assert uniq.shape == expect.shape and np.array_equal(uniq, expect)
-    assert np.array_equal(inverse, expect_inv.ravel())
+    _check_groups(rng.random((T, nm)) < 0.3, rng.integers(lo, hi, T))

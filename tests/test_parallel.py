@@ -21,13 +21,18 @@ def _parts(n_rows, threads):
     return sorted(seen)
 
 
-@pytest.mark.parametrize("n_rows", [0, 1, MIN_ROWS - 1, 2 * MIN_ROWS, 5 * MIN_ROWS + 3])
-@pytest.mark.parametrize("threads", [1, 2, 3, 8])
+#: (rows, threads) -> parts: one per thread while each has MIN_ROWS rows or more
+PARTS = {(0, 1): 1, (0, 8): 1, (1, 3): 1, (MIN_ROWS - 1, 8): 1, (2 * MIN_ROWS, 1): 1,
+         (2 * MIN_ROWS, 2): 2, (2 * MIN_ROWS, 3): 2, (2 * MIN_ROWS, 8): 2,
+         (5 * MIN_ROWS + 3, 2): 2, (5 * MIN_ROWS + 3, 3): 3, (5 * MIN_ROWS + 3, 8): 5}
+
+
+@pytest.mark.parametrize("n_rows, threads", sorted(PARTS))
 def test_parts_cover_every_row_once(n_rows, threads):
     parts = _parts(n_rows, threads)
     rows = np.concatenate([np.arange(a, b) for a, b in parts]) if parts else np.array([])
     assert np.array_equal(rows, np.arange(n_rows))
-    assert len(parts) == max(min(threads, n_rows // MIN_ROWS), 1)
+    assert len(parts) == PARTS[n_rows, threads]
     if len(parts) > 1:
         assert min(b - a for a, b in parts) >= MIN_ROWS
 
@@ -93,8 +98,10 @@ def test_thread_count_default_is_the_usable_cores(monkeypatch, unset):
         monkeypatch.delenv(parallel.ENV, raising=False)
     else:
         monkeypatch.setenv(parallel.ENV, " ")            # blank: as if unset
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    assert thread_count() == max(cores or 1, 1)
+    # three cores this process may use, of eight
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 2, 5}, raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    assert thread_count() == 3
 
 
 def _trajectory(model, T, seed):

@@ -207,8 +207,9 @@ def test_truth_columns_and_a_separate_pressure_file(tmp_path, monkeypatch):
     path.write_text("time,true_q,m1_x,m1_y,m1_z,true_i\n" + "\n".join(rows) + "\n")
     press = tmp_path / "p.csv"
     press.write_text("time,pressure\n" + "\n".join(f"{k / 5},{k}" for k in range(20)))
-    monkeypatch.setattr(logs, "STREAM_PLAIN", False)
-    old = logs.read_log(str(path), ["m1"], pressure_path=str(press))
+    with monkeypatch.context() as m:
+        _by_pandas(m)
+        old = logs.read_log(str(path), ["m1"], pressure_path=str(press))
     monkeypatch.setattr(logs, "STREAM_PLAIN", True)
     new = logs.read_log(str(path), ["m1"], pressure_path=str(press))
     assert _same(old, new) and set(new.truth) == {"true_q", "true_i"}

@@ -207,13 +207,13 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     release_memory()
     # the measurement q_m is not written, and the analysis reads it only for its
     # offline torque: made first, then q_m is dropped (a long log's memory)
-    record = None if raw else offline_torque(model, est)
-    lean = dataclasses.replace(est, q_meas=None)
-    if record is not None:            # the analysis needs q_m no more
-        est = lean
+    record = None
+    if not raw:
+        record = offline_torque(model, est)
+        est = dataclasses.replace(est, q_meas=None)     # the analysis needs q_m no more
         release_memory()
     contacts = analyse(model, est, ocfg, record)
-    est, record = lean, None
+    est, record = dataclasses.replace(est, q_meas=None), None
     release_memory()
     tell("estimated")
     warnings = [*log.warnings,

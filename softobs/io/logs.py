@@ -499,7 +499,9 @@ class _Csv:
         self.role = role  # "log", "marker file" or "pressure file", for messages
         self._plain: _PlainText | None = None     # the plain reader's bytes, or None
         self._body = b""
-        self._bad_count: tuple[int, int] | None = None    # (line index, fields) of the first
+        # (line index, fields) of the first line with a wrong number of fields
+        self._bad_count: tuple[int, int] | None = None
+        self.matrix: np.ndarray | None = None     # load(matrix=...): (T, len(matrix))
         raw = None
         if STREAM_PLAIN:
             cap = int(limits.value("input_bytes"))
@@ -510,7 +512,6 @@ class _Csv:
             state = src.scan(cap)
             if state is not None and self._init_plain(src, state):
                 return
-        self._plain = None
         self._init_text(_decode_text(_read_raw(path) if raw is None else raw, path))
 
     def _init_plain(self, src: _PlainText, state: np.ndarray) -> bool:
@@ -606,7 +607,6 @@ class _Csv:
         header = None
         body_idx: list[int] = []
         parts: list[bytes] = []
-        self._bad_count: tuple[int, int] | None = None    # (line index, fields) of the first
         nf = 0
         first_line = 0
         for lines in _line_blocks(text):
@@ -782,8 +782,8 @@ class _Csv:
                 )
             )
         if matrix:
-            mat = getattr(self, "matrix", None)
-            if mat is None or mat.shape != (self.n_rows, len(matrix)):
+            mat = self.matrix                     # the plain reader's, parsed into place
+            if mat is None:
                 mat = np.empty((self.n_rows, len(matrix)))
                 for c, name in enumerate(matrix):
                     mat[:, c] = out[name]
@@ -884,13 +884,12 @@ class _Csv:
         from softobs.csvparse import parse_block_into
 
         left = budget
-        used = 0
         ok = True
         spare: list[np.ndarray] = []
         running: list = []
 
         def finish() -> None:
-            nonlocal left, used, ok
+            nonlocal left, ok
             fut, buf, ints = running.pop(0)
             slow = fut.result()
             spare.append(buf)
@@ -898,7 +897,6 @@ class _Csv:
                 ok = False
                 return
             left -= slow
-            used += slow
             integer[:] &= ints
 
         with ThreadPoolExecutor(max_workers=threads) as pool:
@@ -920,7 +918,7 @@ class _Csv:
                     break
             while running:
                 finish()
-        return ok and used <= budget
+        return ok and left >= 0
 
     def _read_csv(self, data: bytes, idx: list[int]) -> pd.DataFrame:
         import pandas as pd  # the general parse only: plain logs do without it
@@ -1215,7 +1213,7 @@ def read_log(
     _check_marker_cells(table, cols, names, l_unit)
     if direct:
         markers = table.matrix.reshape(n, len(names), 3)
-        del table.matrix
+        table.matrix = None
         for c in mcols:
             del cols[c]
     else:

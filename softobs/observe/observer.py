@@ -242,8 +242,6 @@ def model_torques(model: Model, tables: OperatingTables, model_name: str, sub, q
     if model_name == "nonlinear":
         T = q.shape[0]
         block = max(int(block), 1)
-        if T <= block and momentum:
-            return model.inverse_dynamics(q, qd, a, P)
         tau = np.empty(q.shape)
         p = np.empty(q.shape) if momentum else np.empty((min(block, T), q.shape[1]))
         for lo in range(0, T, block):
@@ -360,7 +358,7 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
         tau_raw, p_hat = X[:, 2].copy(), X[:, 1].copy()
     else:
         tau_raw, p_hat = model_torques(model, tables, cfg.model, sub, q_hat, qd_hat, a_hat, P,
-                                       momentum=store_momentum or cfg.model != "nonlinear")
+                                       momentum=store_momentum)
     # the filtered torque takes the place of the spent a^ in the differentiator's state
     # (T, 3, n): q^, qdot^ and tau^ are its three (T, n) views, nothing is copied
     spent = a_hat if cfg.parameterization == "acceleration" else None

@@ -78,14 +78,6 @@ def _rms(x) -> float:
     return float(np.sqrt(np.mean(np.square(x, out=x)))) if x.size else float("nan")
 
 
-def _rows(mask):
-    """Return the rows of a (T,) mask: a slice when they are one run (no copy), else it."""
-    idx = np.flatnonzero(mask)
-    if idx.size and idx[-1] - idx[0] + 1 == idx.size:
-        return slice(int(idx[0]), int(idx[-1]) + 1)
-    return mask
-
-
 def fit_residual(model, tables, markers, sub, starts) -> np.ndarray:
     """Per sample and marker, the distance left by the best q (nonlinear fit, no dynamics).
 
@@ -280,7 +272,9 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
         Yb = markers[b] if every else markers[b][:, robot]
         err[b] = np.linalg.norm(Yb - marker_rows(model, est, b)[:, robot], axis=2)
         dq[b] = np.abs(est.q[b] - tables.q[est.subsystem[b]]).max(axis=1)
-    A = _rms(err[_rows(late)])                     # the samples after settle: a view
+    # the samples after settle: the log's time increases strictly, so they are the rows
+    # from the first one at or past it (a view)
+    A = _rms(err[int(np.searchsorted(est.time, est.time[0] + settle)):])
     noise = float(registration.noise_floor(markers, columns=None if every else robot)
                   * np.sqrt(3.0))
     limit = residual_limit(noise)
