@@ -29,7 +29,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = """
 import os, resource, sys, time
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from softobs import BLAS_THREADS
+for _name in BLAS_THREADS:
+    os.environ.setdefault(_name, "1")
 from softobs.app import pipeline
 from softobs.config.parse import load_robot_config
 from softobs.model.dynamics import Model

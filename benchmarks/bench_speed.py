@@ -126,16 +126,16 @@ def csv_speed(tmp: Path, repeat: int) -> list:
     df = pd.read_csv(tmp / "warm" / "estimates.csv")
     csv_bytes(df)
     fast, slow = [], []
-    for _ in range(repeat):
-        tic = time.process_time()
+    for _ in range(repeat):           # wall time: the compiled formatter runs in threads
+        tic = time.perf_counter()
         a = csv_bytes(df)
-        fast.append(time.process_time() - tic)
-        tic = time.process_time()
+        fast.append(time.perf_counter() - tic)
+        tic = time.perf_counter()
         b = csv_bytes(df, float_format=lambda x: "%.9g" % x)  # noqa: UP031 - pandas' path
-        slow.append(time.process_time() - tic)
+        slow.append(time.perf_counter() - tic)
     mb = len(a) / 2**20
     return [(f"CSV output (estimates.csv, {mb:.0f} MB)",
-             f"{mb / med(fast):.0f} MB/s, {med(slow) / med(fast):.1f}x pandas, "
+             f"{mb / med(fast):.0f} MB/s wall, {med(slow) / med(fast):.1f}x pandas, "
              f"{'identical' if a == b else 'DIFFERENT'} bytes", ">= 5x")]
 
 
@@ -217,7 +217,6 @@ def timed(mod, name):
     setattr(mod, name, g)
 for name in json.loads(sys.argv[1]):
     timed(cli if hasattr(cli, name) and not hasattr(pl, name) else pl, name)
-tic = time.perf_counter()
 try:
     cli.main(standalone_mode=False, args=sys.argv[2:])
 except SystemExit:
@@ -236,12 +235,14 @@ def steps(tmp: Path, log: Path, label: str, *extra) -> list:
     if r.returncode != 0:
         raise SystemExit(f"the step timing failed:\n{r.stderr}")
     got = json.loads(r.stdout.strip().splitlines()[-1])
-    rows = [(f"{label}: imports", f"{got['imports']:.2f} s wall", "")]
+    # from the timer's first line: the interpreter's own start is not in these two
+    rows = [(f"{label}: imports (after Python's start)", f"{got['imports']:.2f} s wall", "")]
     for name in STEPS:
         if name in got["steps"]:
             w, c = got["steps"][name]
             rows.append((f"{label}: {name}", f"{w:.2f} s wall, {c:.2f} s CPU", ""))
-    rows.append((f"{label}: whole process", f"{got['total']:.2f} s wall", ""))
+    rows.append((f"{label}: whole run (after Python's start)", f"{got['total']:.2f} s wall",
+                 ""))
     return rows
 
 
@@ -311,7 +312,7 @@ def _table(rows, repeat: int) -> None:
     stale = stale_bytecode()
     if stale:
         print(f"{len(stale)} of the package's modules have no current bytecode: every run "
-              f"compiles them (`make install` or `python -m compileall softobs` writes it)")
+              f"compiles them (`python -m compileall -q softobs` writes it)")
     print()
     print("| quantity | measured | target |")
     print("|---|---|---|")
