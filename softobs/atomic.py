@@ -689,8 +689,10 @@ def _fast_columns(df: pd.DataFrame, float_format) -> list[str] | None:
     return specs
 
 
-#: rows formatted per call of the compiled formatter (its scratch arrays are ~40 bytes a cell)
+#: rows formatted per call of the compiled formatter at most (its scratch arrays are ~40
+#: bytes a cell), and at least, unless the table is shorter (a thread's start costs more)
 FORMAT_ROWS = 8192
+FORMAT_ROWS_MIN = 1024
 
 
 def csvfmt_precision(float_format) -> int:
@@ -737,13 +739,16 @@ def _numeric_bytes(names, cols, specs: list[str], float_format: str, header: boo
     if T == 0:
         return head
     if csvfmt_precision(float_format):
-        from softobs.parallel import map_in_threads
+        from softobs.parallel import map_in_threads, thread_count
 
         # bounded scratch memory per block; the blocks are formatted in threads (the
-        # formatter releases the GIL) and joined in order: the same bytes
-        parts = map_in_threads(lambda i: _compiled([a[i:i + FORMAT_ROWS] for a in cols],
+        # formatter releases the GIL) and joined in order: the same bytes. As many
+        # blocks as threads where that bound allows, of even sizes (12,001 rows on two
+        # threads: 6,001 and 6,000, not 8,192 and 3,809)
+        rows = min(FORMAT_ROWS, max(-(-T // thread_count()), FORMAT_ROWS_MIN))
+        parts = map_in_threads(lambda i: _compiled([a[i:i + rows] for a in cols],
                                                    specs, float_format),
-                               range(0, T, FORMAT_ROWS))
+                               range(0, T, rows))
         if all(p is not None for p in parts):
             return head + b"".join(parts)
     lists = []

@@ -419,3 +419,25 @@ def test_run_without_stored_momentum_writes_the_same_bytes(tmp_path, monkeypatch
     kept = run("kept")
     monkeypatch.setattr(pipeline, "MOMENTUM_KEPT_BYTES", 0)
     assert run("recomputed") == kept
+
+
+@pytest.mark.parametrize("samples, trims", [(12_001, 0), (1 << 17, 1), (864_000, 1)])
+def test_memory_is_given_back_between_the_steps_of_a_long_log_only(monkeypatch, samples,
+                                                                   trims):
+    """malloc_trim for a long log's peak; a short log's pages would only come back."""
+    import ctypes
+
+    from softobs.app import pipeline
+
+    calls = []
+
+    class Libc:
+        def __init__(self, name):
+            assert name == "libc.so.6"
+
+        def malloc_trim(self, pad):
+            calls.append(pad)
+
+    monkeypatch.setattr(ctypes, "CDLL", Libc)
+    pipeline.release_memory(samples)
+    assert calls == [0] * trims

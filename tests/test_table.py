@@ -318,6 +318,26 @@ def test_estimate_does_not_import_pandas(tmp_path):
     assert (tmp_path / "out" / "estimates.csv").read_text().count("\n") == 1 + 5 * 240
 
 
+def test_estimate_of_a_quiet_log_does_not_import_scipy_special(tmp_path, model, tables):
+    """The contact analysis' chi^2 quantiles import scipy.special (0.1 s) at their first
+    use: a log in which nothing is active never asks; a log with a contact does."""
+    from softobs.app.warm import synthetic_log
+
+    quiet = synthetic_log(tmp_path / "quiet.csv", model, tables)
+    src = resources.shipped("data", "contact.csv.gz")
+    code = """
+        import sys
+        from softobs.cli import main
+
+        main.main(args=["estimate", {log!r}, "-o", {out!r}, "--quiet", "--force-residual"],
+                  standalone_mode=False)
+        print("scipy.special" in sys.modules)
+        """
+    assert _python(code.format(log=str(quiet), out=str(tmp_path / "q"))) == "False"
+    assert _python(code.format(log=str(src), out=str(tmp_path / "c"))) == "True"
+    assert (tmp_path / "c" / "contacts.csv").read_text().count("\n") >= 2
+
+
 def test_numeric_table_with_non_ascii_names_is_pandas_bytes(tmp_path):
     """A UTF-8 header over the compiled (ASCII) body: the bytes of pandas' writer."""
     rng = np.random.default_rng(4)

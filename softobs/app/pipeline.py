@@ -55,12 +55,20 @@ class LogRun:
     summary: dict      #: summary.json's content
 
 
-def release_memory() -> None:
+#: the samples from which a log's steps give their freed memory back: a shorter log's
+#: arrays are small, and the pages given back would only be faulted in again by the
+#: next step (about 5 % of a 50-s log's run); about 9 minutes at 240 Hz
+TRIM_SAMPLES = 1 << 17
+
+
+def release_memory(samples: int) -> None:
     """Return the freed heap to the system (glibc's malloc_trim; elsewhere nothing).
 
-    Between the steps of a long log: the arrays a step freed would otherwise stay
-    resident and add to the next step's peak.
+    Between the steps of a long log (``samples`` >= :data:`TRIM_SAMPLES`): the arrays a
+    step freed would otherwise stay resident and add to the next step's peak.
     """
+    if samples < TRIM_SAMPLES:
+        return
     try:
         import ctypes
 
@@ -194,27 +202,28 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
     tell = progress or (lambda _msg: None)
     log, reg = read_root(path, rcfg, model, tables, read)
     checks.check_cost(log, ocfg.substeps)
-    release_memory()
+    T = log.n_samples
+    release_memory(T)
     tell("read")
     est = estimate(method, model, tables, ocfg, without_base(log, model.marker_disc))
     raw = reads_raw_torque(ocfg, est)
     if not raw:
         # nothing after this reads the unfiltered torque: not kept (a long log's memory)
         est = dataclasses.replace(est, tau_raw=None)
-    release_memory()
+    release_memory(T)
     check = check_residual(log, est, model, tables, reg=reg,
                            marker_unit=read.marker_unit or "m", force=force_residual)
-    release_memory()
+    release_memory(T)
     # the measurement q_m is not written, and the analysis reads it only for its
     # offline torque: made first, then q_m is dropped (a long log's memory)
     record = None
     if not raw:
         record = offline_torque(model, est)
         est = dataclasses.replace(est, q_meas=None)     # the analysis needs q_m no more
-        release_memory()
+        release_memory(T)
     contacts = analyse(model, est, ocfg, record)
     est, record = dataclasses.replace(est, q_meas=None), None
-    release_memory()
+    release_memory(T)
     tell("estimated")
     warnings = [*log.warnings,
                 *checks.pressure_warnings(log, tables),

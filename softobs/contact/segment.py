@@ -28,13 +28,23 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import chdtri
 
 from softobs.contact.identify import Candidates
 from softobs.model.dynamics import Model
 
-__all__ = ["Block", "active_intervals", "block_hypotheses", "centred_sum", "fit_normal",
-           "select"]
+__all__ = ["Block", "active_intervals", "block_hypotheses", "centred_sum", "chi2_quantile",
+           "fit_normal", "select"]
+
+
+def chi2_quantile(dof, alpha):
+    """Return the chi^2 value that ``dof`` degrees of freedom exceed with probability ``alpha``.
+
+    ``scipy.special.chdtri``, imported at the first call: scipy.special takes about
+    0.1 s to import, and a log in which nothing is active never asks.
+    """
+    from scipy.special import chdtri
+
+    return chdtri(dof, alpha)
 
 
 #: samples per block of the per-sample computations (bounded temporaries; a sample's
@@ -219,11 +229,11 @@ def select(chis: dict, n: int, energy: float, *, alpha: float = 1e-4,
     k : the number of forces chosen; ok : whether that hypothesis passes the test
     """
     def passes(j):
-        return bool(chis[j] <= chdtri(max(n - per_force * j, 1), alpha)
+        return bool(chis[j] <= chi2_quantile(max(n - per_force * j, 1), alpha)
                     or chis[j] <= rel_tol * energy)
 
     k = 0 if passes(0) else 1
-    add = chdtri(per_force, alpha_add)
+    add = chi2_quantile(per_force, alpha_add)
     while k + 1 in chis and chis[k] - chis[k + 1] > add:
         k += 1
     if not passes(k) and k + 1 in chis and passes(k + 1):

@@ -31,7 +31,6 @@ from dataclasses import dataclass, field
 from types import SimpleNamespace
 
 import numpy as np
-from scipy.special import chdtri
 
 from softobs.contact.detect import Interval
 from softobs.contact.identify import (
@@ -45,6 +44,7 @@ from softobs.contact.segment import (
     Block,
     active_intervals,
     block_hypotheses,
+    chi2_quantile,
     fit_normal,
     select,
 )
@@ -605,10 +605,10 @@ def _refit_blocks(model: Model, blocks, bq, bz, W, cands, est_pts, settings):
         if not np.isfinite(b.chi2):
             # a quiet block: a known point only where it is significant (likelihood
             # ratio against none at the selection's level) and the fit is good
-            close = k > 0 and chis[0] - c2 > chdtri(3 * k, 1e-3)
+            close = k > 0 and chis[0] - c2 > chi2_quantile(3 * k, 1e-3)
         else:
-            close = (c2 <= chdtri(max(n - 3 * k, 1), settings.alpha)
-                     or c2 - b.chi2 <= chdtri(4, 1e-3))
+            close = (c2 <= chi2_quantile(max(n - 3 * k, 1), settings.alpha)
+                     or c2 - b.chi2 <= chi2_quantile(4, 1e-3))
         if ok and close:
             out.append(Block(b.first, b.last, tuple((est_pts[i][0], C0 + i) for i in h),
                              c2, b.energy, b.n_eff, True, f))
