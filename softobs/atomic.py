@@ -690,9 +690,36 @@ def _fast_columns(df: pd.DataFrame, float_format) -> list[str] | None:
 
 
 #: rows formatted per call of the compiled formatter at most (its scratch arrays are ~40
-#: bytes a cell), and at least, unless the table is shorter (a thread's start costs more)
+#: bytes a cell)
 FORMAT_ROWS = 8192
+#: rows per call at least, but the last block of a table (a shorter block is not worth
+#: a thread's start)
 FORMAT_ROWS_MIN = 1024
+
+
+def format_block_rows(n_rows: int, threads: int) -> int:
+    """Return the rows per block of a table of ``n_rows`` formatted in ``threads`` threads.
+
+    As few blocks as :data:`FORMAT_ROWS` allows, rounded up to a whole number of rounds
+    of the threads, of nearly equal size (12,001 rows on two threads: 6,001 and 6,000,
+    not 8,192 and 3,809), and at least :data:`FORMAT_ROWS_MIN` rows where that bound
+    allows.
+
+    Parameters
+    ----------
+    n_rows : int
+        Rows of the table, T >= 0.
+    threads : int
+        Threads formatting it, >= 1.
+
+    Returns
+    -------
+    int
+        Rows per block (the last block may have fewer), >= 1.
+    """
+    blocks = max(-(-n_rows // FORMAT_ROWS), 1)
+    blocks = -(-blocks // threads) * threads          # a whole number of rounds
+    return min(max(-(-n_rows // blocks), FORMAT_ROWS_MIN), FORMAT_ROWS)
 
 
 def csvfmt_precision(float_format) -> int:
@@ -742,10 +769,8 @@ def _numeric_bytes(names, cols, specs: list[str], float_format: str, header: boo
         from softobs.parallel import map_in_threads, thread_count
 
         # bounded scratch memory per block; the blocks are formatted in threads (the
-        # formatter releases the GIL) and joined in order: the same bytes. As many
-        # blocks as threads where that bound allows, of even sizes (12,001 rows on two
-        # threads: 6,001 and 6,000, not 8,192 and 3,809)
-        rows = min(FORMAT_ROWS, max(-(-T // thread_count()), FORMAT_ROWS_MIN))
+        # formatter releases the GIL) and joined in order: the same bytes
+        rows = format_block_rows(T, thread_count())
         parts = map_in_threads(lambda i: _compiled([a[i:i + rows] for a in cols],
                                                    specs, float_format),
                                range(0, T, rows))

@@ -441,3 +441,17 @@ def test_memory_is_given_back_between_the_steps_of_a_long_log_only(monkeypatch, 
     monkeypatch.setattr(ctypes, "CDLL", Libc)
     pipeline.release_memory(samples)
     assert calls == [0] * trims
+
+
+def test_a_run_gives_release_memory_its_log_length(tmp_path, monkeypatch, model, tables,
+                                                    robot_cfg, observer_cfg):
+    """Every step's release_memory is told the log's samples (a short log: no trim)."""
+    from softobs.app import pipeline
+    from softobs.app.warm import SAMPLES, synthetic_log
+
+    seen = []
+    monkeypatch.setattr(pipeline, "release_memory", seen.append)
+    log = synthetic_log(tmp_path / "quiet.csv", model, tables)
+    pipeline.run_log(str(log), tmp_path / "out", rcfg=robot_cfg, ocfg=observer_cfg,
+                     model=model, tables=tables, force_residual=True)
+    assert len(seen) >= 4 and set(seen) == {SAMPLES}

@@ -28,11 +28,14 @@ def test_cells_equal_python_printf(P, rng):
     assert got[:-1] == [f"%.{P}g" % v for v in x.tolist()]
 
 
-@pytest.mark.parametrize("piece", [700, 8192])
-def test_numeric_frames_equal_pandas_to_csv(rng, monkeypatch, piece):
+@pytest.mark.parametrize("piece, threads", [(700, "1"), (8192, "1"), (8192, "2")])
+def test_numeric_frames_equal_pandas_to_csv(rng, monkeypatch, piece, threads):
     import softobs.atomic as atomic
+    from softobs.parallel import ENV
 
-    monkeypatch.setattr(atomic, "FORMAT_ROWS", piece)       # formatted in pieces or whole
+    # formatted in pieces of 700 rows, whole, or in one block a thread
+    monkeypatch.setattr(atomic, "FORMAT_ROWS", piece)
+    monkeypatch.setenv(ENV, threads)
     T = 3000
     df = pd.DataFrame({"time": 1.7e9 + np.arange(T) / 240.0,
                        "x": _awkward(rng, 2000)[:T],

@@ -169,6 +169,28 @@ def test_csv_blocks_formatted_in_threads_are_the_bytes_of_one(monkeypatch):
     assert one.count(b"\n") == T + 1
 
 
+@pytest.mark.parametrize("T, threads, blocks", [
+    (12_001, 2, [6001, 6000]), (12_001, 1, [6001, 6000]), (16_384, 2, [8192, 8192]),
+    (16_385, 2, [4097, 4097, 4097, 4094]), (1_500, 2, [1024, 476]), (500, 4, [500]),
+    (3, 2, [3])])
+def test_csv_blocks_are_as_even_as_the_threads_allow(monkeypatch, T, threads, blocks):
+    """At most FORMAT_ROWS rows a block, a whole number of blocks a thread, nearly equal."""
+    from softobs import atomic
+
+    seen = []
+    real = atomic._compiled
+
+    def spy(cols, specs, float_format):
+        seen.append(len(cols[0]))
+        return real(cols, specs, float_format)
+
+    monkeypatch.setattr(atomic, "_compiled", spy)
+    monkeypatch.setenv(parallel.ENV, str(threads))
+    data = atomic.csv_bytes(atomic.Table({"x": np.arange(T) / 7.0}))
+    assert sorted(seen, reverse=True) == blocks          # the threads finish in any order
+    assert data.count(b"\n") == T + 1
+
+
 def test_model_torques_without_momentum_have_the_torque_bits(model, tables, monkeypatch):
     """p^ left out: tau over blocks (the p scratch reused) is the stored run's, in threads."""
     from softobs.observe.observer import model_torques

@@ -55,9 +55,9 @@ class LogRun:
     summary: dict      #: summary.json's content
 
 
-#: the samples from which a log's steps give their freed memory back: a shorter log's
-#: arrays are small, and the pages given back would only be faulted in again by the
-#: next step (about 5 % of a 50-s log's run); about 9 minutes at 240 Hz
+#: the samples from which a log's steps give their freed memory back (about 9 minutes at
+#: 240 Hz): a shorter log's arrays are small, and the pages given back would only be
+#: faulted in again by the next step
 TRIM_SAMPLES = 1 << 17
 
 

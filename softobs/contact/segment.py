@@ -36,11 +36,23 @@ __all__ = ["Block", "active_intervals", "block_hypotheses", "centred_sum", "chi2
            "fit_normal", "select"]
 
 
-def chi2_quantile(dof, alpha):
-    """Return the chi^2 value that ``dof`` degrees of freedom exceed with probability ``alpha``.
+def chi2_quantile(dof: float, alpha: float) -> float:
+    """Return the chi^2 value that ``dof`` degrees of freedom exceed with probability alpha.
 
     ``scipy.special.chdtri``, imported at the first call: scipy.special takes about
     0.1 s to import, and a log in which nothing is active never asks.
+
+    Parameters
+    ----------
+    dof : float
+        Degrees of freedom, > 0.
+    alpha : float
+        The probability of exceeding it, in (0, 1).
+
+    Returns
+    -------
+    float
+        The (1 - alpha) quantile of the chi^2 distribution (chdtri's own float64).
     """
     from scipy.special import chdtri
 
