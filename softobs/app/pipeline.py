@@ -222,7 +222,9 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
         est = dataclasses.replace(est, q_meas=None)     # the analysis needs q_m no more
         release_memory(T)
     contacts = analyse(model, est, ocfg, record)
-    est, record = dataclasses.replace(est, q_meas=None), None
+    record = None
+    if est.q_meas is not None:                       # the raw-torque analysis read it
+        est = dataclasses.replace(est, q_meas=None)
     release_memory(T)
     tell("estimated")
     warnings = [*log.warnings,

@@ -261,8 +261,10 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
     robot = np.flatnonzero(~base)
     markers = np.asarray(log.markers, dtype=float)
     every = robot.size == markers.shape[1]          # else the robot's, a block at a time
-    late = est.time >= est.time[0] + settle
     T = markers.shape[0]
+    # the samples after settle: the log's time increases strictly, so they are the rows
+    # from the first one at or past it, `settled` on (views)
+    settled = int(np.searchsorted(est.time, est.time[0] + settle))
     err = np.empty((T, robot.size))
     # how far the estimate is from the operating point: a folded robot (a joint turned by
     # pi) can fit swapped markers on a symmetric disc with a small residual
@@ -272,20 +274,18 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
         Yb = markers[b] if every else markers[b][:, robot]
         err[b] = np.linalg.norm(Yb - marker_rows(model, est, b)[:, robot], axis=2)
         dq[b] = np.abs(est.q[b] - tables.q[est.subsystem[b]]).max(axis=1)
-    # the samples after settle: the log's time increases strictly, so they are the rows
-    # from the first one at or past it (a view)
-    A = _rms(err[int(np.searchsorted(est.time, est.time[0] + settle)):])
+    A = _rms(err[settled:])
     noise = float(registration.noise_floor(markers, columns=None if every else robot)
                   * np.sqrt(3.0))
     limit = residual_limit(noise)
-    stray = float(np.median(dq[late])) if late.any() else 0.0
+    stray = float(np.median(dq[settled:])) if settled < T else 0.0
     info = {"marker_residual_rms_m": A, "noise_floor_m": noise, "limit_m": limit,
             "q_from_operating_point_rad": stray, "exceeded": False}
     base_bad = reg is not None and reg.residual_rms_m > limit
     strays = stray > Q_STRAY_RAD
     if not (A > limit or base_bad or strays):
         return info
-    idx = np.flatnonzero(late & est.measured)
+    idx = settled + np.flatnonzero(est.measured[settled:])
     if idx.size == 0:
         idx = np.flatnonzero(est.measured)
     if idx.size == 0:
