@@ -8,17 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 from softobs.cli import main
-
-SCENARIO = """\
-scenario:
-  name: short
-  truth: nonlinear
-  duration: 0.3
-  rate: 100.0
-  seed: {seed}
-  pressure: {{type: ramp, start: 2.8, end: 3.2, t0: 0.0, t1: 0.3}}
-  noise: {{markers: 1.0e-4}}
-"""
+from tests.cli_checks import SHORT_SCENARIO, tables_and_logs
 
 COMPARED = ("estimates.csv", "markers.csv", "contacts.csv")
 
@@ -26,16 +16,9 @@ COMPARED = ("estimates.csv", "markers.csv", "contacts.csv")
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory):
     """Three short logs of other seeds, a broken one, and tables."""
-    d = tmp_path_factory.mktemp("logs")
-    r = CliRunner().invoke(main, ["precompute", "-o", str(d / "t.npz"), "--quiet"])
-    assert r.exit_code == 0, r.output
-    paths = []
-    for seed in (3, 4, 5):
-        (d / f"s{seed}.yaml").write_text(SCENARIO.format(seed=seed))
-        r = CliRunner().invoke(main, ["simulate", str(d / f"s{seed}.yaml"), "-o",
-                                      str(d / f"log{seed}.csv"), "--quiet"])
-        assert r.exit_code == 0, r.output
-        paths.append(d / f"log{seed}.csv")
+    d = tables_and_logs(tmp_path_factory.mktemp("logs"),
+                        {f"log{seed}": SHORT_SCENARIO.format(seed=seed) for seed in (3, 4, 5)})
+    paths = [d / f"log{seed}.csv" for seed in (3, 4, 5)]
     (d / "broken.csv").write_text("time,pressure\n0,1\n")
     return d, paths
 

@@ -14,7 +14,7 @@ import pytest
 from click.testing import CliRunner
 
 from softobs.cli import main
-from tests.cli_checks import outcome_message
+from tests.cli_checks import outcome_message, tables_and_logs
 from tests.conftest import CONFIGS
 
 SCENARIO = """
@@ -30,14 +30,8 @@ scenario:
 
 @pytest.fixture(scope="module")
 def good(tmp_path_factory):
-    d = tmp_path_factory.mktemp("good")
-    (d / "tiny.yaml").write_text(SCENARIO)
-    r = CliRunner().invoke(main, ["precompute", "-o", str(d / "t.npz"), "--quiet"])
-    assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(main, ["simulate", str(d / "tiny.yaml"), "--tables", str(d / "t.npz"),
-                                  "-o", str(d / "log.csv"), "--quiet"])
-    assert r.exit_code == 0, r.output
-    return d
+    return tables_and_logs(tmp_path_factory.mktemp("good"), {"log": SCENARIO},
+                           with_tables=True)
 
 
 def robot_text(old=None, new=None):
