@@ -218,7 +218,7 @@ def timed(mod, name):
 for name in json.loads(sys.argv[1]):
     timed(cli if hasattr(cli, name) and not hasattr(pl, name) else pl, name)
 try:
-    cli.main(standalone_mode=False, args=sys.argv[2:], obj=cli.CommandProcess())
+    cli.main(standalone_mode=False, args=sys.argv[2:])
 except SystemExit:
     pass
 total = time.perf_counter() - tic0

@@ -26,15 +26,6 @@ DEFAULT_OBSERVER = "configs/observer.yaml"
 DEFAULT_TABLES = "build/tables.npz"
 
 
-@dataclasses.dataclass(frozen=True)
-class CommandProcess:
-    """``ctx.obj`` of a command that owns its process: run by the console script (:func:`run`).
-
-    A command run otherwise (a test's ``CliRunner``, a library call) leaves the process's
-    state as it found it: see :func:`softobs.app.startup.long_lived`.
-    """
-
-
 class _Command(click.Command):
     """A command whose output paths are checked before it runs (issue 13)."""
 
@@ -479,7 +470,9 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
              per_sample_forces, markers_frame, force_residual, compress, parquet, quiet,
              jobs, dask_address, contacts=None):
     """Run the observer over marker logs and write one results folder per log."""
-    from softobs.app.startup import long_lived
+    from softobs.app.batch import Shared, run_many
+    from softobs.app.pipeline import ReadOptions
+    from softobs.observe.observer import check_settings
 
     if pressure_path and len(logs) > 1:
         raise click.UsageError("--pressure goes with a single log")
@@ -496,15 +489,7 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
             _say(f"Warning: {out}/report (made from the old results) is replaced with them; "
                  f"rerun 'softobs report {out}'")
     ctx = click.get_current_context()
-    # the imports (numba's), configs, model and tables: objects that live until the end,
-    # made without the garbage collector, which then skips them (the console script's)
-    with long_lived(isinstance(ctx.obj, CommandProcess)):
-        from softobs.app.batch import Shared, run_many
-        from softobs.app.pipeline import ReadOptions
-        from softobs.observe.observer import check_settings
-
-        rcfg, ocfg, model, tables, note = resolve_tables(ctx, robot, observer, tables_path,
-                                                         quiet)
+    rcfg, ocfg, model, tables, note = resolve_tables(ctx, robot, observer, tables_path, quiet)
     over = {k: v for k, v in (("model", model_name), ("measurement", measurement)) if v}
     if over:
         ocfg = dataclasses.replace(ocfg, **over)
@@ -790,7 +775,7 @@ def run(argv=None) -> None:
     import threading
 
     try:
-        main.main(args=argv, obj=CommandProcess())   # standalone: ends in SystemExit
+        main.main(args=argv)          # standalone mode: always ends in SystemExit
         status = 0
     except SystemExit as exc:
         status = exc.code
