@@ -29,9 +29,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = """
 import os, resource, sys, time
-from softobs import BLAS_THREADS
-for _name in BLAS_THREADS:
-    os.environ.setdefault(_name, "1")
+from softobs import one_blas_thread
+one_blas_thread()
 from softobs.app import pipeline
 from softobs.config.parse import load_robot_config
 from softobs.model.dynamics import Model

@@ -39,11 +39,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from softobs import BLAS_THREADS  # noqa: E402 - the package's start, without numpy
+from softobs import one_blas_thread  # noqa: E402 - the package's start, without numpy
 
 # as in the softobs command: one BLAS thread (a spinning one would count in the CPU times)
-for _name in BLAS_THREADS:
-    os.environ.setdefault(_name, "1")
+one_blas_thread()
 
 LOG = ROOT / "data" / "experiment.csv.gz"
 COMPARED = ("estimates.csv", "markers.csv", "contacts.csv")

@@ -12,6 +12,18 @@ __version__ = "0.1.0"
 BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+def one_blas_thread() -> None:
+    """Run BLAS on one thread unless the environment says otherwise.
+
+    Sets each variable of :data:`BLAS_THREADS` that is not set to ``1``; numpy reads them
+    when it is imported, so this must come first.
+    """
+    import os
+
+    for name in BLAS_THREADS:
+        os.environ.setdefault(name, "1")
+
+
 def _command_start() -> None:
     """Settle two things at the start of the ``softobs`` command (not of an import).
 
@@ -29,8 +41,7 @@ def _command_start() -> None:
 
     if not sys.argv or os.path.basename(sys.argv[0]) not in ("softobs", "softobs.exe"):
         return
-    for name in BLAS_THREADS:
-        os.environ.setdefault(name, "1")
+    one_blas_thread()
     from softobs.interrupts import exit_at_once
 
     exit_at_once()

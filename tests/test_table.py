@@ -319,8 +319,8 @@ def test_estimate_does_not_import_pandas(tmp_path):
 
 
 def test_estimate_of_a_quiet_log_does_not_import_scipy_special(tmp_path, model, tables):
-    """The contact analysis' chi^2 quantiles import scipy.special (0.1 s) at their first
-    use: a log in which nothing is active never asks; a log with a contact does."""
+    """The contact analysis' chi^2 quantiles import scipy.special at their first use: a
+    log in which nothing is active never asks; a log with a contact does."""
     from softobs.app.warm import synthetic_log
 
     quiet = synthetic_log(tmp_path / "quiet.csv", model, tables)

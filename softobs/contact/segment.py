@@ -39,8 +39,8 @@ __all__ = ["Block", "active_intervals", "block_hypotheses", "centred_sum", "chi2
 def chi2_quantile(dof: float, alpha: float) -> float:
     """Return the chi^2 value that ``dof`` degrees of freedom exceed with probability alpha.
 
-    ``scipy.special.chdtri``, imported at the first call: scipy.special takes about
-    0.1 s to import, and a log in which nothing is active never asks.
+    ``scipy.special.chdtri``, imported at the first call: nothing else in the pipeline
+    needs scipy.special, and a log in which nothing is active never asks.
 
     Parameters
     ----------
