@@ -761,7 +761,8 @@ def run(argv=None) -> None:
     Once the command is done, its output flushed and the exit handlers run (``atexit``:
     multiprocessing's, logging's), the process ends with :func:`os._exit`, skipping the
     interpreter's teardown: destroying every module (numba's compiled code, scipy,
-    pandas) takes 0.2-0.4 s and nothing in it matters once the results are on disk.
+    pandas), mostly full garbage collections, of which nothing matters once the results
+    are on disk.
     While another thread still runs, or when a stream cannot be flushed (a closed pipe),
     the ordinary exit is taken instead. ``main`` itself (tests, ``CliRunner``) is
     unchanged.

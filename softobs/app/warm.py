@@ -1,7 +1,7 @@
 """Load a process's compiled kernels once, before it forks the workers of ``--jobs``.
 
-A numba kernel is loaded from its cache at its first call in a process (0.3-0.5 s for
-the pipeline's kernels together: numba's compiler context, then each kernel's code).
+A numba kernel is loaded from its cache at its first call in a process (for the first
+kernel, numba's compiler context too; then each kernel's own code).
 Workers forked from a process that has made those first calls inherit the loaded code
 and start at once. :func:`warm` makes them: it runs the whole pipeline of
 :func:`softobs.app.pipeline.run_log` on a short synthetic log of the robot at rest, in a
