@@ -100,13 +100,23 @@ print("loaded after:", loaded[before:])
 """
 
 
-def test_warm_loads_every_kernel_a_log_calls(logs, tmp_path):
-    """After warm(), a real log loads no kernel: forked workers start with them all."""
+@pytest.mark.parametrize("compressed", [False, True])
+def test_warm_loads_every_kernel_a_log_calls(logs, tmp_path, compressed):
+    """After warm(), a real log loads no kernel: forked workers start with them all.
+
+    The warm-up's log is an uncompressed CSV; a gzip log's blocks must be of the same type
+    (read-only uint8) for its kernels to be the warm-up's.
+    """
+    import gzip
     import subprocess
     import sys
 
     d, paths = logs
-    r = subprocess.run([sys.executable, "-c", WARM_CHECK, str(d / "t.npz"), str(paths[0]),
+    log = paths[0]
+    if compressed:
+        log = tmp_path / "log.csv.gz"
+        log.write_bytes(gzip.compress(paths[0].read_bytes(), mtime=0))
+    r = subprocess.run([sys.executable, "-c", WARM_CHECK, str(d / "t.npz"), str(log),
                         str(tmp_path / "out")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     lines = dict(line.split(": ", 1) for line in r.stdout.strip().splitlines())

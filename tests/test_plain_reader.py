@@ -288,3 +288,39 @@ def test_threads_hold_the_whole_bodys_slow_budget(tmp_path, monkeypatch, threads
     assert logs._Csv(str(path), "log")._load_plain([0, 1], []) is None
     monkeypatch.setattr(cp, "MAX_SLOW_CELLS", slow)
     assert logs._Csv(str(path), "log")._load_plain([0, 1], []) is not None
+
+
+@pytest.mark.parametrize("source", ["file", "gzip", "blank lines"])
+@pytest.mark.parametrize("size", [64, 1 << 22])
+def test_every_block_the_parser_gets_is_read_only(tmp_path, monkeypatch, source, size):
+    """One array type for the compiled parser, whatever the log: one kernel each (issue 17).
+
+    A file's buffer is writeable and a gzip log's bytes are not; numba loads a kernel per
+    type, so a reader that mixed them would load kernels the warm-up of ``--jobs`` had not.
+    """
+    rng = np.random.default_rng(3)
+    rows = [_row(rng, k) for k in range(60)]
+    if source == "blank lines":
+        rows[20:20] = ["", "  "]
+    text = ("time,pressure,m1_x,m1_y,m1_z,note\n" + "\n".join(rows) + "\n").encode()
+    path = tmp_path / ("log.csv.gz" if source == "gzip" else "log.csv")
+    path.write_bytes(gzip.compress(text, mtime=0) if source == "gzip" else text)
+    monkeypatch.setattr(logs, "STREAM_PLAIN", True)
+    monkeypatch.setattr(logs, "STREAM_BLOCK_BYTES", size)
+    monkeypatch.setattr(logs, "COMPILED_BLOCK_BYTES", size)
+    table = logs._Csv(str(path), "log")
+    assert table._plain is not None and table._contiguous is (source != "blank lines")
+    start, end, _ = table._span
+
+    def checked(blocks):        # a file's blocks are views of one buffer: look at each now
+        out = []
+        for block in blocks:
+            assert block.dtype == np.uint8 and block.flags.c_contiguous
+            assert not block.flags.writeable
+            out.append(block.tobytes())
+        assert out
+        return out
+
+    checked(table._plain.blocks(table._plain.start, None, size))
+    assert b"".join(checked(table._plain.lines(start, end, size))) == text[start:end]
+    checked(b for b, _ in table._kept_blocks(size))

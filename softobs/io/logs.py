@@ -369,6 +369,20 @@ STREAM_BLOCK_BYTES = 1 << 22
 _BOM = b"\xef\xbb\xbf"
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """Return a read-only view of a byte array.
+
+    Every block the plain reader hands to the compiled parser (:mod:`softobs.csvparse`) is
+    one: a file's reused buffer, a gzip log's decompressed bytes (read-only already) and
+    the lines gathered around blank ones. numba compiles, caches and loads a kernel once
+    for each type of its arguments, so one type means one kernel whatever the log, and the
+    kernels :func:`softobs.app.warm.warm` loads are the ones every log calls.
+    """
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
 class _PlainText:
     """A log's bytes for the plain reader, read a block at a time and never held whole.
 
@@ -416,7 +430,7 @@ class _PlainText:
                 yield a[s:min(s + size, end)]
             return
         buf = bytearray(size)
-        a = np.frombuffer(buf, np.uint8)
+        a = _read_only(np.frombuffer(buf, np.uint8))
         with open(self.path, "rb", buffering=0) as fh:
             fh.seek(start)
             left = math.inf if end is None else end - start
@@ -442,7 +456,8 @@ class _PlainText:
                 s = e
             return
         buf = bytearray(size)
-        a = np.frombuffer(buf, np.uint8)
+        w = np.frombuffer(buf, np.uint8)           # the buffer, written here
+        a = _read_only(w)                            # and the view the blocks are cut from
         carry = 0
         with open(self.path, "rb", buffering=0) as fh:
             fh.seek(start)
@@ -450,7 +465,8 @@ class _PlainText:
             while left > 0:
                 if carry == len(buf):                       # a line longer than the buffer
                     buf = buf + bytearray(len(buf))
-                    a = np.frombuffer(buf, np.uint8)
+                    w = np.frombuffer(buf, np.uint8)
+                    a = _read_only(w)
                 n = fh.readinto(memoryview(buf)[carry:carry + min(len(buf) - carry, left)])
                 if not n:
                     raise DataError(f"{self.path}: the file changed while it was read; "
@@ -466,7 +482,7 @@ class _PlainText:
                     continue
                 yield a[:k]
                 carry = have - k
-                a[:carry] = a[k:have].copy()
+                w[:carry] = w[k:have].copy()
 
     def read(self, start: int, end: int) -> bytes:
         """Return the bytes ``start:end``."""
@@ -487,7 +503,7 @@ class _PlainText:
             offset += block.shape[0]
             if state[cp.NOT_PLAIN] or offset > cap:
                 return None
-        cp.scan_lines(np.empty(0, np.uint8), offset, state, True)
+        cp.scan_lines(_read_only(np.empty(0, np.uint8)), offset, state, True)
         return state
 
 
@@ -583,7 +599,7 @@ class _Csv:
                                 "read it again when it is complete")
             row += m
             if m:
-                yield out[:w], m
+                yield _read_only(out[:w]), m
         if row != self.n_rows:
             raise DataError(f"{self.path}: the file changed while it was read; "
                             "read it again when it is complete")
