@@ -460,7 +460,8 @@ Examples:
 @click.option("--quiet", is_flag=True,
               help="No progress bar or messages (warnings are still shown).")
 @click.option("--jobs", type=click.IntRange(min=0), default=1, show_default=True,
-              help="Run the logs in this many processes (0: one per core).")
+              help="Run the logs in this many processes (0: one per core this process "
+                   "may use, within its CPU affinity and quota).")
 @click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
               help="Send the logs to this dask.distributed scheduler (workers read the logs "
                    "and write the results on a shared file system; pip install "

@@ -308,7 +308,8 @@ def run_many(shared: Shared, logs: Sequence[str], outs: Sequence[str], *, jobs: 
     logs, outs : sequences of str, the same length
         The logs and their results folders.
     jobs : int, optional
-        Processes to run them in (1: this process, one after the other; 0: one per core).
+        Processes to run them in (1: this process, one after the other; 0: one per core
+        this process may use, :func:`softobs.parallel.usable_cores`).
     dask : str, optional
         Address of a dask.distributed scheduler to send the logs to instead.
     done : callable, optional
@@ -331,8 +332,10 @@ def run_many(shared: Shared, logs: Sequence[str], outs: Sequence[str], *, jobs: 
     if dask:
         _run_dask(shared, logs, outs, dask, finish)
         return results
-    if jobs == 0:
-        jobs = os.cpu_count() or 1
+    if jobs == 0:                       # the cores this process may use, not the machine's
+        from softobs.parallel import usable_cores
+
+        jobs = usable_cores()
     jobs = max(1, min(jobs, n))
     if jobs == 1:
         for i, (path, out) in enumerate(zip(logs, outs, strict=True)):
