@@ -11,23 +11,19 @@ on one thread unless ``SOFTOBS_NUM_THREADS`` says otherwise.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
+from softobs import cgroups
 from softobs.errors import ConfigError
 
-__all__ = ["ENV", "MIN_ROWS", "cpu_quota", "map_in_threads", "split_rows", "thread_count",
-           "usable_cores"]
+__all__ = ["ENV", "MIN_ROWS", "map_in_threads", "split_rows", "thread_count", "usable_cores"]
 
 #: rows a thread gets at least (below it a thread's start-up outweighs its share)
 MIN_ROWS = 4096
 #: the environment variable that sets the threads of a batch (``1``: no threads)
 ENV = "SOFTOBS_NUM_THREADS"
-#: where the control groups are mounted (Linux), and this process's groups
-CGROUP_ROOT = "/sys/fs/cgroup"
-CGROUP_SELF = "/proc/self/cgroup"
 
 
 def thread_count() -> int:
@@ -46,7 +42,8 @@ def thread_count() -> int:
             threads = 0
         if threads < 1:
             raise ConfigError(f"{ENV}={value!r}: not a whole number of threads >= 1; set it "
-                              f"to 1 (no threads) or more, or unset it to use every core")
+                              f"to 1 (no threads) or more, or unset it to use every core this "
+                              f"process may use")
         return threads
     return usable_cores()
 
@@ -54,103 +51,23 @@ def thread_count() -> int:
 def usable_cores() -> int:
     """Return the cores this process may use: its CPU affinity, at most its CPU quota.
 
-    The affinity (``taskset``, a batch scheduler's CPU set) where the system has one, else
-    every core; a CPU quota (a container's ``--cpus``, a systemd or Slurm limit:
-    :func:`cpu_quota`) lowers it. At least 1.
+    The affinity (``taskset``, a batch job's CPU set) where the system has one, else every
+    core; a control group's CPU quota (a container's ``--cpus``, a systemd
+    ``CPUQuota=``: :func:`softobs.cgroups.cpu_limit`) lowers it.
+
+    Returns
+    -------
+    int
+        At least 1.
     """
     try:
         cores = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):        # not Linux
         cores = os.cpu_count() or 1
-    quota = cpu_quota()
+    quota = cgroups.cpu_limit()
     if quota is not None:
         cores = min(cores, quota)
     return max(cores, 1)
-
-
-def cpu_quota(root: str | None = None, groups: str | None = None) -> int | None:
-    """Return the whole CPUs this process's control groups allow (rounded up), or None.
-
-    cgroup v2: the smallest ``quota / period`` of ``cpu.max`` in this process's group and
-    every group above it (``max``: no limit at that level); cgroup v1:
-    ``cpu.cfs_quota_us / cpu.cfs_period_us`` of the ``cpu`` controller's group (-1: none).
-    None when there is no limit or nothing can be read (not Linux, no control groups).
-
-    Parameters
-    ----------
-    root : str, optional
-        The control groups' mount point (default :data:`CGROUP_ROOT`).
-    groups : str, optional
-        The file naming this process's groups (default :data:`CGROUP_SELF`).
-
-    Returns
-    -------
-    int or None
-    """
-    root = CGROUP_ROOT if root is None else root
-    groups = CGROUP_SELF if groups is None else groups
-    try:
-        with open(groups) as fh:
-            lines = fh.read().splitlines()
-    except OSError:
-        lines = []
-    limits = []
-    for line in lines:
-        _, controllers, path = (line.split(":", 2) + ["", ""])[:3]
-        if controllers == "" and line.startswith("0::"):      # v2: the unified hierarchy
-            limits += _v2_limits(root, path)
-        elif "cpu" in controllers.split(","):                 # v1: the cpu controller
-            limits += _v1_limits(os.path.join(root, controllers), path)
-    if not lines:                    # no groups file: the mount's own group (a container)
-        limits += _v2_limits(root, "/")
-    return min(limits) if limits else None
-
-
-def _read_words(path: str) -> list[str]:
-    try:
-        with open(path) as fh:
-            return fh.read().split()
-    except OSError:
-        return []
-
-
-def _cpus(quota: str, period: str) -> int | None:
-    """Return the whole CPUs of a quota and a period in microseconds (rounded up), or None."""
-    try:
-        q, p = int(quota), int(period)
-    except ValueError:                       # 'max' (v2), or an unreadable file
-        return None
-    if q <= 0 or p <= 0:                     # -1: no limit (v1)
-        return None
-    return max(math.ceil(q / p), 1)
-
-
-def _v2_limits(root: str, path: str) -> list[int]:
-    """Return the limits of ``cpu.max`` from the group ``path`` up to the mount's own group.
-
-    The path may name groups the mount does not show (a container's view of the host's
-    hierarchy): the levels that exist under ``root`` are read, the mount's own group last.
-    """
-    parts = [p for p in path.strip("/").split("/") if p and p != ".."]
-    limits = []
-    for k in range(len(parts), -1, -1):
-        words = _read_words(os.path.join(root, *parts[:k], "cpu.max"))
-        if len(words) == 2:
-            cpus = _cpus(*words)
-            if cpus is not None:
-                limits.append(cpus)
-    return limits
-
-
-def _v1_limits(mount: str, path: str) -> list[int]:
-    """Return the limit of the v1 ``cpu`` controller: of the group ``path``, else the mount's."""
-    for where in (os.path.join(mount, *[p for p in path.strip("/").split("/") if p]), mount):
-        quota = _read_words(os.path.join(where, "cpu.cfs_quota_us"))
-        period = _read_words(os.path.join(where, "cpu.cfs_period_us"))
-        if quota and period:
-            cpus = _cpus(quota[0], period[0])
-            return [] if cpus is None else [cpus]
-    return []
 
 
 def split_rows(n_rows: int, run: Callable[[int, int], None], *,

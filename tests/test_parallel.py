@@ -86,7 +86,7 @@ def test_the_command_refuses_a_bad_thread_count_before_any_work(tmp_path, monkey
     assert r.exit_code == 1
     assert r.output.strip().splitlines()[-1] == (
         "Error: SOFTOBS_NUM_THREADS='four': not a whole number of threads >= 1; set it to "
-        "1 (no threads) or more, or unset it to use every core")
+        "1 (no threads) or more, or unset it to use every core this process may use")
     assert not out.exists()
 
 
@@ -100,7 +100,7 @@ def test_thread_count_default_is_the_usable_cores(monkeypatch, unset):
         monkeypatch.setenv(parallel.ENV, " ")            # blank: as if unset
     # three cores this process may use, of eight
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 2, 5}, raising=False)
-    monkeypatch.setattr(parallel, "cpu_quota", lambda: None)   # no quota, whatever the machine
+    monkeypatch.setattr(parallel.cgroups, "cpu_limit", lambda: None)   # whatever the machine
     monkeypatch.setattr(os, "cpu_count", lambda: 8)
     assert thread_count() == 3
 
@@ -209,62 +209,11 @@ def test_model_torques_without_momentum_have_the_torque_bits(model, tables, monk
     assert model.momentum(Q, V).tobytes() == p.tobytes()
 
 
-def _groups(tmp_path, lines, files):
-    """A control-group mount under tmp_path and a groups file; return (root, groups)."""
-    root = tmp_path / "cgroup"
-    for rel, text in files.items():
-        (root / rel).parent.mkdir(parents=True, exist_ok=True)
-        (root / rel).write_text(text)
-    root.mkdir(exist_ok=True)
-    groups = tmp_path / "self_cgroup"
-    groups.write_text("".join(f"{line}\n" for line in lines))
-    return str(root), str(groups)
-
-
-#: (groups lines, files under the mount) -> whole CPUs allowed
-QUOTAS = [
-    (["0::/"], {}, None),                                             # no cpu.max at all
-    (["0::/"], {"cpu.max": "max 100000\n"}, None),                    # unlimited
-    (["0::/"], {"cpu.max": "200000 100000\n"}, 2),                    # a container, 2 CPUs
-    (["0::/"], {"cpu.max": "150000 100000\n"}, 2),                    # 1.5: rounded up
-    (["0::/"], {"cpu.max": "5000 100000\n"}, 1),                      # at least one
-    (["0::/user.slice/job"], {"user.slice/job/cpu.max": "max 100000",
-                              "user.slice/cpu.max": "300000 100000"}, 3),  # a parent's limit
-    (["0::/a/b"], {"a/b/cpu.max": "400000 100000", "a/cpu.max": "800000 100000"}, 4),
-    (["0::/"], {"cpu.max": "garbage\n"}, None),                       # unreadable: no limit
-    (["3:cpuset:/", "2:cpu,cpuacct:/docker/x"],                       # v1, the group's files
-     {"cpu,cpuacct/docker/x/cpu.cfs_quota_us": "250000", "cpu,cpuacct/docker/x/cpu.cfs_period_us":
-      "100000"}, 3),
-    (["2:cpu,cpuacct:/docker/x"],                                     # v1, the mount's own group
-     {"cpu,cpuacct/cpu.cfs_quota_us": "100000", "cpu,cpuacct/cpu.cfs_period_us": "100000"}, 1),
-    (["2:cpu,cpuacct:/"], {"cpu,cpuacct/cpu.cfs_quota_us": "-1",
-                           "cpu,cpuacct/cpu.cfs_period_us": "100000"}, None),   # v1 unlimited
-    (["1:cpuacct:/", "4:cpuset:/"], {"cpuacct/cpu.cfs_quota_us": "100000",
-                                     "cpuacct/cpu.cfs_period_us": "100000"}, None),  # not cpu
-]
-
-
-@pytest.mark.parametrize("lines, files, expected", QUOTAS)
-def test_cpu_quota_of_the_control_groups(tmp_path, lines, files, expected):
-    root, groups = _groups(tmp_path, lines, files)
-    assert parallel.cpu_quota(root, groups) == expected
-
-
-def test_cpu_quota_without_a_groups_file_reads_the_mount(tmp_path):
-    root, _ = _groups(tmp_path, [], {"cpu.max": "300000 100000"})
-    assert parallel.cpu_quota(root, str(tmp_path / "missing")) == 3
-    assert parallel.cpu_quota(str(tmp_path / "none"), str(tmp_path / "missing")) is None
-
-
-@pytest.mark.parametrize("quota, expected", [(None, 8), ("200000 100000", 2),
-                                             ("1600000 100000", 8)])
-def test_usable_cores_are_the_affinity_within_the_quota(tmp_path, monkeypatch, quota,
-                                                        expected):
+@pytest.mark.parametrize("quota, expected", [(None, 8), (2, 2), (16, 8)])
+def test_usable_cores_are_the_affinity_within_the_quota(monkeypatch, quota, expected):
     import os
 
-    root, groups = _groups(tmp_path, ["0::/"], {} if quota is None else {"cpu.max": quota})
-    monkeypatch.setattr(parallel, "CGROUP_ROOT", root)
-    monkeypatch.setattr(parallel, "CGROUP_SELF", groups)
+    monkeypatch.setattr(parallel.cgroups, "cpu_limit", lambda: quota)
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(8)), raising=False)
     monkeypatch.delenv(parallel.ENV, raising=False)
     assert parallel.usable_cores() == expected

@@ -291,13 +291,30 @@ def test_threads_hold_the_whole_bodys_slow_budget(tmp_path, monkeypatch, threads
 
 
 @pytest.mark.parametrize("source", ["file", "gzip", "blank lines"])
-@pytest.mark.parametrize("size", [64, 1 << 22])
-def test_every_block_the_parser_gets_is_read_only(tmp_path, monkeypatch, source, size):
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_every_block_the_parser_gets_is_read_only(tmp_path, monkeypatch, source, threads):
     """One array type for the compiled parser, whatever the log: one kernel each (issue 17).
 
     A file's buffer is writeable and a gzip log's bytes are not; numba loads a kernel per
     type, so a reader that mixed them would load kernels the warm-up of ``--jobs`` had not.
+    Every kernel's bytes are looked at as it is called: in one thread and in two, where
+    the blocks are copies.
     """
+    import softobs.csvparse as cp
+
+    seen = []
+
+    def spy(name):
+        kernel = getattr(cp, name)
+
+        def call(buf, *args):
+            seen.append((name, buf.dtype, buf.flags.c_contiguous, buf.flags.writeable))
+            return kernel(buf, *args)
+
+        monkeypatch.setattr(cp, name, call)
+
+    for name in ("scan_lines", "gather_lines", "parse_block_into"):
+        spy(name)
     rng = np.random.default_rng(3)
     rows = [_row(rng, k) for k in range(60)]
     if source == "blank lines":
@@ -305,22 +322,14 @@ def test_every_block_the_parser_gets_is_read_only(tmp_path, monkeypatch, source,
     text = ("time,pressure,m1_x,m1_y,m1_z,note\n" + "\n".join(rows) + "\n").encode()
     path = tmp_path / ("log.csv.gz" if source == "gzip" else "log.csv")
     path.write_bytes(gzip.compress(text, mtime=0) if source == "gzip" else text)
+    monkeypatch.setenv("SOFTOBS_NUM_THREADS", threads)
     monkeypatch.setattr(logs, "STREAM_PLAIN", True)
-    monkeypatch.setattr(logs, "STREAM_BLOCK_BYTES", size)
-    monkeypatch.setattr(logs, "COMPILED_BLOCK_BYTES", size)
-    table = logs._Csv(str(path), "log")
-    assert table._plain is not None and table._contiguous is (source != "blank lines")
-    start, end, _ = table._span
-
-    def checked(blocks):        # a file's blocks are views of one buffer: look at each now
-        out = []
-        for block in blocks:
-            assert block.dtype == np.uint8 and block.flags.c_contiguous
-            assert not block.flags.writeable
-            out.append(block.tobytes())
-        assert out
-        return out
-
-    checked(table._plain.blocks(table._plain.start, None, size))
-    assert b"".join(checked(table._plain.lines(start, end, size))) == text[start:end]
-    checked(b for b, _ in table._kept_blocks(size))
+    monkeypatch.setattr(logs, "STREAM_BLOCK_BYTES", 256)
+    monkeypatch.setattr(logs, "COMPILED_BLOCK_BYTES", 256)
+    log = logs.read_log(str(path), ["m1"])
+    assert log.markers.shape == (60, 1, 3)
+    called = {name for name, *_ in seen}
+    assert {"scan_lines", "parse_block_into"} <= called
+    assert ("gather_lines" in called) is (source == "blank lines")
+    assert all(dtype == np.uint8 and contiguous and not writeable
+               for _, dtype, contiguous, writeable in seen), seen

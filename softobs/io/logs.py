@@ -373,10 +373,11 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     """Return a read-only view of a byte array.
 
     Every block the plain reader hands to the compiled parser (:mod:`softobs.csvparse`) is
-    one: a file's reused buffer, a gzip log's decompressed bytes (read-only already) and
-    the lines gathered around blank ones. numba compiles, caches and loads a kernel once
-    for each type of its arguments, so one type means one kernel whatever the log, and the
-    kernels :func:`softobs.app.warm.warm` loads are the ones every log calls.
+    one: a file's reused buffer, a gzip log's decompressed bytes (read-only already), the
+    lines gathered around blank ones and the copies parsed in threads. numba compiles,
+    caches and loads a kernel once for each type of its arguments, so one type means one
+    kernel whatever the log, and the kernels :func:`softobs.app.warm.warm` loads are the
+    ones every log calls.
     """
     v = a.view()
     v.flags.writeable = False
@@ -924,8 +925,8 @@ class _Csv:
                     buf = np.empty(n + n // 4, np.uint8)
                 buf[:n] = block
                 ints = np.ones(integer.shape[0], dtype=bool)
-                fut = pool.submit(parse_block_into, buf[:n], nf, want, m, da, db, row, ints,
-                                  left)
+                fut = pool.submit(parse_block_into, _read_only(buf[:n]), nf, want, m, da, db,
+                                  row, ints, left)
                 running.append((fut, buf, ints))
                 row += m
                 while len(running) >= threads:
