@@ -19,6 +19,8 @@ __all__ = ["GROUPS", "MOUNTINFO", "cpu_limit"]
 #: the mounts this process sees, and its control groups
 MOUNTINFO = "/proc/self/mountinfo"
 GROUPS = "/proc/self/cgroup"
+#: the lines of a file read at most (a mount table has one a mount)
+MAX_LINES = 100_000
 
 
 def cpu_limit(mountinfo: str = MOUNTINFO, groups: str = GROUPS) -> int | None:
@@ -38,9 +40,9 @@ def cpu_limit(mountinfo: str = MOUNTINFO, groups: str = GROUPS) -> int | None:
         rounded up to whole CPUs (at least 1); None when none has a limit or nothing can
         be read (not Linux, no control groups).
     """
-    member = _memberships(_text(groups))
+    member = _memberships(_lines(groups))
     limits: list[int] = []
-    for version, root, point in _mounts(_text(mountinfo)):
+    for version, root, point in _mounts(_lines(mountinfo)):
         path = member.get(version)
         if path is None:
             continue
@@ -51,13 +53,22 @@ def cpu_limit(mountinfo: str = MOUNTINFO, groups: str = GROUPS) -> int | None:
     return min(limits) if limits else None
 
 
-def _text(path: str) -> str:
-    """Return a file's text (bytes that are not UTF-8 kept as surrogates), '' if unreadable."""
+def _lines(path: str):
+    """Yield a file's lines (bytes that are not UTF-8 kept as surrogates); none if unreadable.
+
+    A line at a time through the usual 8 KiB buffer, at most :data:`MAX_LINES`, never the
+    whole file: one large block allocated and freed would make glibc's allocator keep
+    larger blocks for the rest of the process (its thresholds follow the largest block
+    freed), which costs the command memory and time.
+    """
     try:
         with open(path, "rb") as fh:
-            return fh.read(1 << 20).decode("utf-8", "surrogateescape")
+            for k, line in enumerate(fh):
+                if k == MAX_LINES:
+                    return
+                yield line.decode("utf-8", "surrogateescape").rstrip("\n")
     except (OSError, ValueError):
-        return ""
+        return
 
 
 def _unescape(field: str) -> str:
@@ -76,14 +87,14 @@ def _unescape(field: str) -> str:
     return "".join(out)
 
 
-def _mounts(text: str) -> list[tuple[int, str, str]]:
+def _mounts(lines) -> list[tuple[int, str, str]]:
     """Return the control-group mounts: (version, root, mount point), v1 with ``cpu`` only.
 
     A line: ``id parent major:minor root point options [optional...] - type source
     super-options``.
     """
     out = []
-    for line in text.splitlines():
+    for line in lines:
         fields = line.split(" ")
         if "-" not in fields[6:]:
             continue
@@ -98,13 +109,13 @@ def _mounts(text: str) -> list[tuple[int, str, str]]:
     return out
 
 
-def _memberships(text: str) -> dict[int, str]:
+def _memberships(lines) -> dict[int, str]:
     """Return this process's group path in the v2 hierarchy (2) and in v1's ``cpu`` (1).
 
     A line: ``id:controllers:path``; v2's has id 0 and no controllers.
     """
     out: dict[int, str] = {}
-    for line in text.splitlines():
+    for line in lines:
         parts = line.split(":", 2)
         if len(parts) != 3:
             continue
@@ -136,8 +147,8 @@ def _folders(point: str, root: str, path: str) -> list[str]:
 
 
 def _words(path: str) -> list[str]:
-    """Return the whitespace-separated words of a small file, [] if it cannot be read."""
-    return _text(path).split()
+    """Return the whitespace-separated words of a control file, [] if it cannot be read."""
+    return [w for line in _lines(path) for w in line.split()]
 
 
 def _cpus(quota: str, period: str) -> int | None:

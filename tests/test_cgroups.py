@@ -114,3 +114,19 @@ def test_odd_contents_set_no_limit(tmp_path, case):
 
 def test_missing_files_set_no_limit(tmp_path):
     assert cpu_limit(str(tmp_path / "no-mountinfo"), str(tmp_path / "no-cgroup")) is None
+
+
+def test_a_long_mount_table_is_read_a_line_at_a_time(tmp_path):
+    """No large block: one, once freed, would change glibc's thresholds for the process."""
+    import tracemalloc
+
+    mounts = [("tmpfs", "/", f"m{k}", "size=1k") for k in range(6000)] + V2
+    info, cg = _system(tmp_path, mounts, "0::/\n", {"cg/cpu.max": "200000 100000"})
+    assert (tmp_path / "mountinfo").stat().st_size > 1 << 19
+    tracemalloc.start()
+    try:
+        assert cpu_limit(info, cg) == 2
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 64 << 10, peak
