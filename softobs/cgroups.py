@@ -13,14 +13,18 @@ root. Nothing here raises: a file that cannot be read or parsed sets no limit.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable, Iterator
 
 __all__ = ["GROUPS", "MOUNTINFO", "cpu_limit"]
 
 #: the mounts this process sees, and its control groups
 MOUNTINFO = "/proc/self/mountinfo"
 GROUPS = "/proc/self/cgroup"
-#: the lines of a file read at most (a mount table has one a mount)
+#: the lines of a file read at most (a mount table has one a mount), and a line's bytes
 MAX_LINES = 100_000
+MAX_LINE_BYTES = 1 << 16
+#: the digits of a quota or a period read at most (a 64-bit count of microseconds)
+MAX_DIGITS = 19
 
 
 def cpu_limit(mountinfo: str = MOUNTINFO, groups: str = GROUPS) -> int | None:
@@ -53,19 +57,22 @@ def cpu_limit(mountinfo: str = MOUNTINFO, groups: str = GROUPS) -> int | None:
     return min(limits) if limits else None
 
 
-def _lines(path: str):
+def _lines(path: str) -> Iterator[str]:
     """Yield a file's lines (bytes that are not UTF-8 kept as surrogates); none if unreadable.
 
-    A line at a time through the usual 8 KiB buffer, at most :data:`MAX_LINES`, never the
-    whole file: one large block allocated and freed would make glibc's allocator keep
-    larger blocks for the rest of the process (its thresholds follow the largest block
-    freed), which costs the command memory and time.
+    A line at a time, each of at most :data:`MAX_LINE_BYTES`, at most :data:`MAX_LINES` of
+    them: the memory used is bounded whatever the file (the reading stops at a longer
+    line). Never one large read: one, in the command's start, was seen to raise the whole
+    command's peak memory.
     """
     try:
         with open(path, "rb") as fh:
-            for k, line in enumerate(fh):
-                if k == MAX_LINES:
+            for _ in range(MAX_LINES):
+                line = fh.readline(MAX_LINE_BYTES)
+                if not line:
                     return
+                if len(line) == MAX_LINE_BYTES and not line.endswith(b"\n"):
+                    return                              # longer than any real one
                 yield line.decode("utf-8", "surrogateescape").rstrip("\n")
     except (OSError, ValueError):
         return
@@ -87,7 +94,7 @@ def _unescape(field: str) -> str:
     return "".join(out)
 
 
-def _mounts(lines) -> list[tuple[int, str, str]]:
+def _mounts(lines: Iterable[str]) -> list[tuple[int, str, str]]:
     """Return the control-group mounts: (version, root, mount point), v1 with ``cpu`` only.
 
     A line: ``id parent major:minor root point options [optional...] - type source
@@ -99,7 +106,7 @@ def _mounts(lines) -> list[tuple[int, str, str]]:
         if "-" not in fields[6:]:
             continue
         dash = fields.index("-", 6)
-        if len(fields) < dash + 4 or len(fields) < 5:
+        if len(fields) < dash + 4:
             continue
         kind, options = fields[dash + 1], fields[dash + 3].split(",")
         if kind == "cgroup2":
@@ -109,7 +116,7 @@ def _mounts(lines) -> list[tuple[int, str, str]]:
     return out
 
 
-def _memberships(lines) -> dict[int, str]:
+def _memberships(lines: Iterable[str]) -> dict[int, str]:
     """Return this process's group path in the v2 hierarchy (2) and in v1's ``cpu`` (1).
 
     A line: ``id:controllers:path``; v2's has id 0 and no controllers.
@@ -153,21 +160,22 @@ def _words(path: str) -> list[str]:
 
 def _cpus(quota: str, period: str) -> int | None:
     """Return the whole CPUs of a quota and a period in microseconds (rounded up), or None."""
-    try:
-        q, p = int(quota), int(period)
-    except ValueError:                       # 'max' (v2), garbage, thousands of digits
-        return None
-    if q <= 0 or p <= 0:                     # -1: no limit (v1)
+    if not all(w.isascii() and w.isdigit() and len(w) <= MAX_DIGITS for w in (quota, period)):
+        return None                          # 'max' (v2), -1 (v1: none), anything else
+    q, p = int(quota), int(period)
+    if q == 0 or p == 0:
         return None
     return max(-(-q // p), 1)                              # ceil, in integers
 
 
 def _v2_cpus(folder: str) -> int | None:
+    """Return the whole CPUs of a v2 group's ``cpu.max``, or None."""
     words = _words(os.path.join(folder, "cpu.max"))
     return _cpus(*words) if len(words) == 2 else None
 
 
 def _v1_cpus(folder: str) -> int | None:
+    """Return the whole CPUs of a v1 group's ``cpu.cfs_quota_us`` and period, or None."""
     quota = _words(os.path.join(folder, "cpu.cfs_quota_us"))
     period = _words(os.path.join(folder, "cpu.cfs_period_us"))
     return _cpus(quota[0], period[0]) if len(quota) == 1 and len(period) == 1 else None

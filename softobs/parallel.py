@@ -85,8 +85,9 @@ def split_rows(n_rows: int, run: Callable[[int, int], None], *,
         At most this many threads (default :func:`thread_count`); each gets at least
         :data:`MIN_ROWS` rows, and a short batch runs in the calling thread.
     """
-    k = min(thread_count() if threads is None else max(int(threads), 1),
-            max(n_rows // MIN_ROWS, 1))
+    k = max(n_rows // MIN_ROWS, 1)            # a short batch asks for no thread count
+    if k > 1:
+        k = min(thread_count() if threads is None else max(int(threads), 1), k)
     if k <= 1:
         run(0, n_rows)
         return
@@ -119,7 +120,9 @@ def map_in_threads(fn: Callable, items, *, threads: int | None = None) -> list:
         ``fn``'s results, in the order of ``items``; a call's exception is raised here.
     """
     items = list(items)
-    k = min(thread_count() if threads is None else max(int(threads), 1), len(items))
+    k = len(items)
+    if k > 1:                                  # one item asks for no thread count
+        k = min(thread_count() if threads is None else max(int(threads), 1), k)
     if k <= 1:
         return [fn(x) for x in items]
     with ThreadPoolExecutor(max_workers=k) as pool:

@@ -11,17 +11,25 @@ import pytest
 from softobs.cgroups import cpu_limit
 
 
+def _escaped(path: str) -> str:
+    """Escape a path as the mount table does (backslash, tab, newline, space: octal)."""
+    for c in "\\\t\n ":
+        path = path.replace(c, f"\\{ord(c):03o}")
+    return path
+
+
 def _system(tmp_path, mounts, groups, files):
     """Write a mount table, a groups file and control files; return their two paths.
 
-    ``mounts``: (type, root, folder under tmp_path, super options) for each mount.
+    ``mounts``: (type, root as the table writes it, folder under tmp_path, super options,
+    optional fields) for each mount; the optional fields default to one, ``shared:N``.
     """
     base = tmp_path / "fs"
     lines = []
-    for k, (kind, root, folder, options) in enumerate(mounts):
-        point = str(base / folder).replace(" ", "\\040")
-        lines.append(f"{30 + k} 23 0:{40 + k} {root} {point} rw,relatime shared:{k} - {kind} "
-                     f"{kind} rw,{options}")
+    for k, (kind, root, folder, options, *optional) in enumerate(mounts):
+        tags = optional[0] if optional else f"shared:{k}"
+        line = f"{30 + k} 23 0:{40 + k} {root} {_escaped(str(base / folder))} rw,relatime"
+        lines.append(f"{line} {tags} - {kind} {kind} rw,{options}".replace("  ", " "))
         (base / folder).mkdir(parents=True, exist_ok=True)
     for rel, content in files.items():
         (base / rel).parent.mkdir(parents=True, exist_ok=True)
@@ -77,6 +85,26 @@ CASES = {
                                    "cg/cpu/cpu.cfs_period_us": "100000"}, 3),
     "a space in the mount point": ([("cgroup2", "/", "my cg", "")], "0::/\n",
                                    {"my cg/cpu.max": "200000 100000"}, 2),
+    "a tab and a backslash": ([("cgroup2", "/", "c\tg\\x", "")], "0::/\n",
+                              {"c\tg\\x/cpu.max": "300000 100000"}, 3),
+    "an escaped root": ([("cgroup2", "/my\\040job", "cg", "")], "0::/my job/inner\n",
+                        {"cg/inner/cpu.max": "max 100000", "cg/cpu.max": "100000 100000"}, 1),
+    "no optional field": ([("cgroup2", "/", "cg", "", "")], "0::/\n",
+                          {"cg/cpu.max": "200000 100000"}, 2),
+    "three optional fields": ([("cgroup2", "/", "cg", "", "shared:1 master:2 propagate_from:3")],
+                              "0::/\n", {"cg/cpu.max": "200000 100000"}, 2),
+    # the container's own group mounted, the process in a group below it
+    "v2 container view, a subgroup": ([("cgroup2", "/system.slice/docker-x.scope", "cg", "")],
+                                      "0::/system.slice/docker-x.scope/inner\n",
+                                      {"cg/inner/cpu.max": "max 100000",
+                                       "cg/cpu.max": "200000 100000"}, 2),
+    # the hierarchy mounted twice: whole, and a subtree (a bind mount); each shows a limit
+    "two mounts": ([("cgroup2", "/", "all", ""), ("cgroup2", "/sub", "part", "")],
+                   "0::/sub/job\n", {"all/cpu.max": "800000 100000",
+                                       "all/sub/cpu.max": "600000 100000",
+                                       "part/job/cpu.max": "500000 100000"}, 5),
+    "a mount outside the namespace": ([("cgroup2", "/..", "cg", "")], "0::/\n",
+                                      {"cg/cpu.max": "100000 100000"}, None),
 }
 
 #: contents that must give no limit and no exception
@@ -87,8 +115,13 @@ ODD = {
     "not UTF-8 group": (V2, b"0::/\xff\xfe\n", {}),
     "not UTF-8 cpu.max": (V2, "0::/\n", {"cg/cpu.max": b"\xff\xfe 100000\n"}),
     "thousands of digits": (V2, "0::/\n", {"cg/cpu.max": "9" * 5000 + " 100000\n"}),
+    "more digits than 64 bits": (V2, "0::/\n", {"cg/cpu.max": "1" + "0" * 19 + " 100000"}),
     "a NUL in the path": (V2, "0::/a\x00b\n", {}),
-    "unicode digits": (V2, "0::/\n", {"cg/cpu.max": "\u00b2\u00b2 100000\n"}),
+    "unicode digits": (V2, "0::/\n", {"cg/cpu.max": "\u0662\u0660\u0660 \u0661\u0660\n"}),
+    "superscripts": (V2, "0::/\n", {"cg/cpu.max": "\u00b2\u00b2 100000\n"}),
+    "underscores": (V2, "0::/\n", {"cg/cpu.max": "200_000 100_000\n"}),
+    "a signed quota": (V2, "0::/\n", {"cg/cpu.max": "+200000 100000\n"}),
+    "a line longer than any real one": (V2, "0::/\n", {"cg/cpu.max": "1" * (1 << 17)}),
     "no groups": (V2, "", {"cg/cpu.max": "100000 100000"}),
 }
 
@@ -99,11 +132,18 @@ def test_cpu_limit_of_the_control_groups(tmp_path, case):
     assert cpu_limit(*_system(tmp_path, mounts, groups, files)) == expected
 
 
-def test_a_huge_quota_is_exact_whole_cpus(tmp_path):
-    """Integer arithmetic: a quota of 10^30 periods plus one microsecond is 10^30 + 1."""
-    quota = 10**30 * 100000 + 1
-    info, cg = _system(tmp_path, V2, "0::/\n", {"cg/cpu.max": f"{quota} 100000"})
-    assert cpu_limit(info, cg) == 10**30 + 1
+def test_whole_cpus_are_counted_in_integers(tmp_path):
+    """A period and one microsecond is 2 CPUs, where a float division would give 1."""
+    period = 10**18
+    info, cg = _system(tmp_path, V2, "0::/\n", {"cg/cpu.max": f"{period + 1} {period}"})
+    assert float(period + 1) / period == 1.0
+    assert cpu_limit(info, cg) == 2
+
+
+def test_this_machine_gives_no_limit_or_whole_cpus():
+    """On the real files: None, or a whole number of CPUs of at least 1."""
+    got = cpu_limit()
+    assert got is None or (isinstance(got, int) and got >= 1)
 
 
 @pytest.mark.parametrize("case", sorted(ODD))

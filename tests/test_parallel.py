@@ -235,3 +235,13 @@ def test_jobs_0_runs_one_process_per_usable_core(monkeypatch):
     monkeypatch.setattr(batch, "_context", lambda: pytest.fail("no process pool for 1 core"))
     got = batch.run_many(object(), ["a", "b"], ["oa", "ob"], jobs=0)
     assert ran == ["a", "b"] and [r.path for r in got] == ["a", "b"]
+
+
+def test_a_short_batch_or_one_item_reads_no_thread_count(monkeypatch):
+    """The count (the environment, the control groups' files) only where it can matter."""
+    monkeypatch.setattr(parallel, "thread_count", lambda: pytest.fail("counted"))
+    rows = []
+    split_rows(2 * MIN_ROWS - 1, lambda a, b: rows.append((a, b)))
+    assert rows == [(0, 2 * MIN_ROWS - 1)]
+    assert parallel.map_in_threads(lambda x: 2 * x, [21]) == [42]
+    assert parallel.map_in_threads(lambda x: x, []) == []

@@ -292,7 +292,9 @@ def test_threads_hold_the_whole_bodys_slow_budget(tmp_path, monkeypatch, threads
 
 @pytest.mark.parametrize("source", ["file", "gzip", "blank lines"])
 @pytest.mark.parametrize("threads", ["1", "2"])
-def test_every_block_the_parser_gets_is_read_only(tmp_path, monkeypatch, source, threads):
+@pytest.mark.parametrize("size", [256, 1 << 22])
+def test_every_block_the_parser_gets_is_read_only(tmp_path, monkeypatch, source, threads,
+                                                  size):
     """One array type for the compiled parser, whatever the log: one kernel each (issue 17).
 
     A file's buffer is writeable and a gzip log's bytes are not; numba loads a kernel per
@@ -315,6 +317,13 @@ def test_every_block_the_parser_gets_is_read_only(tmp_path, monkeypatch, source,
 
     for name in ("scan_lines", "gather_lines", "parse_block_into"):
         spy(name)
+    in_threads = logs._Csv._parse_in_threads
+
+    def threaded(self, *args):
+        seen.append(("threads", np.dtype(np.uint8), True, False))
+        return in_threads(self, *args)
+
+    monkeypatch.setattr(logs._Csv, "_parse_in_threads", threaded)
     rng = np.random.default_rng(3)
     rows = [_row(rng, k) for k in range(60)]
     if source == "blank lines":
@@ -324,12 +333,13 @@ def test_every_block_the_parser_gets_is_read_only(tmp_path, monkeypatch, source,
     path.write_bytes(gzip.compress(text, mtime=0) if source == "gzip" else text)
     monkeypatch.setenv("SOFTOBS_NUM_THREADS", threads)
     monkeypatch.setattr(logs, "STREAM_PLAIN", True)
-    monkeypatch.setattr(logs, "STREAM_BLOCK_BYTES", 256)
-    monkeypatch.setattr(logs, "COMPILED_BLOCK_BYTES", 256)
+    monkeypatch.setattr(logs, "STREAM_BLOCK_BYTES", size)
+    monkeypatch.setattr(logs, "COMPILED_BLOCK_BYTES", size)
     log = logs.read_log(str(path), ["m1"])
     assert log.markers.shape == (60, 1, 3)
     called = {name for name, *_ in seen}
     assert {"scan_lines", "parse_block_into"} <= called
     assert ("gather_lines" in called) is (source == "blank lines")
+    assert ("threads" in called) is (threads == "2" and size < len(text))  # both ways
     assert all(dtype == np.uint8 and contiguous and not writeable
                for _, dtype, contiguous, writeable in seen), seen
