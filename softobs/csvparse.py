@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["MAX_SLOW_CELLS", "MAX_SLOW_SHARE", "NA_TOKENS", "gather_lines", "integer_zeros",
-           "parse_block_into", "parse_columns", "scan_lines", "scan_state",
+           "kernel_bytes", "parse_block_into", "parse_columns", "scan_lines", "scan_state",
            "slow_budget"]
 
 #: the cells read as missing (NaN), besides the empty cell: those softobs passes to
@@ -37,6 +37,30 @@ NA_TOKENS = ("nan", "NaN", "NAN", "-nan", "-NaN", "+nan", "+NaN")
 NUMBER, MISSING, PYTHON, OTHER = 0, 1, 2, 3
 
 _TWO53 = 2 ** 53
+
+
+def kernel_bytes(buf: np.ndarray) -> np.ndarray:
+    """Return ``buf`` as the kernels take their text: a read-only uint8 view.
+
+    numba compiles, caches and loads a kernel once for each type of its arguments. A
+    file's reused buffer is writeable and a gzip log's decompressed bytes are not; with
+    one type the same kernels serve every log, and those a process has loaded (the
+    warm-up before ``--jobs`` forks its workers) are the ones every log calls.
+
+    Parameters
+    ----------
+    buf : (n,) uint8, C-contiguous
+
+    Returns
+    -------
+    (n,) uint8, read-only
+        ``buf`` itself when it is read-only already, else a view of it.
+    """
+    if not buf.flags.writeable:
+        return buf
+    view = buf.view()
+    view.flags.writeable = False
+    return view
 
 
 def _tokens() -> tuple[np.ndarray, np.ndarray]:
@@ -283,7 +307,7 @@ def parse_columns(body: bytes, n_fields: int, fields, n_rows: int, *,
         if not 0 <= f < n_fields:
             raise ValueError(f"parse_columns: field {f} is not in 0..{n_fields - 1}")
         want[f] = c
-    buf = np.frombuffer(body, np.uint8)
+    buf = kernel_bytes(np.frombuffer(body, np.uint8))
     p10 = np.array([10.0 ** k for k in range(23)])          # exact: 10^22 < 2^53 5^22
     tok, toff = _tokens()
     if max_slow is None:
@@ -363,7 +387,7 @@ def _end_line(state, end):
 
 
 @njit(cache=True)
-def scan_lines(buf, offset, state, final):
+def _scan_lines(buf, offset, state, final):
     r"""Take the bytes ``buf`` (from byte ``offset`` of the text on) into the line state.
 
     The lines are the text's ``split("\n")``; those of whitespace only (``str.strip``)
@@ -409,8 +433,13 @@ def scan_lines(buf, offset, state, final):
         _end_line(state, offset + n)
 
 
+def scan_lines(buf: np.ndarray, offset: int, state: np.ndarray, final: bool) -> None:
+    """Take ``buf`` into the line state: :func:`_scan_lines` on :func:`kernel_bytes`."""
+    _scan_lines(kernel_bytes(buf), offset, state, final)
+
+
 @njit(cache=True)
-def gather_lines(buf, line0, out, row_lines, k0):
+def _gather_lines(buf, line0, out, row_lines, k0):
     r"""Copy the lines of ``buf`` that are not blank into ``out``, each ended by ``\n``.
 
     ``buf`` holds whole lines, the first being line ``line0`` (0-based) of the text; the
@@ -458,6 +487,12 @@ def gather_lines(buf, line0, out, row_lines, k0):
     return w, k - k0, line
 
 
+def gather_lines(buf: np.ndarray, line0: int, out: np.ndarray, row_lines: np.ndarray,
+                 k0: int) -> tuple[int, int, int]:
+    """Copy the lines that are not blank: :func:`_gather_lines` on :func:`kernel_bytes`."""
+    return _gather_lines(kernel_bytes(buf), line0, out, row_lines, k0)
+
+
 def parse_block_into(block, n_fields: int, want: np.ndarray, n_rows: int, da: np.ndarray,
                      db: np.ndarray, row0: int, integer: np.ndarray, max_slow: int):
     """Parse ``n_rows`` lines of ``block`` into rows ``row0..`` of ``da`` and ``db``.
@@ -491,6 +526,7 @@ def parse_block_into(block, n_fields: int, want: np.ndarray, n_rows: int, da: np
     """
     p10 = np.array([10.0 ** k for k in range(23)])
     tok, toff = _tokens()
+    block = kernel_bytes(block)
     slow, ok = _parse_into(block, n_fields, want, n_rows, p10, tok, toff,
                            max(int(max_slow), 0), da, db, row0, integer)
     if not ok:

@@ -299,8 +299,8 @@ def test_every_block_the_parser_gets_is_read_only(tmp_path, monkeypatch, source,
 
     A file's buffer is writeable and a gzip log's bytes are not; numba loads a kernel per
     type, so a reader that mixed them would load kernels the warm-up of ``--jobs`` had not.
-    Every kernel's bytes are looked at as it is called: in one thread and in two, where
-    the blocks are copies.
+    Every kernel's bytes are looked at as it is called (:func:`softobs.csvparse.kernel_bytes`
+    makes them one type): in one thread and in two, where the blocks are copies.
     """
     import softobs.csvparse as cp
 
@@ -315,7 +315,7 @@ def test_every_block_the_parser_gets_is_read_only(tmp_path, monkeypatch, source,
 
         monkeypatch.setattr(cp, name, call)
 
-    for name in ("scan_lines", "gather_lines", "parse_block_into"):
+    for name in ("_scan_lines", "_gather_lines", "_parse_into"):
         spy(name)
     in_threads = logs._Csv._parse_in_threads
 
@@ -338,8 +338,8 @@ def test_every_block_the_parser_gets_is_read_only(tmp_path, monkeypatch, source,
     log = logs.read_log(str(path), ["m1"])
     assert log.markers.shape == (60, 1, 3)
     called = {name for name, *_ in seen}
-    assert {"scan_lines", "parse_block_into"} <= called
-    assert ("gather_lines" in called) is (source == "blank lines")
+    assert {"_scan_lines", "_parse_into"} <= called
+    assert ("_gather_lines" in called) is (source == "blank lines")
     assert ("threads" in called) is (threads == "2" and size < len(text))  # both ways
     assert all(dtype == np.uint8 and contiguous and not writeable
                for _, dtype, contiguous, writeable in seen), seen

@@ -369,21 +369,6 @@ STREAM_BLOCK_BYTES = 1 << 22
 _BOM = b"\xef\xbb\xbf"
 
 
-def _read_only(a: np.ndarray) -> np.ndarray:
-    """Return a read-only view of a byte array.
-
-    Every block the plain reader hands to the compiled parser (:mod:`softobs.csvparse`) is
-    one: a file's reused buffer, a gzip log's decompressed bytes (read-only already), the
-    lines gathered around blank ones and the copies parsed in threads. numba compiles,
-    caches and loads a kernel once for each type of its arguments, so one type means one
-    kernel whatever the log, and the kernels :func:`softobs.app.warm.warm` loads are the
-    ones every log calls.
-    """
-    v = a.view()
-    v.flags.writeable = False
-    return v
-
-
 class _PlainText:
     """A log's bytes for the plain reader, read a block at a time and never held whole.
 
@@ -431,7 +416,7 @@ class _PlainText:
                 yield a[s:min(s + size, end)]
             return
         buf = bytearray(size)
-        a = _read_only(np.frombuffer(buf, np.uint8))
+        a = np.frombuffer(buf, np.uint8)
         with open(self.path, "rb", buffering=0) as fh:
             fh.seek(start)
             left = math.inf if end is None else end - start
@@ -457,8 +442,7 @@ class _PlainText:
                 s = e
             return
         buf = bytearray(size)
-        w = np.frombuffer(buf, np.uint8)           # the buffer, written here
-        a = _read_only(w)                            # and the view the blocks are cut from
+        a = np.frombuffer(buf, np.uint8)
         carry = 0
         with open(self.path, "rb", buffering=0) as fh:
             fh.seek(start)
@@ -466,8 +450,7 @@ class _PlainText:
             while left > 0:
                 if carry == len(buf):                       # a line longer than the buffer
                     buf = buf + bytearray(len(buf))
-                    w = np.frombuffer(buf, np.uint8)
-                    a = _read_only(w)
+                    a = np.frombuffer(buf, np.uint8)
                 n = fh.readinto(memoryview(buf)[carry:carry + min(len(buf) - carry, left)])
                 if not n:
                     raise DataError(f"{self.path}: the file changed while it was read; "
@@ -483,7 +466,7 @@ class _PlainText:
                     continue
                 yield a[:k]
                 carry = have - k
-                w[:carry] = w[k:have].copy()
+                a[:carry] = a[k:have].copy()
 
     def read(self, start: int, end: int) -> bytes:
         """Return the bytes ``start:end``."""
@@ -504,7 +487,7 @@ class _PlainText:
             offset += block.shape[0]
             if state[cp.NOT_PLAIN] or offset > cap:
                 return None
-        cp.scan_lines(_read_only(np.empty(0, np.uint8)), offset, state, True)
+        cp.scan_lines(np.empty(0, np.uint8), offset, state, True)
         return state
 
 
@@ -600,7 +583,7 @@ class _Csv:
                                 "read it again when it is complete")
             row += m
             if m:
-                yield _read_only(out[:w]), m
+                yield out[:w], m
         if row != self.n_rows:
             raise DataError(f"{self.path}: the file changed while it was read; "
                             "read it again when it is complete")
@@ -925,8 +908,8 @@ class _Csv:
                     buf = np.empty(n + n // 4, np.uint8)
                 buf[:n] = block
                 ints = np.ones(integer.shape[0], dtype=bool)
-                fut = pool.submit(parse_block_into, _read_only(buf[:n]), nf, want, m, da, db,
-                                  row, ints, left)
+                fut = pool.submit(parse_block_into, buf[:n], nf, want, m, da, db, row, ints,
+                                  left)
                 running.append((fut, buf, ints))
                 row += m
                 while len(running) >= threads:
