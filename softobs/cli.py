@@ -27,15 +27,18 @@ DEFAULT_TABLES = "build/tables.npz"
 
 
 class _Command(click.Command):
-    """A command whose output paths are checked before it runs (issue 13)."""
+    """A command whose output paths and thread count are checked before it runs."""
 
     def invoke(self, ctx):
+        from softobs.parallel import threads_set
+
         for key in ("output", "plot_path"):
             value = ctx.params.get(key)
             if isinstance(value, str) and not value.strip():
                 opt = "-o/--output" if key == "output" else "--plot"
                 raise click.BadParameter("an empty name is not a path; give a file or "
                                          "folder name", ctx=ctx, param_hint=f"'{opt}'")
+        threads_set()               # a bad SOFTOBS_NUM_THREADS stops any command at once
         return super().invoke(ctx)
 
 
@@ -481,9 +484,6 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
     if compress and parquet:
         raise click.UsageError("--compress and --parquet exclude each other")
     table_format = "parquet" if parquet else "csv.gz" if compress else "csv"
-    from softobs.parallel import thread_count
-
-    thread_count()                            # a bad SOFTOBS_NUM_THREADS: before any work
     _check_folders(outs, force)               # --force replaces only what softobs wrote
     for out in outs:
         if force and os.path.isdir(os.path.join(out, "report")):

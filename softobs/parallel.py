@@ -18,7 +18,8 @@ from concurrent.futures import ThreadPoolExecutor
 from softobs import cgroups
 from softobs.errors import ConfigError
 
-__all__ = ["ENV", "MIN_ROWS", "map_in_threads", "split_rows", "thread_count", "usable_cores"]
+__all__ = ["ENV", "MIN_ROWS", "map_in_threads", "split_rows", "thread_count", "threads_set",
+           "usable_cores"]
 
 #: rows a thread gets at least (below it a thread's start-up outweighs its share)
 MIN_ROWS = 4096
@@ -34,18 +35,34 @@ def thread_count() -> int:
     ConfigError
         When ``SOFTOBS_NUM_THREADS`` is set to anything but a whole number >= 1.
     """
+    threads = threads_set()
+    return usable_cores() if threads is None else threads
+
+
+def threads_set() -> int | None:
+    """Return the threads ``SOFTOBS_NUM_THREADS`` sets, or None when it is unset or blank.
+
+    The ``softobs`` command calls it before any of its commands runs, so that a bad value
+    stops every command before any work, not only those whose batches are long enough to
+    be split.
+
+    Raises
+    ------
+    ConfigError
+        When ``SOFTOBS_NUM_THREADS`` is set to anything but a whole number >= 1.
+    """
     value = os.environ.get(ENV, "").strip()
-    if value:
-        try:
-            threads = int(value)
-        except ValueError:
-            threads = 0
-        if threads < 1:
-            raise ConfigError(f"{ENV}={value!r}: not a whole number of threads >= 1; set it "
-                              f"to 1 (no threads) or more, or unset it to use every core this "
-                              f"process may use")
-        return threads
-    return usable_cores()
+    if not value:
+        return None
+    try:
+        threads = int(value)
+    except ValueError:
+        threads = 0
+    if threads < 1:
+        raise ConfigError(f"{ENV}={value!r}: not a whole number of threads >= 1; set it "
+                          f"to 1 (no threads) or more, or unset it to use every core this "
+                          f"process may use")
+    return threads
 
 
 def usable_cores() -> int:

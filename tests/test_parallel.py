@@ -73,21 +73,62 @@ def test_a_bad_thread_count_is_a_config_error_naming_the_variable(monkeypatch, v
         thread_count()
 
 
-def test_the_command_refuses_a_bad_thread_count_before_any_work(tmp_path, monkeypatch):
+BAD_THREADS = ("Error: SOFTOBS_NUM_THREADS='four': not a whole number of threads >= 1; set "
+               "it to 1 (no threads) or more, or unset it to use every core this process "
+               "may use")
+
+
+def _commands(tmp_path):
+    """Each command of the workflow, with what it would write (None: it writes nothing)."""
+    from softobs.resources import shipped
+
+    log = str(shipped("data", "case1.csv.gz"))
+    scenario = str(shipped("scenarios", "case1.yaml"))
+    cal = str(shipped("data", "calibration/CAL.yaml"))
+    out = tmp_path / "out"
+    return [
+        (["info"], None),
+        (["precompute", "-o", str(out / "t.npz")], out / "t.npz"),
+        (["simulate", scenario, "-o", str(out / "log.csv.gz")], out / "log.csv.gz"),
+        (["estimate", log, "-o", str(out / "est")], out / "est"),
+        (["estimate", log, log.replace("case1", "case2"), "-o", str(out / "two"), "--jobs",
+          "2"], out / "two"),
+        (["report", str(tmp_path), "-o", str(out / "report")], out / "report"),
+        (["calibrate", cal, "-o", str(out / "robot.yaml")], out / "robot.yaml"),
+        (["tune", log, "-o", str(out / "observer.yaml")], out / "observer.yaml"),
+        (["benchmark", "--quick", "-o", str(out / "bench")], out / "bench"),
+    ]
+
+
+def test_every_command_refuses_a_bad_thread_count_before_any_work(tmp_path, monkeypatch):
+    """The variable is read once, before any command runs (not only where a batch splits).
+
+    ``precompute``'s batches are too short to be split, so it used to run with the bad
+    value; ``simulate`` stopped only at its first long batch.
+    """
     from click.testing import CliRunner
 
     from softobs.cli import main
-    from softobs.resources import shipped
 
     monkeypatch.setenv(parallel.ENV, "four")
-    out = tmp_path / "out"
-    log = str(shipped("data", "case1.csv.gz"))
-    r = CliRunner().invoke(main, ["estimate", log, "-o", str(out)])
-    assert r.exit_code == 1
-    assert r.output.strip().splitlines()[-1] == (
-        "Error: SOFTOBS_NUM_THREADS='four': not a whole number of threads >= 1; set it to "
-        "1 (no threads) or more, or unset it to use every core this process may use")
-    assert not out.exists()
+    commands = _commands(tmp_path)
+    assert {c[0] for c, _ in commands} == set(main.commands)       # none left out
+    for args, written in commands:
+        r = CliRunner().invoke(main, args)
+        assert r.exit_code == 1, (args, r.output)
+        assert r.output.strip().splitlines() == [BAD_THREADS], args
+        assert written is None or not written.exists(), args
+
+
+def test_a_usage_error_comes_before_the_thread_count(tmp_path, monkeypatch):
+    from click.testing import CliRunner
+
+    from softobs.cli import main
+
+    monkeypatch.setenv(parallel.ENV, "four")
+    r = CliRunner().invoke(main, ["precompute", "-o", " "])
+    assert r.exit_code == 2
+    assert "an empty name is not a path" in r.output
 
 
 @pytest.mark.parametrize("unset", [True, False])
