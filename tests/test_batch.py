@@ -122,3 +122,34 @@ def test_warm_loads_every_kernel_a_log_calls(logs, tmp_path, compressed):
     lines = dict(line.split(": ", 1) for line in r.stdout.strip().splitlines())
     assert "_lm_loop" in lines["warmed"] and "static_batch" in lines["warmed"]
     assert lines["loaded after"] == "[]"
+
+
+@pytest.mark.parametrize("given", [None, "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                   "MKL_NUM_THREADS"])
+def test_a_worker_limits_blas_to_one_thread_unless_told(monkeypatch, given):
+    """A worker keeps the BLAS threads the environment sets; without any, it takes one.
+
+    The ``softobs`` command sets the BLAS variables it was not given to 1, so its forked
+    workers always keep the command's threads; a dask worker started without them would
+    otherwise run BLAS on every core.
+    """
+    import threadpoolctl
+
+    from softobs import BLAS_THREADS
+    from softobs.app import batch
+    from softobs.parallel import ENV
+
+    calls = []
+    monkeypatch.setattr(threadpoolctl, "threadpool_limits",
+                        lambda **kw: calls.append(kw))
+    for name in BLAS_THREADS:
+        monkeypatch.delenv(name, raising=False)
+    if given:
+        monkeypatch.setenv(given, "3")
+    monkeypatch.setenv(ENV, "1")           # so that the teardown restores it
+    monkeypatch.delenv(ENV)
+    batch._one_thread()
+    assert calls == ([] if given else [{"limits": 1}])
+    import os
+
+    assert os.environ[ENV] == "1"            # the row batches: one thread, not set before
