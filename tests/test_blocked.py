@@ -332,13 +332,28 @@ def test_reader_in_blocks_names_the_bad_line(tmp_path, rng, small_blocks):
         logs.read_log(write_log(tmp_path / "e.csv", rows), ["m1"])
 
 
+def _in_order(x, W):
+    """x @ W.T with each element summed over j = 0, 1, ..., n-1 (numpy, no fused steps)."""
+    acc = np.zeros((x.shape[0], W.shape[0]))
+    for j in range(x.shape[1]):
+        acc = acc + x[:, j, None] * W[None, :, j]
+    return acc
+
+
 @pytest.mark.parametrize("T", (1, 2, 3, 129, 130, 131))
-def test_whitening_in_place_is_the_matrix_product(rng, T):
+def test_whitening_sums_each_row_in_order_in_place_or_not(rng, T):
+    from softobs.contact.whiten import whiten_into
+
     x = rng.standard_normal((T, 15)) * 10.0 ** rng.uniform(-3, 3, (T, 1))
     W = rng.standard_normal((15, 15))
-    want = x @ W.T
-    got = structured._whiten_rows(x, W, block=64)
+    want = _in_order(x, W)
+    # the matrix product, to its rounding: n eps times the sum of |x_ij W_kj|
+    assert np.all(np.abs(want - x @ W.T) <= 15 * 2.3e-16 * (np.abs(x) @ np.abs(W).T))
+    assert same(whiten_into(x, W, np.empty_like(x)), want)
+    got = whiten_into(x, W, x)
     assert got is x and same(got, want)
+    with pytest.raises(ValueError, match=r"whiten_into: x \(\d+, 15\), W \(14, 14\)"):
+        whiten_into(x, W[:14, :14], x)
 
 
 def test_running_median_of_five_is_numpys(rng):
@@ -360,17 +375,24 @@ def test_running_median_of_five_is_numpys(rng):
     assert bad.sum() == 1 and bad[200, 1]
 
 
-def test_whitened_rows_on_demand_equal_the_whole_product(rng):
-    """The first pass's whitened record, made as sliced: the whole product's rows."""
+def test_whitened_rows_on_demand_are_the_whole_records_rows(rng):
+    """The first pass's whitened record, made as sliced: the whole record's rows, bit for bit.
+
+    Whatever rows a slice holds (BLAS's matrix product changes a row's last bits with the
+    rows around it on some CPUs: the record is summed a row at a time instead).
+    """
     from softobs.contact.structured import _Whitened
+    from softobs.contact.whiten import whiten_into
 
     x = rng.standard_normal((301, 15))
     W = rng.standard_normal((15, 15))
-    whole = x @ W.T
+    whole = whiten_into(x, W, np.empty_like(x))
     lazy = _Whitened(x, W)
     assert lazy.shape == x.shape
-    for lo, hi in [(0, 301), (0, 1), (5, 6), (300, 301), (17, 200), (299, 301), (4, 4)]:
-        assert np.array_equal(lazy[lo:hi], whole[lo:hi]), (lo, hi)
+    for lo, hi in [(0, 301), (0, 1), (5, 6), (300, 301), (17, 200), (299, 301), (4, 4),
+                   (9, 3)]:
+        assert same(lazy[lo:hi], whole[lo:hi]), (lo, hi)
+    assert lazy[9:3].shape == (0, 15)
     with pytest.raises(IndexError):
         lazy[0:10:2]
 

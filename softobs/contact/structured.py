@@ -48,6 +48,7 @@ from softobs.contact.segment import (
     fit_normal,
     select,
 )
+from softobs.contact.whiten import whiten_into
 from softobs.model.dynamics import Model, rim_point
 
 __all__ = ["Contact", "Settings", "StructuredEstimate", "estimate_contacts"]
@@ -494,43 +495,24 @@ def empirical_noise(time, tau, valid, runs, *, skip: int = 0, margin: float = 0.
     return NoiseModel(C, 0.0)
 
 
-def _whiten_rows(x, W, block: int = BLOCK_SAMPLES) -> np.ndarray:
-    """Overwrite x (T, n) with x @ W.T, a block of rows at a time; return x.
-
-    Each row's product is that of the whole matrix product (the same matrix kernel on
-    the same row; no block is a single row, which would take the vector kernel).
-    """
-    T = x.shape[0]
-    block = max(int(block), 2)
-    Wt = W.T
-    lo = 0
-    while lo < T:
-        hi = T if T - (lo + block) < 2 else lo + block
-        x[lo:hi] = x[lo:hi] @ Wt
-        lo = hi
-    return x
-
-
 class _Whitened:
     """The rows of ``x @ W.T`` (x (T, n)) made when sliced, for one pass over them.
 
-    ``w[a:b]`` is rows a..b-1 of the whole product: the matrix kernel on at least two
-    rows, as :func:`_whiten_rows` (a single row is computed with its neighbour).
+    ``w[a:b]`` is rows a..b-1 of the whole whitened record, bit for bit: each row is
+    computed on its own (:mod:`softobs.contact.whiten`).
     """
 
     def __init__(self, x, W):
         self.x = x
-        self.Wt = W.T
+        self.W = W
         self.shape = x.shape
 
     def __getitem__(self, rows: slice) -> np.ndarray:
         lo, hi, step = rows.indices(self.shape[0])
         if step != 1:
             raise IndexError("_Whitened: only contiguous row slices")
-        if hi - lo >= 2 or hi <= lo:
-            return self.x[lo:hi] @ self.Wt
-        a = lo if lo + 2 <= self.shape[0] else max(lo - 1, 0)
-        return (self.x[a:a + 2] @ self.Wt)[lo - a:hi - a]
+        hi = max(hi, lo)
+        return whiten_into(self.x[lo:hi], self.W, np.empty((hi - lo, self.shape[1])))
 
 
 def _abs_max(x, valid, block: int = BLOCK_SAMPLES) -> float:
@@ -668,7 +650,7 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
         W = _whitener(nm.cov + ((1e-10 * peak) ** 2 + 1e-300) * np.eye(n))
         # each row of the product is its own: the unused rows are zeroed afterwards
         # (no masked copy of the record). keep: 'in place', the record (no longer needed)
-        # becomes its whitened self, a block of rows at a time; 'copy', a new array;
+        # becomes its whitened self, a row at a time; 'copy', a new array;
         # 'no', the whitened rows are made as the score needs them (the first pass)
         if keep == "no":
             runs, score = active_intervals(_Whitened(record, W), valid, dt,
@@ -676,7 +658,8 @@ def estimate_contacts(model: Model, est, settings: Settings = Settings(), *,
                                            level=settings.level, release=settings.release,
                                            skip=skip)
             return W, None, runs, score
-        w = _whiten_rows(record, W) if keep == "in place" else record @ W.T
+        w = whiten_into(record, W, record if keep == "in place" else
+                        np.empty(record.shape))
         w[~valid] = 0.0
         runs, score = active_intervals(w, valid, dt, nm.correlation_time,
                                        window=settings.window, level=settings.level,
