@@ -18,7 +18,9 @@
   CPU time, from one run in a fresh process (the configs, model and tables; reading;
   the observer; the residual check; the offline torque; the contact analysis; writing).
 
-Times are medians of ``--repeat`` runs; the machine's load is printed with them.
+Times are medians of ``--repeat`` runs; the machine's load is printed with them. The
+``--jobs`` runs alternate (1, 2, 1, 2, ...) and their speed-up is the median of the
+ratios of each pair, with the smallest and the largest.
 """
 
 from __future__ import annotations
@@ -147,11 +149,14 @@ def many(tmp: Path, repeat: int, dask: bool) -> list:
     paths = [logs / f"{n}.csv.gz" for n in names]
     softobs("precompute", "-o", tmp / "t.npz", "--quiet")
     common = ["--tables", tmp / "t.npz", "--force", "--quiet"]
-    t1 = [softobs("estimate", *paths, "-o", tmp / "j1", *common)[0] for _ in range(repeat)]
-    t2 = [softobs("estimate", *paths, "-o", tmp / "j2", *common, "--jobs", "2")[0]
-          for _ in range(repeat)]
+    t1, t2 = [], []
+    for _ in range(repeat):       # in turn: a drift of the machine's speed hits both alike
+        t1.append(softobs("estimate", *paths, "-o", tmp / "j1", *common)[0])
+        t2.append(softobs("estimate", *paths, "-o", tmp / "j2", *common, "--jobs", "2")[0])
+    pairs = sorted(a / b for a, b in zip(t1, t2, strict=True))
     rows = [("4 logs, --jobs 2 against --jobs 1",
-             f"{med(t1):.2f} s -> {med(t2):.2f} s ({med(t1) / med(t2):.2f}x), "
+             f"{med(t1):.2f} s -> {med(t2):.2f} s ({med(pairs):.2f}x: median of {repeat} "
+             f"pairs, {pairs[0]:.2f}-{pairs[-1]:.2f}x), "
              f"{'identical' if same_bytes(tmp / 'j1', tmp / 'j2', names) else 'DIFFERENT'} "
              f"bytes", ">= 1.5x, identical")]
     if dask:
@@ -277,7 +282,7 @@ def main(argv=None):
             rows += steps(tmp, LOG, "50-s log")
         rows += measurement(args.repeat)
         rows += csv_speed(tmp, args.repeat)
-        rows += many(tmp, max(1, args.repeat // 2), not args.no_dask)
+        rows += many(tmp, args.repeat, not args.no_dask)
         if args.minutes > 0:
             rows += long_log(tmp, args.minutes, args.steps)
         if args.cold:
