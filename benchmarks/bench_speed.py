@@ -19,8 +19,8 @@
   the observer; the residual check; the offline torque; the contact analysis; writing).
 
 Times are medians of ``--repeat`` runs; the machine's load is printed with them. The
-``--jobs`` runs alternate (1, 2, 1, 2, ...) and their speed-up is the median of the
-ratios of each pair, with the smallest and the largest.
+``--jobs`` runs alternate in pairs (1 2, 2 1, 1 2, ...) and their speed-up is the median
+of the ratios of each pair, with the smallest and the largest.
 """
 
 from __future__ import annotations
@@ -150,9 +150,16 @@ def many(tmp: Path, repeat: int, dask: bool) -> list:
     softobs("precompute", "-o", tmp / "t.npz", "--quiet")
     common = ["--tables", tmp / "t.npz", "--force", "--quiet"]
     t1, t2 = [], []
-    for _ in range(repeat):       # in turn: a drift of the machine's speed hits both alike
+
+    def one():
         t1.append(softobs("estimate", *paths, "-o", tmp / "j1", *common)[0])
+
+    def two():
         t2.append(softobs("estimate", *paths, "-o", tmp / "j2", *common, "--jobs", "2")[0])
+
+    for k in range(repeat):       # in turn, 1 2 2 1 1 2 ...: a drift of the machine's
+        for run in ((one, two) if k % 2 == 0 else (two, one)):      # speed hits both alike
+            run()
     pairs = sorted(a / b for a, b in zip(t1, t2, strict=True))
     rows = [("4 logs, --jobs 2 against --jobs 1",
              f"{med(t1):.2f} s -> {med(t2):.2f} s ({med(pairs):.2f}x: median of {repeat} "

@@ -4,6 +4,8 @@ A failing log does not stop the others: every good log's results are written, th
 one is listed, and the exit status is 1.
 """
 
+import os
+
 import pytest
 from click.testing import CliRunner
 
@@ -150,6 +152,19 @@ def test_a_worker_limits_blas_to_one_thread_unless_told(monkeypatch, given):
     monkeypatch.delenv(ENV)
     batch._one_thread()
     assert calls == ([] if given else [{"limits": 1}])
-    import os
-
     assert os.environ[ENV] == "1"            # the row batches: one thread, not set before
+
+
+@pytest.mark.parametrize("preset, expected", [(" ", "1"), ("", "1"), ("3", "3")])
+def test_a_worker_runs_its_row_batches_on_one_thread_unless_told(monkeypatch, preset,
+                                                                 expected):
+    """A blank SOFTOBS_NUM_THREADS counts as unset (as for the command): one thread."""
+    import threadpoolctl
+
+    from softobs.app import batch
+    from softobs.parallel import ENV, thread_count
+
+    monkeypatch.setattr(threadpoolctl, "threadpool_limits", lambda **kw: None)
+    monkeypatch.setenv(ENV, preset)
+    batch._one_thread()
+    assert os.environ[ENV] == expected and thread_count() == int(expected)

@@ -352,8 +352,21 @@ def test_whitening_sums_each_row_in_order_in_place_or_not(rng, T):
     assert same(whiten_into(x, W, np.empty_like(x)), want)
     got = whiten_into(x, W, x)
     assert got is x and same(got, want)
+    x = rng.standard_normal((T, 15))
+    want = _in_order(x, W)
+    assert same(whiten_into(np.asfortranarray(x), np.asfortranarray(W), np.empty_like(x)),
+                want)                                   # any layout of x and W
     with pytest.raises(ValueError, match=r"whiten_into: x \(\d+, 15\), W \(14, 14\)"):
         whiten_into(x, W[:14, :14], x)
+    with pytest.raises(ValueError, match=r"whiten_into: x \(15,\)"):
+        whiten_into(x[0], W, x[0])
+    for bad in (np.empty((T, 30))[:, ::2], np.empty_like(x, dtype=np.float32)):
+        with pytest.raises(ValueError, match="out must be a writeable float64 array in C"):
+            whiten_into(x, W, bad)
+    frozen = np.empty_like(x)
+    frozen.flags.writeable = False
+    with pytest.raises(ValueError, match="writeable False"):
+        whiten_into(x, W, frozen)
 
 
 def test_running_median_of_five_is_numpys(rng):

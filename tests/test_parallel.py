@@ -82,7 +82,7 @@ def _commands(tmp_path):
     """Each command of the workflow, with what it would write (None: it writes nothing)."""
     from softobs.resources import shipped
 
-    log = str(shipped("data", "case1.csv.gz"))
+    log, other = str(shipped("data", "case1.csv.gz")), str(shipped("data", "case2.csv.gz"))
     scenario = str(shipped("scenarios", "case1.yaml"))
     cal = str(shipped("data", "calibration/CAL.yaml"))
     out = tmp_path / "out"
@@ -91,8 +91,7 @@ def _commands(tmp_path):
         (["precompute", "-o", str(out / "t.npz")], out / "t.npz"),
         (["simulate", scenario, "-o", str(out / "log.csv.gz")], out / "log.csv.gz"),
         (["estimate", log, "-o", str(out / "est")], out / "est"),
-        (["estimate", log, log.replace("case1", "case2"), "-o", str(out / "two"), "--jobs",
-          "2"], out / "two"),
+        (["estimate", log, other, "-o", str(out / "two"), "--jobs", "2"], out / "two"),
         (["report", str(tmp_path), "-o", str(out / "report")], out / "report"),
         (["calibrate", cal, "-o", str(out / "robot.yaml")], out / "robot.yaml"),
         (["tune", log, "-o", str(out / "observer.yaml")], out / "observer.yaml"),
@@ -120,7 +119,21 @@ def test_every_command_refuses_a_bad_thread_count_before_any_work(tmp_path, monk
         assert written is None or not written.exists(), args
 
 
-def test_a_usage_error_comes_before_the_thread_count(tmp_path, monkeypatch):
+@pytest.mark.parametrize("value", [None, "", "  "])
+def test_an_unset_or_blank_thread_count_sets_none(monkeypatch, value):
+    if value is None:
+        monkeypatch.delenv(parallel.ENV, raising=False)
+    else:
+        monkeypatch.setenv(parallel.ENV, value)
+    assert parallel.threads_set() is None
+
+
+def test_the_command_classs_usage_error_comes_before_the_thread_count(tmp_path, monkeypatch):
+    """An empty -o (checked by the command class, as click checks the options) is exit 2.
+
+    The usage checks inside a command's own body (estimate's --compress with --parquet)
+    come after the thread count.
+    """
     from click.testing import CliRunner
 
     from softobs.cli import main

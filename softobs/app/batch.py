@@ -221,15 +221,16 @@ def _one_thread() -> None:
     """Limit this worker process to one thread (the processes share the cores).
 
     One thread for the model's row-parallel batches (:mod:`softobs.parallel`) unless
-    ``SOFTOBS_NUM_THREADS`` is set, and one BLAS thread unless one of the BLAS variables
-    (:data:`softobs.BLAS_THREADS`) is set: the ``softobs`` command sets those it was not
-    given to 1 before numpy starts, so its forked workers keep its BLAS threads; a dask
-    worker started without them would use every core.
+    ``SOFTOBS_NUM_THREADS`` is set (blank counts as unset), and one BLAS thread unless one
+    of the BLAS variables (:data:`softobs.BLAS_THREADS`) is set: the ``softobs`` command
+    sets those it was not given to 1 before numpy starts, so its forked workers keep its
+    BLAS threads; a dask worker started without them would use every core.
     """
     from softobs import BLAS_THREADS
     from softobs.parallel import ENV
 
-    os.environ.setdefault(ENV, "1")         # unless the environment says otherwise
+    if not os.environ.get(ENV, "").strip():  # unless the environment says otherwise
+        os.environ[ENV] = "1"
     if any(os.environ.get(name, "").strip() for name in BLAS_THREADS):
         return
     try:

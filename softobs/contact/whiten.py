@@ -17,14 +17,14 @@ __all__ = ["whiten_into"]
 
 
 @njit(cache=True, nogil=True)
-def _whiten_kernel(x, W, out, row):           # pragma: no cover - compiled
+def _whiten_kernel(x, Wt, out, row):          # pragma: no cover - compiled
     T, n = x.shape
     for i in range(T):
-        for k in range(n):
-            s = 0.0
-            for j in range(n):
-                s += x[i, j] * W[k, j]         # w_ik = sum_j x_ij W_kj, j in order
-            row[k] = s
+        row[:] = 0.0
+        for j in range(n):                     # w_ik = sum_j x_ij W_kj, j in order
+            xij = x[i, j]
+            for k in range(n):
+                row[k] += xij * Wt[j, k]
         for k in range(n):                     # then written: out may be x itself
             out[i, k] = row[k]
 
@@ -38,19 +38,28 @@ def whiten_into(x, W, out) -> np.ndarray:
         The record, one row per sample.
     W : (n, n) float64 array
         The whitener.
-    out : (T, n) float64 array
+    out : (T, n) float64 array, C order, writeable
         Where the product goes; may be ``x`` itself (each row is read whole before it is
         written).
 
     Returns
     -------
     out : (T, n) ndarray
+
+    Raises
+    ------
+    ValueError
+        For arrays of other shapes, or an ``out`` that is not a writeable float64 array
+        in C order.
     """
-    x = np.asarray(x, dtype=np.float64)
-    W = np.ascontiguousarray(W, dtype=np.float64)
-    T, n = x.shape
-    if W.shape != (n, n) or out.shape != (T, n) or out.dtype != np.float64:
-        raise ValueError(f"whiten_into: x {x.shape}, W {W.shape} and out {out.shape} "
-                         f"({out.dtype}) must be (T, n), (n, n) and (T, n) float64")
-    _whiten_kernel(x, W, out, np.empty(n))
+    x = out if x is out else np.ascontiguousarray(x, dtype=np.float64)
+    Wt = np.ascontiguousarray(np.asarray(W, dtype=np.float64).T)
+    if x.ndim != 2 or Wt.shape != (x.shape[1],) * 2 or out.shape != x.shape:
+        raise ValueError(f"whiten_into: x {x.shape}, W {np.shape(W)} and out {out.shape} "
+                         f"must be (T, n), (n, n) and (T, n)")
+    if out.dtype != np.float64 or not out.flags.c_contiguous or not out.flags.writeable:
+        raise ValueError(f"whiten_into: out must be a writeable float64 array in C order "
+                         f"(got {out.dtype}, C order {out.flags.c_contiguous}, writeable "
+                         f"{out.flags.writeable})")
+    _whiten_kernel(x, Wt, out, np.empty(x.shape[1]))
     return out
