@@ -149,17 +149,13 @@ def many(tmp: Path, repeat: int, dask: bool) -> list:
     paths = [logs / f"{n}.csv.gz" for n in names]
     softobs("precompute", "-o", tmp / "t.npz", "--quiet")
     common = ["--tables", tmp / "t.npz", "--force", "--quiet"]
-    t1, t2 = [], []
-
-    def one():
-        t1.append(softobs("estimate", *paths, "-o", tmp / "j1", *common)[0])
-
-    def two():
-        t2.append(softobs("estimate", *paths, "-o", tmp / "j2", *common, "--jobs", "2")[0])
-
-    for k in range(repeat):       # in turn, 1 2 2 1 1 2 ...: a drift of the machine's
-        for run in ((one, two) if k % 2 == 0 else (two, one)):      # speed hits both alike
-            run()
+    # in turn, 1 2, 2 1, 1 2, ...: a drift of the machine's speed hits both alike
+    t = {1: [], 2: []}
+    for k in range(repeat):
+        for jobs in ((1, 2) if k % 2 == 0 else (2, 1)):
+            t[jobs].append(softobs("estimate", *paths, "-o", tmp / f"j{jobs}", *common,
+                                   "--jobs", jobs)[0])
+    t1, t2 = t[1], t[2]
     pairs = sorted(a / b for a, b in zip(t1, t2, strict=True))
     rows = [("4 logs, --jobs 2 against --jobs 1",
              f"{med(t1):.2f} s -> {med(t2):.2f} s ({med(pairs):.2f}x: median of {repeat} "

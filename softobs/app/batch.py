@@ -227,9 +227,9 @@ def _one_thread() -> None:
     BLAS threads; a dask worker started without them would use every core.
     """
     from softobs import BLAS_THREADS
-    from softobs.parallel import ENV
+    from softobs.parallel import ENV, threads_set
 
-    if not os.environ.get(ENV, "").strip():  # unless the environment says otherwise
+    if threads_set() is None:               # unless the environment says otherwise
         os.environ[ENV] = "1"
     if any(os.environ.get(name, "").strip() for name in BLAS_THREADS):
         return
