@@ -14,7 +14,7 @@ is retried every :data:`RETRY_S` s with SIGALRM until it is ordinary Python agai
 ``finally`` and ``except BaseException`` clean-up then runs as for an ordinary Ctrl-C.
 
 :func:`deferred` holds the signals back for a short critical step (the renames of a
-results folder's swap), so that step is never cut in half.
+results folder's swap), so that step is never cut in half; also the SIGALRM of a retry.
 """
 
 from __future__ import annotations
@@ -59,6 +59,9 @@ STOP_WORKER = getattr(signal, "SIGUSR1", None)
 #: the signals deferred() holds back: the stop signals and a worker's own
 _HELD = STOP_SIGNALS + ((STOP_WORKER,) if STOP_WORKER is not None else ())
 
+#: and SIGALRM, which delivers a stop signal that came inside compiled code (_raise_later)
+_DEFERRED = _HELD + ((signal.SIGALRM,) if hasattr(signal, "SIGALRM") else ())
+
 
 def exit_status(exc: BaseException) -> int:
     """Return the shell's exit status for an interrupt: 128 + the signal (130 for Ctrl-C).
@@ -102,9 +105,27 @@ def _raise_later(signum: int, frame) -> None:
     """
     cls = _EXCEPTIONS.get(int(signum), Interrupt)
     if not _inside_compiled(frame) or not hasattr(signal, "setitimer"):
+        _cancel_retry()
         raise cls
     signal.signal(signal.SIGALRM, functools.partial(_retry, int(signum)))
     signal.setitimer(signal.ITIMER_REAL, RETRY_S)
+
+
+def _retry_pending() -> int | None:
+    """Return the signal whose delivery a SIGALRM retry still holds back, or None."""
+    if not hasattr(signal, "SIGALRM"):
+        return None
+    pending = signal.getsignal(signal.SIGALRM)
+    if isinstance(pending, functools.partial) and pending.func is _retry:
+        return int(pending.args[0])
+    return None
+
+
+def _cancel_retry() -> None:
+    """Forget a held-back signal once one is delivered: one signal, one exception."""
+    if _retry_pending() is not None:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, signal.SIG_IGN)
 
 
 def _retry(signum: int, _alarm: int, frame) -> None:
@@ -160,12 +181,9 @@ def handled():
                     old[s] = signal.signal(s, _raise_later)
         yield
     finally:
-        held = None
         if alarm is not None:
             signal.setitimer(signal.ITIMER_REAL, 0)
-            pending = signal.getsignal(alarm)
-            if isinstance(pending, functools.partial) and pending.func is _retry:
-                held = pending.args[0]       # a signal still held back: deliver it now
+        held = _retry_pending()              # a signal still held back: deliver it now
         for s, h in old.items():
             signal.signal(s, h)
         if held is not None:
@@ -174,7 +192,7 @@ def handled():
 
 @contextlib.contextmanager
 def deferred():
-    """Hold SIGINT, SIGTERM and SIGHUP back for the duration of the block.
+    """Hold SIGINT, SIGTERM, SIGHUP (and SIGUSR1, SIGALRM) back for the block.
 
     Python runs signal handlers in the main thread only, so swapping the handlers for a
     recorder there makes the block atomic with respect to Ctrl-C and ``kill``: a signal
@@ -191,7 +209,7 @@ def deferred():
     got: list[int] = []
     old = {}
     try:
-        for s in _HELD:
+        for s in _DEFERRED:
             old[s] = signal.signal(s, lambda signum, _frame: got.append(signum))
         yield
     finally:

@@ -229,6 +229,39 @@ def test_signal_in_a_critical_step_is_held_back():
         assert done
 
 
+def test_a_signal_retried_from_compiled_code_is_held_back_too():
+    """A Ctrl-C that came inside numba is retried by SIGALRM; a critical step holds it.
+
+    The signal arrives in a frame of a module named like numba's, so its delivery is put
+    off (SIGALRM in RETRY_S s). That retry falls inside ``deferred()``: it must wait for
+    the end of the block, as the stop signals do, or it cuts a results folder's swap in
+    half (the previous folder left as ``.<name>.old-<pid>``).
+    """
+    from softobs import interrupts
+
+    fake_numba = {"__name__": "numba.fake", "os": os, "signal": signal}
+    exec("def inside():\n"
+         "    os.kill(os.getpid(), signal.SIGINT)\n"
+         "    for _ in range(1000):\n"
+         "        pass\n", fake_numba)
+    steps = []
+    alarm_before = signal.getsignal(signal.SIGALRM)
+    try:
+        with interrupts.handled():
+            fake_numba["inside"]()                  # held back: nothing raised here
+            steps.append("left numba")
+            try:
+                with interrupts.deferred():
+                    time.sleep(10 * interrupts.RETRY_S)  # the retry fires in here
+                    steps.append("block done")
+            except interrupts.Interrupt:
+                steps.append("delivered")
+    except KeyboardInterrupt:
+        steps.append("delivered again")             # one signal, one exception
+    assert steps == ["left numba", "block done", "delivered"]
+    assert signal.getsignal(signal.SIGALRM) == alarm_before
+
+
 def test_handlers_are_restored_after_a_command():
     before = [signal.getsignal(s) for s in SIGNALS]
     r = CliRunner().invoke(main, ["info"])
