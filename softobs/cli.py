@@ -27,7 +27,16 @@ DEFAULT_TABLES = "build/tables.npz"
 
 
 class _Command(click.Command):
-    """A command whose output paths and thread count are checked before it runs."""
+    """A command whose usage, output paths and thread count are checked before it runs.
+
+    ``usage``: a callable of the command's parameters (a dict) that raises
+    ``click.UsageError`` for combinations of options the command refuses; with click's
+    own checks, these usage errors (exit status 2) come before the thread count's.
+    """
+
+    def __init__(self, *args, usage=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.usage = usage
 
     def invoke(self, ctx):
         from softobs.parallel import threads_set
@@ -38,6 +47,8 @@ class _Command(click.Command):
                 opt = "-o/--output" if key == "output" else "--plot"
                 raise click.BadParameter("an empty name is not a path; give a file or "
                                          "folder name", ctx=ctx, param_hint=f"'{opt}'")
+        if self.usage is not None:
+            self.usage(ctx.params)
         threads_set()               # a bad SOFTOBS_NUM_THREADS stops any command at once
         return super().invoke(ctx)
 
@@ -412,7 +423,16 @@ def simulate(scenario, robot, observer, tables_path, output, force, quiet):
 
 
 # --------------------------------------------------------------------------- estimate
-@main.command(epilog="""\b
+def _estimate_usage(params) -> None:
+    """Refuse the combinations of estimate's options it cannot run (exit status 2)."""
+    if params.get("pressure_path") and len(params["logs"]) > 1:
+        raise click.UsageError("--pressure goes with a single log")
+    result_folders(params["logs"], params.get("output"))     # no two logs on one folder
+    if params.get("compress") and params.get("parquet"):
+        raise click.UsageError("--compress and --parquet exclude each other")
+
+
+@main.command(usage=_estimate_usage, epilog="""\b
 Examples:
   softobs estimate data/contact.csv.gz --tables build/tables.npz
   softobs estimate run1.csv run2.csv -o build/estimate --compress""")
@@ -478,11 +498,7 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
     from softobs.app.pipeline import ReadOptions
     from softobs.observe.observer import check_settings
 
-    if pressure_path and len(logs) > 1:
-        raise click.UsageError("--pressure goes with a single log")
-    outs = result_folders(logs, output)        # before any work: name clashes are usage
-    if compress and parquet:
-        raise click.UsageError("--compress and --parquet exclude each other")
+    outs = result_folders(logs, output)        # their names are checked (_estimate_usage)
     table_format = "parquet" if parquet else "csv.gz" if compress else "csv"
     _check_folders(outs, force)               # --force replaces only what softobs wrote
     for out in outs:

@@ -128,20 +128,45 @@ def test_an_unset_or_blank_thread_count_sets_none(monkeypatch, value):
     assert parallel.threads_set() is None
 
 
-def test_the_command_classs_usage_error_comes_before_the_thread_count(tmp_path, monkeypatch):
-    """An empty -o (checked by the command class, as click checks the options) is exit 2.
+def _usage_cases(tmp_path):
+    """Refused combinations of options: (arguments, the message's line, the output)."""
+    a, b = tmp_path / "a" / "log.csv", tmp_path / "b" / "log.csv"
+    for p in (a, b, tmp_path / "c" / "a" / "log.csv"):
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text("time,pressure\n")
+    out = tmp_path / "out"
+    return [
+        (["precompute", "-o", " "], "Error: Invalid value for '-o/--output': an empty name "
+         "is not a path; give a file or folder name", None),
+        (["estimate", str(a), "--compress", "--parquet", "-o", str(out)],
+         "Error: --compress and --parquet exclude each other", out),
+        (["estimate", str(a), str(b), "--pressure", str(a), "-o", str(out)],
+         "Error: --pressure goes with a single log", out),
+        (["estimate", str(a), str(b), str(tmp_path / "c" / "a" / "log.csv"), "-o", str(out)],
+         "Error: several logs would write to the same results folder (a_log); give them "
+         "distinct names", out),
+    ]
 
-    The usage checks inside a command's own body (estimate's --compress with --parquet)
-    come after the thread count.
-    """
+
+@pytest.mark.parametrize("threads", [None, "four"])
+def test_usage_errors_come_before_the_thread_count(tmp_path, monkeypatch, threads):
+    """click's checks, the command class's (an empty -o) and a command's own refused
+    combinations of options (estimate's) are usage errors: exit status 2, the one line,
+    before a bad SOFTOBS_NUM_THREADS is looked at and before any work."""
     from click.testing import CliRunner
 
     from softobs.cli import main
 
-    monkeypatch.setenv(parallel.ENV, "four")
-    r = CliRunner().invoke(main, ["precompute", "-o", " "])
-    assert r.exit_code == 2
-    assert "an empty name is not a path" in r.output
+    if threads is None:
+        monkeypatch.delenv(parallel.ENV, raising=False)
+    else:
+        monkeypatch.setenv(parallel.ENV, threads)
+    for args, line, written in _usage_cases(tmp_path):
+        r = CliRunner().invoke(main, args)
+        assert r.exit_code == 2, (args, r.output)
+        assert r.output.strip().splitlines()[-1] == line, args
+        assert "Traceback" not in r.output
+        assert written is None or not written.exists(), args
 
 
 @pytest.mark.parametrize("unset", [True, False])
