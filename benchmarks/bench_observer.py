@@ -4,8 +4,9 @@
 
 Reads data/*.csv.gz (``make data`` regenerates them), runs the observer with
 configs/observer-paper.yaml on the paper's noise-free LPV cases 1-3 and with the
-default configs/observer.yaml on the nonlinear logs, and prints the achieved numbers
-next to the targets.
+default configs/observer.yaml on the nonlinear logs (for the torque rows with its filter
+causal, as the observer runs online; the default's offline torques beside them), and
+prints the achieved numbers next to the targets.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from softobs.config.parse import load_observer_config, load_robot_config  # noqa: E402
+from softobs.contact.analysis import analyse  # noqa: E402
 from softobs.io.logs import read_log  # noqa: E402
 from softobs.model.dynamics import Model  # noqa: E402
 from softobs.model.tables import compute_tables  # noqa: E402
@@ -99,32 +101,57 @@ def main():
                      "<= 5 %", f"{100 * err:.2g} %", err <= 0.05))
         rows.append(("case 3", f"contact {what}: overshoot / step", "<= 10 %",
                      f"{100 * over:.2g} %", over <= 0.10))
-    # contact.yaml: steady contact, default model; frozen beside it
+    # contact.yaml and ramp_free.yaml: the observer's own torque, online, as issue 5 asks:
+    # its low-pass causal (the paper's). The default config runs it forward and backward
+    # (offline, zero phase: torque_filter_phase auto), which leaks a 0.25-s filter's
+    # tails into the 1.5-s steady window from both of its ends; and it writes tau_* from
+    # the structured contact estimate: both beside it, for comparison.
+    causal = dataclasses.replace(default, torque_filter_phase="causal")
     lg = logs["contact"]
     tt = truth(lg, "tau", coords)
     steady = (lg.time >= 2.5) & (lg.time < 4.0)
     contact_rms = rms(tt[steady])
+
+    def steady_error(tau):
+        return rms((tau - tt)[steady]) / contact_rms
+
     model_errs = {}
     for name in ("frozen", "linearized", "nonlinear"):
-        e = est("contact", dataclasses.replace(default, model=name))
-        model_errs[name] = rms((e.tau - tt)[steady]) / contact_rms
-    rows.append(("contact", f"steady tau RMS error / contact RMS ({default.model}, default)",
-                 "<= 10 %", f"{100 * model_errs[default.model]:.2g} %",
+        model_errs[name] = steady_error(est("contact", dataclasses.replace(causal,
+                                                                         model=name)).tau)
+    rows.append(("contact", f"steady tau RMS error / contact RMS (observer, {default.model},"
+                 " causal filter)", "<= 10 %", f"{100 * model_errs[default.model]:.2g} %",
                  model_errs[default.model] <= 0.10))
     for name in ("frozen", "linearized"):
         rows.append(("contact", f"  same with model {name}", "(for comparison)",
                      f"{100 * model_errs[name]:.3g} %", None))
+    e = est("contact", default)
+    written = analyse(model, e, default).structured
+    rows.append(("contact", "  same, default config: zero-phase filter (tau_observer_*)",
+                 "(for comparison)", f"{100 * steady_error(e.tau):.3g} %", None))
+    rows.append(("contact", "  same, default config: the written tau_* (structured)",
+                 "(for comparison)", f"{100 * steady_error(written.tau):.3g} %", None))
     lg = logs["ramp_free"]
     late = lg.time >= 1.0
-    e = est("ramp_free", default)
-    false = rms((e.tau - truth(lg, "tau", coords))[late]) / contact_rms
-    rows.append(("ramp_free", "false tau RMS (after 1 s) / contact RMS", "<= 5 %",
-                 f"{100 * false:.2g} %", false <= 0.05))
+
+    def false_torque(cfg):
+        e2 = est("ramp_free", cfg)
+        return rms((e2.tau - truth(lg, "tau", coords))[late]) / contact_rms, e2
+
+    false, _ = false_torque(causal)
+    rows.append(("ramp_free", "false tau RMS (after 1 s) / contact RMS (observer, causal "
+                 "filter)", "<= 5 %", f"{100 * false:.2g} %", false <= 0.05))
     for name in ("frozen", "linearized"):
-        e2 = est("ramp_free", dataclasses.replace(default, model=name))
-        f2 = rms((e2.tau - truth(lg, "tau", coords))[late]) / contact_rms
+        f2, _ = false_torque(dataclasses.replace(causal, model=name))
         rows.append(("ramp_free", f"  same with model {name}", "(for comparison)",
                      f"{100 * f2:.3g} %", None))
+    f2, e2 = false_torque(default)
+    rows.append(("ramp_free", "  same, default config: zero-phase filter (tau_observer_*)",
+                 "(for comparison)", f"{100 * f2:.3g} %", None))
+    written = analyse(model, e2, default).structured
+    f3 = rms((written.tau - truth(lg, "tau", coords))[late]) / contact_rms
+    rows.append(("ramp_free", "  same, default config: the written tau_* (structured)",
+                 "(for comparison)", f"{100 * f3:.3g} %", None))
     # experiment: marker residual after the first second
     lg = logs["experiment"]
     e = est("experiment", default)
