@@ -229,7 +229,7 @@ def test_signal_in_a_critical_step_is_held_back():
         assert done
 
 
-def test_a_signal_retried_from_compiled_code_is_held_back_too():
+def test_a_signal_retried_from_compiled_code_is_held_back_too(monkeypatch):
     """A Ctrl-C that came inside numba is retried by SIGALRM; a critical step holds it.
 
     The signal arrives in a frame of a module named like numba's, so its delivery is put
@@ -239,6 +239,9 @@ def test_a_signal_retried_from_compiled_code_is_held_back_too():
     """
     from softobs import interrupts
 
+    # the retry comes 0.5 s after the signal: long after the block has begun, however
+    # slow the machine
+    monkeypatch.setattr(interrupts, "RETRY_S", 0.5)
     fake_numba = {"__name__": "numba.fake", "os": os, "signal": signal}
     exec("def inside():\n"
          "    os.kill(os.getpid(), signal.SIGINT)\n"
@@ -252,7 +255,7 @@ def test_a_signal_retried_from_compiled_code_is_held_back_too():
             steps.append("left numba")
             try:
                 with interrupts.deferred():
-                    time.sleep(10 * interrupts.RETRY_S)  # the retry fires in here
+                    time.sleep(2 * interrupts.RETRY_S)   # the retry fires in here
                     steps.append("block done")
             except interrupts.Interrupt:
                 steps.append("delivered")
