@@ -25,6 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from softobs.config.parse import load_observer_config, load_robot_config  # noqa: E402
 from softobs.contact.analysis import analyse  # noqa: E402
+from softobs.errors import ComputationError  # noqa: E402
 from softobs.io.logs import read_log  # noqa: E402
 from softobs.model.dynamics import Model  # noqa: E402
 from softobs.model.tables import compute_tables  # noqa: E402
@@ -58,6 +59,76 @@ def step_metrics(t, tau_hat, tau, t0, delay=0.3, window=1.0):
     span = (t >= t0) & (t < t0 + window)
     over = np.max((tau_hat[span] - after) * np.sign(step)) / big
     return err, max(over, 0.0)
+
+
+def with_gains(cfg, **kw):
+    """The config with every subsystem's gains changed (``L=20.0``, ``k2=20.0``)."""
+    return dataclasses.replace(cfg, gains=tuple(dataclasses.replace(g, **kw)
+                                                for g in cfg.gains))
+
+
+def residual_mm(lg, e):
+    """Marker residual RMS after the first second, mm (3-D distances, missing left out)."""
+    late = lg.time >= 1.0
+    miss = np.isnan(lg.markers).any(axis=2)
+    return 1e3 * rms(np.linalg.norm(lg.markers - e.markers, axis=2)[late][~miss[late]])
+
+
+def departures(est, logs, coords, default, paper) -> list:
+    """The numbers of docs/observer.md's departures from the paper: (what, measured)."""
+    rows = []
+    lg = logs["case1"]
+
+    def case1(cfg):
+        e = est("case1", cfg)
+        return [max(after_switch_error(lg.time, getattr(e, k) - truth(lg, k, coords),
+                                       [0, 1, 2, 3], 0.3)) for k in ("q", "qd")]
+
+    # integration: implicit Euler against explicit Euler with substeps (case 1)
+    for label, cfg in [("implicit Euler", paper)] + [
+            (f"explicit Euler, {k} substep(s)", dataclasses.replace(paper, method="explicit",
+                                                                   substeps=k))
+            for k in (1, 4, 16)]:
+        eq, eqd = case1(cfg)
+        rows.append((f"case 1, {label}: max q / qdot error from 0.3 s after each switch",
+                     f"{eq:.2g} rad / {eqd:.2g} rad/s"))
+    # the paper's own state (q^, p^, tau^), explicit: corrections scaled by M_j or not
+    for form in ("literal", "scaled"):
+        for k in (4, 100):
+            cfg = dataclasses.replace(paper, parameterization="torque", form=form,
+                                      method="explicit", substeps=k)
+            try:
+                got = f"max q error {case1(cfg)[0]:.2g} rad"
+            except ComputationError as exc:
+                got = str(exc).split(";")[0]
+            rows.append((f"case 1, torque state, {form} form, explicit, {k} substeps", got))
+    # L and the torque filter (causal) on contact.yaml; L on ramp_free.yaml
+    causal = dataclasses.replace(default, torque_filter_phase="causal")
+    lg = logs["contact"]
+    tt = truth(lg, "tau", coords)
+    steady = (lg.time >= 2.5) & (lg.time < 4.0)
+    contact_rms = rms(tt[steady])
+    ramp = logs["ramp_free"]
+    late = ramp.time >= 1.0
+    for L in (20.0, 100.0, 2000.0):
+        errs = []
+        for f in (0.0, 0.1, 0.25):
+            e = est("contact", dataclasses.replace(with_gains(causal, L=L), torque_filter=f))
+            errs.append(f"{100 * rms((e.tau - tt)[steady]) / contact_rms:.3g} %")
+        e2 = est("ramp_free", with_gains(causal, L=L))
+        false = rms((e2.tau - truth(ramp, "tau", coords))[late]) / contact_rms
+        rows.append((f"L = {L:g}: contact steady tau error with filter 0 / 0.1 / 0.25 s; "
+                     "ramp_free false tau (0.25 s); contact marker residual",
+                     f"{' / '.join(errs)}; {100 * false:.3g} %; {residual_mm(lg, e):.3g} mm"))
+    # a linear gain k2 fits the noisy markers more tightly (experiment)
+    lg = logs["experiment"]
+    late = lg.time >= 1.0
+    for k2 in (0.0, 20.0):
+        e = est("experiment", with_gains(default, k2=k2))
+        qerr = rms((e.q - truth(lg, "q", coords))[late])
+        rows.append((f"experiment, k2 = {k2:g}: marker residual; q RMS error after 1 s",
+                     f"{residual_mm(lg, e):.3g} mm; {qerr:.3g} rad"))
+    return rows
 
 
 def main():
@@ -171,6 +242,12 @@ def main():
     for r in rows:
         ok = "" if r[4] is None else ("yes" if r[4] else "**no**")
         print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]} | {ok} |")
+
+    print("\n## Departures from the paper (docs/observer.md)\n")
+    print("| run | measured |")
+    print("|---|---|")
+    for what, got in departures(est, logs, coords, default, paper):
+        print(f"| {what} | {got} |")
 
     # speed on the 50-s, 240 Hz experiment
     lg = logs["experiment"]
