@@ -552,8 +552,9 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
                            progress=progress)
     failed = [r for r in results if not r.ok]
     if failed:
-        for r in failed:
-            _say(f"failed: {r.path}: {r.error}")
+        for r in failed:          # the log's name once: most errors begin with it
+            named = r.error.startswith(f"{r.path}:")
+            _say(f"failed: {r.error}" if named else f"failed: {r.path}: {r.error}")
         raise click.ClickException(f"{len(failed)} of {len(logs)} logs failed: "
                                    f"{', '.join(r.path for r in failed)}")
 

@@ -313,7 +313,9 @@ def test_multi_log_failure_keeps_the_others_and_lists_it(tmp_path, good):
     assert r.exit_code == 1
     errors = [ln for ln in r.output.splitlines() if ln.startswith("Error: ")]
     assert len(errors) == 1 and "b.csv" in errors[0] and "1 of 2 logs failed" in errors[0]
-    assert any(ln.startswith(f"failed: {tmp_path / 'b.csv'}: ") for ln in r.output.splitlines())
+    line = [ln for ln in r.output.splitlines() if ln.startswith("failed: ")]
+    assert len(line) == 1 and line[0].startswith(f"failed: {tmp_path / 'b.csv'}: ")
+    assert line[0].count(str(tmp_path / "b.csv")) == 1       # the log named once
     assert sorted(os.listdir(tmp_path / "out")) == ["a"]
     assert (tmp_path / "out" / "a" / "manifest.json").is_file()
 
