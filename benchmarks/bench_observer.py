@@ -224,17 +224,13 @@ def main():
     rows.append(("ramp_free", "  same, default config: the written tau_* (structured)",
                  "(for comparison)", f"{100 * f3:.3g} %", None))
     # experiment: marker residual after the first second
-    lg = logs["experiment"]
-    e = est("experiment", default)
-    late = lg.time >= 1.0
-    miss = np.isnan(lg.markers).any(axis=2)
-    res = np.linalg.norm(lg.markers - e.markers, axis=2)[late][~miss[late]]
-    sigma = 1e-4
+    res = residual_mm(logs["experiment"], est("experiment", default))
+    sigma = 0.1                                                      # mm, per axis
     rows.append(("experiment", "marker residual RMS after 1 s / (sqrt(3) sigma), 3-D noise",
-                 "<= 2", f"{rms(res) / (np.sqrt(3) * sigma):.2f} ({rms(res) * 1e3:.3f} mm)",
-                 rms(res) <= 2 * np.sqrt(3) * sigma))
+                 "<= 2", f"{res / (np.sqrt(3) * sigma):.2f} ({res:.3f} mm)",
+                 res <= 2 * np.sqrt(3) * sigma))
     rows.append(("experiment", "  the same against the per-axis sigma = 0.1 mm", "(stricter)",
-                 f"{rms(res) / sigma:.2f}", None))
+                 f"{res / sigma:.2f}", None))
 
     print("## Acceptance (issue 5)\n")
     print("| log | quantity | target | achieved | pass |")

@@ -48,7 +48,12 @@ class _Command(click.Command):
                 raise click.BadParameter("an empty name is not a path; give a file or "
                                          "folder name", ctx=ctx, param_hint=f"'{opt}'")
         if self.usage is not None:
-            self.usage(ctx.params)
+            try:
+                self.usage(ctx.params)
+            except click.UsageError as exc:      # with the command's usage, as click's own
+                if exc.ctx is None:
+                    exc.ctx, exc.cmd = ctx, ctx.command
+                raise
         threads_set()               # a bad SOFTOBS_NUM_THREADS stops any command at once
         return super().invoke(ctx)
 

@@ -197,7 +197,9 @@ def deferred():
     Python runs signal handlers in the main thread only, so swapping the handlers for a
     recorder there makes the block atomic with respect to Ctrl-C and ``kill``: a signal
     that arrives inside is delivered (its previous handler called) when the block ends.
-    In other threads the block runs unchanged.
+    A signal that is ignored (a worker's SIGINT, ``nohup``'s SIGHUP) stays ignored, so
+    it cannot take the place of one that is not. In other threads the block runs
+    unchanged.
 
     Yields
     ------
@@ -210,11 +212,13 @@ def deferred():
     old = {}
     try:
         for s in _DEFERRED:
-            old[s] = signal.signal(s, lambda signum, _frame: got.append(signum))
+            if signal.getsignal(s) != signal.SIG_IGN:     # an ignored signal stays so
+                old[s] = signal.signal(s, lambda signum, _frame: got.append(signum))
         yield
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        with _blocked():           # here a signal waits until every handler is back
+            for s, h in old.items():
+                signal.signal(s, h)
         if got:
             signum = got[0]
             handler = old[signum]
@@ -222,6 +226,19 @@ def deferred():
                 handler(signum, None)
             elif handler == signal.SIG_DFL:
                 signal.raise_signal(signum)
+
+
+@contextlib.contextmanager
+def _blocked():
+    """Block the signals deferred() holds while the block runs (POSIX; else nothing)."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 def as_worker(running, stopped) -> None:

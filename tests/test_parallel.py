@@ -164,7 +164,11 @@ def test_usage_errors_come_before_the_thread_count(tmp_path, monkeypatch, thread
     for args, line, written in _usage_cases(tmp_path):
         r = CliRunner().invoke(main, args)
         assert r.exit_code == 2, (args, r.output)
-        assert r.output.strip().splitlines()[-1] == line, args
+        lines = r.output.strip().splitlines()
+        # click's form: the usage, where to find help, then the one Error: line
+        assert lines[0].startswith(f"Usage: main {args[0]} [OPTIONS]"), (args, r.output)
+        assert lines[1] == f"Try 'main {args[0]} --help' for help.", (args, r.output)
+        assert lines[-1] == line and sum(ln.startswith("Error:") for ln in lines) == 1, args
         assert "Traceback" not in r.output
         assert written is None or not written.exists(), args
 

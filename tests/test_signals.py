@@ -265,6 +265,37 @@ def test_a_signal_retried_from_compiled_code_is_held_back_too(monkeypatch):
     assert signal.getsignal(signal.SIGALRM) == alarm_before
 
 
+class _Stopped(Exception):
+    pass
+
+
+def test_an_ignored_signal_in_a_critical_step_does_not_hide_another():
+    """A worker ignores SIGINT (its parent decides); a Ctrl-C to the group inside the
+    block must not take the place of the parent's stop (SIGUSR1) that follows it."""
+    from softobs import interrupts
+
+    def stop(_signum, _frame):
+        raise _Stopped
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGUSR1)}
+    steps = []
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGUSR1, stop)
+        with pytest.raises(_Stopped):
+            with interrupts.deferred():
+                os.kill(os.getpid(), signal.SIGINT)      # ignored, as before the block
+                os.kill(os.getpid(), signal.SIGUSR1)     # held back, then delivered
+                for _ in range(1000):
+                    pass
+                steps.append("block done")
+        assert steps == ["block done"]
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
+
+
 def test_handlers_are_restored_after_a_command():
     before = [signal.getsignal(s) for s in SIGNALS]
     r = CliRunner().invoke(main, ["info"])
