@@ -229,12 +229,12 @@ def deferred():
 
 
 @contextlib.contextmanager
-def _blocked():
-    """Block the signals deferred() holds while the block runs (POSIX; else nothing)."""
+def _blocked(signals=_DEFERRED):
+    """Block ``signals`` in this thread while the block runs (POSIX; else nothing)."""
     if not hasattr(signal, "pthread_sigmask"):
         yield
         return
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED)
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
     try:
         yield
     finally:
@@ -317,15 +317,11 @@ def held_for_children():
     ------
     None
     """
-    if not hasattr(signal, "pthread_sigmask") or \
-            threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
-    try:
+    with _blocked(_HELD):
         yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def stop_workers() -> None:
