@@ -499,17 +499,24 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
              per_sample_forces, markers_frame, force_residual, compress, parquet, quiet,
              jobs, dask_address, contacts=None):
     """Run the observer over marker logs and write one results folder per log."""
-    from softobs.app.batch import Shared, run_many
-    from softobs.app.pipeline import ReadOptions
-    from softobs.observe.observer import check_settings
+    from softobs.io.readers import check_inputs
 
     outs = result_folders(logs, output)        # their names are checked (_estimate_usage)
     table_format = "parquet" if parquet else "csv.gz" if compress else "csv"
     _check_folders(outs, force)               # --force replaces only what softobs wrote
+    if len(logs) == 1 and not dask_address:
+        # a typo in a path is told before the second of the model and tables (the files
+        # of several logs are each log's own failure; dask's workers read theirs)
+        check_inputs(logs[0], marker_map=marker_map, pressure_path=pressure_path)
     for out in outs:
         if force and os.path.isdir(os.path.join(out, "report")):
             _say(f"Warning: {out}/report (made from the old results) is replaced with them; "
                  f"rerun 'softobs report {out}'")
+
+    from softobs.app.batch import Shared, run_many
+    from softobs.app.pipeline import ReadOptions
+    from softobs.observe.observer import check_settings
+
     ctx = click.get_current_context()
     rcfg, ocfg, model, tables, note = resolve_tables(ctx, robot, observer, tables_path, quiet)
     over = {k: v for k, v in (("model", model_name), ("measurement", measurement)) if v}

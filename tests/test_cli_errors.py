@@ -333,3 +333,47 @@ def test_results_folders_get_distinct_names(tmp_path, good):
                                   str(good / "t.npz"), "-o", str(out), "--quiet"])
     assert r.exit_code == 0, r.output
     assert sorted(p.name for p in out.iterdir()) == ["a_run", "b_run"]
+
+
+@pytest.mark.parametrize("missing, named", [
+    (("log",), "log"), (("pressure",), "pressure"), (("map",), "map"),
+    (("log", "pressure"), "log"), (("map", "log"), "map")])
+def test_a_missing_file_of_one_log_is_told_before_the_tables(tmp_path, good, monkeypatch,
+                                                             missing, named):
+    """A typo in a path: the one Error line read_any would give, and no tables computed."""
+    import softobs.model.tables as tables
+
+    def not_wanted(*a, **k):
+        raise AssertionError("the tables were computed for a log that is not there")
+
+    monkeypatch.setattr(tables, "compute_tables", not_wanted)
+    files = {"log": good / "log.csv", "pressure": tmp_path / "p.csv",
+             "map": tmp_path / "map.yaml"}
+    files["pressure"].write_text("time,pressure\n0,3\n10,3\n")
+    files["map"].write_text("markers: {}\n")
+    for k in missing:
+        files[k] = tmp_path / f"no-{k}.csv"
+    r = CliRunner().invoke(main, ["estimate", str(files["log"]), "--pressure",
+                                  str(files["pressure"]), "--marker-map", str(files["map"]),
+                                  "-o", str(tmp_path / "out")])
+    assert r.exit_code == 1, r.output
+    assert r.stderr == (f"Error: {files[named]}: file not found (looked for "
+                        f"{files[named]}); check the path\n")
+    assert not (tmp_path / "out").exists()
+
+
+def test_check_file_says_what_read_bytes_says(tmp_path):
+    """The same message for a missing file, a folder and a path through a file."""
+    from softobs.errors import DataError
+    from softobs.io.text import check_file, read_bytes
+
+    (tmp_path / "dir.csv").mkdir()
+    (tmp_path / "file").write_text("x")
+    for name in ("nope.csv", "dir.csv", "file/below.csv"):
+        path = str(tmp_path / name)
+        with pytest.raises(DataError) as opened:
+            read_bytes(path)
+        with pytest.raises(DataError) as checked:
+            check_file(path)
+        assert str(checked.value) == str(opened.value)
+    check_file(str(tmp_path / "file"))      # a readable file passes

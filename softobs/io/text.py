@@ -1,15 +1,18 @@
 """What every reader of a user's file shares: opening it, and checking its time column.
 
 :func:`read_bytes` turns the operating system's errors into one
-:class:`~softobs.errors.DataError` naming the file and the fix; :func:`check_time` refuses
+:class:`~softobs.errors.DataError` naming the file and the fix, and :func:`check_file`
+gives the same errors without opening the file; :func:`check_time` refuses
 a time column that is too short, not finite or not strictly increasing, naming the
 sample (a line, a frame or an array index) where it goes wrong.
 """
 
 from __future__ import annotations
 
+import errno
 import math
 import os
+import stat
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
@@ -46,14 +49,43 @@ def read_bytes(path: str, n: int | None = None) -> bytes:
     try:
         with open(path, "rb") as fh:
             return fh.read() if n is None else fh.read(n)
-    except FileNotFoundError:
-        raise DataError(
-            f"{path}: file not found (looked for {os.path.abspath(path)}); check the path"
-        ) from None
-    except IsADirectoryError:
-        raise DataError(f"{path}: is a folder, not a log; give the log file") from None
     except OSError as exc:
-        raise DataError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
+        raise _file_error(path, exc) from None
+
+
+def check_file(path: str) -> None:
+    """Refuse a missing file, a folder or a file this process may not read, as :func:`read_bytes`.
+
+    The file is not opened: a named pipe's stream is left whole for its reader.
+
+    Parameters
+    ----------
+    path : str
+        The file.
+
+    Raises
+    ------
+    DataError
+        With :func:`read_bytes`' message for the same fault.
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        raise _file_error(path, exc) from None
+    if stat.S_ISDIR(mode):
+        raise _file_error(path, IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR)))
+    if not os.access(path, os.R_OK):
+        raise _file_error(path, PermissionError(errno.EACCES, os.strerror(errno.EACCES)))
+
+
+def _file_error(path: str, exc: OSError) -> DataError:
+    """Return the one message of each way a file cannot be read."""
+    if isinstance(exc, FileNotFoundError):
+        return DataError(
+            f"{path}: file not found (looked for {os.path.abspath(path)}); check the path")
+    if isinstance(exc, IsADirectoryError):
+        return DataError(f"{path}: is a folder, not a log; give the log file")
+    return DataError(f"{path}: cannot read the file: {exc.strerror or exc}")
 
 
 #: the largest plausible |time| (s), and the smallest time step read as a sampling interval

@@ -27,9 +27,32 @@ from softobs.io.readers.markermap import load_marker_map, resolve_markers
 from softobs.io.readers.motive import read_motive
 from softobs.io.readers.softobs_log import read_softobs
 from softobs.io.readers.vicon import read_vicon
+from softobs.io.text import check_file
 from softobs.units import LENGTH_UNITS, PRESSURE_UNITS
 
 _READERS = {"motive": read_motive, "vicon": read_vicon, "c3d": read_c3d}
+
+
+def check_inputs(
+    path: str | os.PathLike[str],
+    *,
+    marker_map: str | os.PathLike[str] | Mapping[str, object] | None = None,
+    pressure_path: str | os.PathLike[str] | None = None,
+) -> None:
+    """Refuse a missing or unreadable file among those :func:`read_any` would read.
+
+    The marker map, the log and the pressure file, in the order :func:`read_any` reads
+    them, with its messages; none is opened (a named pipe keeps its stream). A command
+    can so refuse a typo in a path before it spends a second on the model and tables.
+
+    Raises
+    ------
+    DataError
+        The first file that is missing, a folder or not readable.
+    """
+    for f in (marker_map, path, pressure_path):
+        if f is not None and not isinstance(f, Mapping):
+            check_file(os.fspath(f))
 
 
 def read_any(
