@@ -824,3 +824,16 @@ def test_gunzip_reads_every_member_and_refuses_damage_and_bombs():
     assert len(_gunzip(bomb, 10_000, "x")) == 10_000
     with pytest.raises(LimitError):
         _gunzip(bomb, 9_999, "x")
+
+
+@pytest.mark.parametrize("unit, said", [
+    ("m", "is 16.43 m, more than 5 m"), ("cm", "is 1643 cm = 16.43 m, more than 5 m")])
+def test_the_marker_unit_message_gives_a_value_in_m_once(unit, said):
+    """Markers about 16 m out: the value in the file's unit, and in m only if it is not m."""
+    from softobs.io.logs import check_marker_range
+
+    y = np.full((10, 2, 3), 16.43 / np.sqrt(3.0))
+    with pytest.raises(DataError) as exc:
+        check_marker_range("log.csv", y, unit)
+    assert f"log.csv: the markers' median distance from the root-disc origin {said}; " \
+        in str(exc.value), str(exc.value)

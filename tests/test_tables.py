@@ -326,3 +326,22 @@ def test_load_refuses_pickled_objects(tables, tmp_path):
     np.savez(path, **arrays)
     with pytest.raises(DataError):
         OperatingTables.load(path)
+
+
+@pytest.mark.parametrize("kind", ["log", "folder", "other npz"])
+def test_a_file_that_is_not_tables_is_never_offered_as_precompute_output(tmp_path, kind):
+    """The fix names another path: 'precompute -o' of the given one would overwrite it."""
+    path = tmp_path / ("t" if kind == "folder" else "run.csv" if kind == "log" else "x.npz")
+    if kind == "folder":
+        path.mkdir()
+    elif kind == "log":
+        path.write_text("time,pressure\n0,1\n")
+    else:
+        np.savez(path, weights=np.zeros(3))
+    with pytest.raises(DataError) as exc:
+        OperatingTables.load(path)
+    msg = str(exc.value)
+    assert msg.startswith(f"{path}: "), msg
+    assert "not a softobs tables file" in msg or "is a folder, not a tables file" in msg, msg
+    assert f"-o {path}" not in msg and "another softobs version" not in msg, msg
+    assert "softobs precompute -o build/tables.npz" in msg

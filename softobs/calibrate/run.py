@@ -85,7 +85,8 @@ def _read(cal: CalibrationConfig, rcfg: RobotConfig, model):
                 raise DataError(f"{spec.where}.loads[{j}].disc: the robot ({rcfg.source}) has "
                                 f"discs 1..{rcfg.n_discs}, got {load.disc}")
         if not os.path.isfile(spec.path):
-            raise DataError(f"{spec.where}.log: {spec.path}: no such file")
+            raise DataError(f"{spec.where}.log: {spec.path}: no such file; check the path "
+                            "(relative paths are taken from the calibration file's folder)")
         try:
             log = read_any(spec.path, rcfg.marker_names, fmt=spec.fmt,
                            pressure_path=spec.pressure_path, pressure_unit=spec.pressure_unit,

@@ -65,6 +65,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 import re
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -442,7 +443,8 @@ def read_text(path: str | PathLike[str]) -> str:
         if len(data) > cap:
             raise LimitError(limits.message("config_bytes", f"{name}: the file"))
     except FileNotFoundError:
-        raise _error(f"{name}: no such file") from None
+        raise _error(f"{name}: no such file (looked for {os.path.abspath(name)}); check the "
+                     "path") from None
     except IsADirectoryError:
         raise _error(f"{name}: is a directory, not a file") from None
     except PermissionError:

@@ -261,16 +261,6 @@ def _read_capped(fh, cap: int, subject: str) -> bytes:
             raise LimitError(limits.message("input_bytes", subject))
 
 
-def _check_regular(path: str) -> None:
-    """Refuse a device (``/dev/zero``, a disk): it is not a log and may never end."""
-    try:
-        mode = os.stat(path).st_mode
-    except OSError:
-        return                      # open() reports it
-    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
-        raise DataError(f"{path}: is a device, not a file; give a CSV file")
-
-
 def read_log_text(path: str) -> str:
     r"""Return the file's text: gunzipped if gzip, decoded, newlines normalized to ``'\n'``.
 
@@ -283,8 +273,7 @@ def read_log_text(path: str) -> str:
 def _read_raw(path: str) -> bytes:
     """Return the file's bytes, gunzipped if gzip (capped: ``softobs.limits``)."""
     cap = int(limits.value("input_bytes"))
-    _check_regular(path)
-    raw = read_bytes(path, cap + 1)             # the file errors of every reader
+    raw = read_bytes(path, cap + 1)   # the file errors of every reader (devices, pipes too)
     if len(raw) > cap:
         raise LimitError(limits.message("input_bytes", f"{path}: the file"))
 
@@ -1074,9 +1063,11 @@ def check_marker_range(path: str, markers_m: np.ndarray, unit: str) -> None:
         if score < best_score:
             best, best_score = other, score
     side = "more than 5 m" if median > _MARKER_MAX_M else "less than 0.1 mm"
+    # (in m already: the value once)
+    value = f"{raw:.4g} {unit}" + ("" if unit == "m" else f" = {median:.4g} m")
     msg = (
-        f"{path}: the markers' median distance from the root-disc origin is {raw:.4g} {unit} "
-        f"= {median:.4g} m, {side}; the marker columns look like the wrong unit."
+        f"{path}: the markers' median distance from the root-disc origin is {value}, "
+        f"{side}; the marker columns look like the wrong unit."
     )
     if best is not None:
         msg += (

@@ -46,6 +46,7 @@ def read_bytes(path: str, n: int | None = None) -> bytes:
     DataError
         When the file is missing, a folder or unreadable.
     """
+    _check_kind(path)
     try:
         with open(path, "rb") as fh:
             return fh.read() if n is None else fh.read(n)
@@ -54,9 +55,9 @@ def read_bytes(path: str, n: int | None = None) -> bytes:
 
 
 def check_file(path: str) -> None:
-    """Refuse a missing file, a folder or a file this process may not read, as :func:`read_bytes`.
+    """Refuse what :func:`read_bytes` refuses, with its messages, without opening the file.
 
-    The file is not opened: a named pipe's stream is left whole for its reader.
+    A missing file, a folder, a device, a pipe or a file this process may not read.
 
     Parameters
     ----------
@@ -68,14 +69,29 @@ def check_file(path: str) -> None:
     DataError
         With :func:`read_bytes`' message for the same fault.
     """
-    try:
-        mode = os.stat(path).st_mode
-    except OSError as exc:
-        raise _file_error(path, exc) from None
+    mode = _check_kind(path)
     if stat.S_ISDIR(mode):
         raise _file_error(path, IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR)))
     if not os.access(path, os.R_OK):
         raise _file_error(path, PermissionError(errno.EACCES, os.strerror(errno.EACCES)))
+
+
+def _check_kind(path: str) -> int:
+    """Refuse a device or a pipe; return the file's mode.
+
+    A device may never end; a pipe's stream can be read only once, and softobs reads a
+    file's start for its format, then the whole file.
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        raise _file_error(path, exc) from None
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        raise DataError(f"{path}: is a device, not a file; give a file")
+    if stat.S_ISFIFO(mode) or stat.S_ISSOCK(mode):
+        raise DataError(f"{path}: is a pipe, not a file (softobs reads a file more than "
+                        "once); save the stream to a file and give that")
+    return mode
 
 
 def _file_error(path: str, exc: OSError) -> DataError:
@@ -84,7 +100,7 @@ def _file_error(path: str, exc: OSError) -> DataError:
         return DataError(
             f"{path}: file not found (looked for {os.path.abspath(path)}); check the path")
     if isinstance(exc, IsADirectoryError):
-        return DataError(f"{path}: is a folder, not a log; give the log file")
+        return DataError(f"{path}: is a folder, not a file; give the file's path")
     return DataError(f"{path}: cannot read the file: {exc.strerror or exc}")
 
 

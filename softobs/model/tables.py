@@ -109,6 +109,9 @@ class OperatingTables:
         names = [f.name for f in fields(cls)]
         data = _read_npz(path, names)
         missing = [k for k in names if k not in data]
+        if len(missing) == len(names):     # an .npz of something else altogether
+            raise DataError(f"{path}: not a softobs tables file (an .npz archive without "
+                            f"any of the tables' arrays); {_GIVE}")
         if missing:
             raise DataError(f"{path}: tables file lacks {', '.join(missing)}; it was written "
                             f"by another softobs version (rerun 'softobs precompute')")
@@ -158,6 +161,9 @@ class OperatingTables:
 _TEXT_KEYS = ("robot_yaml", "observer_yaml", "softobs_version")
 _NAME_KEYS = ("coords", "marker_names")
 _RERUN = "the file is damaged or not softobs's; rerun 'softobs precompute'"
+#: the fix for a file that is not tables at all (never its own path as precompute's -o:
+#: that would overwrite it)
+_GIVE = "give the tables' path, or make tables with 'softobs precompute -o build/tables.npz'"
 #: the arrays whose every value must be finite
 _FINITE_KEYS = ("pressures", "q", "M", "dLdq", "Q", "b", "K", "D", "C1", "y")
 
@@ -173,9 +179,10 @@ def _read_npz(path, names) -> dict[str, np.ndarray]:
     if not os.path.exists(path):
         raise DataError(f"{path}: tables file not found; make one with "
                         f"'softobs precompute -o {path}'")
+    if os.path.isdir(path):
+        raise DataError(f"{path}: is a folder, not a tables file; {_GIVE}")
     if not os.path.isfile(path) or not zipfile.is_zipfile(path):
-        raise DataError(f"{path}: not a softobs tables file (not an .npz archive); make "
-                        f"one with 'softobs precompute -o {path}'")
+        raise DataError(f"{path}: not a softobs tables file (not an .npz archive); {_GIVE}")
     cap_array = limits.value("table_bytes")
     cap_text = limits.value("config_bytes")
     out = {}
@@ -207,8 +214,7 @@ def _read_npz(path, names) -> dict[str, np.ndarray]:
     except (DataError, LimitError):
         raise
     except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError, EOFError ...
-        raise DataError(f"{path}: not a softobs tables file ({exc}); make one with "
-                        f"'softobs precompute'") from None
+        raise DataError(f"{path}: not a softobs tables file ({exc}); {_GIVE}") from None
     return out
 
 
