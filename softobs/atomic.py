@@ -25,6 +25,7 @@ import re
 import secrets
 import shutil
 import types
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -110,8 +111,9 @@ def _read_small_json(path: str, limit: int = 1 << 22) -> object:
         return None
 
 
-#: the file types of a report folder (softobs report)
-_REPORT_SUFFIXES = (".png", ".pdf", ".gif", ".html", ".csv", ".svg")
+#: the file types of a report folder (softobs report), and its one table
+_REPORT_SUFFIXES = (".png", ".pdf", ".gif", ".html", ".svg")
+_REPORT_TABLES = ("errors.csv",)
 
 
 def softobs_wrote(path: str | os.PathLike[str]) -> bool:
@@ -151,8 +153,15 @@ def softobs_wrote(path: str | os.PathLike[str]) -> bool:
     except OSError:
         return False
     return b"report made by softobs" in page and all(
-        e.endswith(_REPORT_SUFFIXES) and os.path.isfile(os.path.join(path, e))
-        for e in entries)
+        (e.endswith(_REPORT_SUFFIXES) or e in _REPORT_TABLES)
+        and os.path.isfile(os.path.join(path, e)) for e in entries)
+
+
+def _inside(path: str, folder: str) -> bool:
+    """Whether `path` (the name itself, or what it links to) lies in `folder`."""
+    top = os.path.realpath(folder).rstrip(os.sep) + os.sep
+    return any((p.rstrip(os.sep) + os.sep).startswith(top)
+               for p in (os.path.abspath(path), os.path.realpath(path)))
 
 
 def _pid_alive(pid: int) -> bool:
@@ -1012,13 +1021,17 @@ class ResultsFolder:
     Parameters
     ----------
     path : str or os.PathLike
-        The results folder. Missing parent directories are created.
+        The results folder. Missing parent directories are created (and removed again
+        when the block fails, if they are still empty).
     force : bool, optional
         Allow replacing an existing, non-empty folder that softobs wrote
         (:func:`softobs_wrote`); any other folder is always refused. Without it a
         non-empty folder is an error raised on entering the block, before any work. With it the old
         folder is replaced only at the very end (renamed away, the new one renamed in,
         the old one deleted). An existing empty folder is replaced without `force`.
+    keep : sequence of str or os.PathLike, optional
+        Files that must outlive the run (its inputs): `force` never replaces a folder
+        that holds one of them.
 
     Attributes
     ----------
@@ -1037,11 +1050,14 @@ class ResultsFolder:
     ------
     DataError
         On entering: `path` exists and is not a directory, or is a non-empty directory
-        and `force` is False.
+        and `force` is False, or a parent of it is a file; with `force`, the folder was
+        not written by softobs or holds a file of `keep`.
     """
 
-    def __init__(self, path: str | os.PathLike[str], force: bool = False) -> None:
+    def __init__(self, path: str | os.PathLike[str], force: bool = False,
+                 keep: Sequence[str | os.PathLike[str]] = ()) -> None:
         self._given = os.fspath(path)
+        self._keep = tuple(os.fspath(k) for k in keep)
         if not self._given.strip():
             raise DataError("the results folder name is empty; give a folder name with -o")
         self.path = os.path.abspath(self._given)
@@ -1053,6 +1069,7 @@ class ResultsFolder:
         self._files: list[str] = []
         self._state = "new"  # new -> open -> done
         self.notes: list[str] = []
+        self._made: list[str] = []  # the missing parents this block created, deepest first
 
     # -- checks ------------------------------------------------------------------------
     def _target_state(self) -> str:
@@ -1073,7 +1090,12 @@ class ResultsFolder:
         )
 
     def _check_replaceable(self) -> None:
-        """Refuse to replace a folder softobs did not write, or the current folder."""
+        """Refuse to replace the current folder, a stranger's, or one that holds an input.
+
+        A folder softobs did not write is refused, and so is one of softobs's that holds
+        a file of ``keep`` (an input of the run, such as an old ``estimates.csv`` read as
+        the pressure file).
+        """
         cwd = os.path.abspath(os.getcwd())
         if cwd == self.path or cwd.startswith(self.path.rstrip(os.sep) + os.sep):
             raise DataError(
@@ -1086,6 +1108,27 @@ class ResultsFolder:
                 "manifest.json, or it holds other files); --force replaces only softobs's "
                 "own results: choose another -o or move the folder away"
             )
+        for k in self._keep:          # a file softobs wrote there, read by this run
+            if _inside(k, self.path):
+                raise DataError(
+                    f"{self._given}: holds {k}, an input of this run; --force would delete "
+                    "it with the old results: move it out of the folder or choose another -o"
+                )
+
+    def _missing_parents(self) -> list[str]:
+        """Return the parents of the folder that do not exist yet, deepest first.
+
+        Raises DataError when one of them is a file (or a link to one), not a folder.
+        """
+        missing = []
+        here = self._parent
+        while not os.path.isdir(here):
+            if os.path.lexists(here):
+                raise DataError(f"{self._given}: a parent of it ({here}) is a file, not a "
+                                "folder; choose another -o")
+            missing.append(here)
+            here = os.path.dirname(here)
+        return missing
 
     def check(self) -> ResultsFolder:
         """Raise now what entering the block would raise; nothing is created or removed.
@@ -1102,6 +1145,7 @@ class ResultsFolder:
         DataError
             As on entering (see the class).
         """
+        self._missing_parents()
         if self._target_state() == "full":
             if not self.force:
                 raise self._refuse()
@@ -1118,17 +1162,35 @@ class ResultsFolder:
             if not self.force:
                 raise self._refuse()
             self._check_replaceable()
+        self._made = self._missing_parents()
         try:
-            os.makedirs(self._parent, exist_ok=True)
             if os.path.lexists(self.staging):  # left over by an earlier run with our pid
                 _remove(self.staging)
-            os.mkdir(self.staging)
+            for attempt in (1, 2, 3):
+                os.makedirs(self._parent, exist_ok=True)
+                try:
+                    os.mkdir(self.staging)
+                    break
+                except FileNotFoundError:
+                    # a run beside this one (another log of --jobs) failed and removed
+                    # the parent it had made, between the two calls: make it again
+                    if attempt == 3:
+                        raise
         except OSError as exc:
+            self._remove_made()
             raise DataError(
                 f"{self._given}: cannot create the results folder: {exc.strerror or exc}"
             ) from exc
         self._state = "open"
         return self
+
+    def _remove_made(self) -> None:
+        """Remove the parents this block made, while they are empty (a failed run)."""
+        for d in self._made:
+            try:
+                os.rmdir(d)
+            except OSError:          # another run's folder is in it now, or it is gone
+                break
 
     def __exit__(
         self,
@@ -1143,12 +1205,14 @@ class ResultsFolder:
         if exc_type is not None:
             with deferred_signals():   # a second Ctrl-C does not stop the clean-up
                 shutil.rmtree(self.staging, ignore_errors=True)
+                self._remove_made()
             return
         try:
             self._commit()
         except BaseException:
             with deferred_signals():
                 shutil.rmtree(self.staging, ignore_errors=True)
+                self._remove_made()
             raise
 
     def _commit(self) -> None:

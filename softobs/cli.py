@@ -282,15 +282,17 @@ def resolve_tables(ctx, robot, observer, tables_path, quiet):
     return rcfg, ocfg, model, tables, note
 
 
-def _check_folders(paths, force: bool) -> None:
+def _check_folders(paths, force: bool, keep=()) -> None:
     """Refuse existing results folders before any work.
 
-    Without --force any existing folder is refused; with it, one softobs did not write.
+    Without --force any existing folder is refused; with it, one softobs did not write or
+    one that holds a file of ``keep`` (the run's inputs).
     """
     from softobs.atomic import ResultsFolder
 
+    keep = [k for k in keep if k and os.path.lexists(k)]
     for path in paths:
-        ResultsFolder(path, force=force).check()
+        ResultsFolder(path, force=force, keep=keep).check()
 
 
 def _check_outputs(*paths) -> None:
@@ -435,6 +437,9 @@ def _estimate_usage(params) -> None:
     result_folders(params["logs"], params.get("output"))     # no two logs on one folder
     if params.get("compress") and params.get("parquet"):
         raise click.UsageError("--compress and --parquet exclude each other")
+    if params.get("dask_address") and params.get("jobs", 1) != 1:
+        raise click.UsageError("--jobs and --dask exclude each other (the scheduler's "
+                               "workers are the processes)")
 
 
 @main.command(usage=_estimate_usage, epilog="""\b
@@ -503,15 +508,20 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
 
     outs = result_folders(logs, output)        # their names are checked (_estimate_usage)
     table_format = "parquet" if parquet else "csv.gz" if compress else "csv"
-    _check_folders(outs, force)               # --force replaces only what softobs wrote
-    if len(logs) == 1 and not dask_address:
-        # a typo in a path is told before the second of the model and tables (the files
-        # of several logs are each log's own failure; dask's workers read theirs)
-        check_inputs(logs[0], marker_map=marker_map, pressure_path=pressure_path)
-    for out in outs:
-        if force and os.path.isdir(os.path.join(out, "report")):
-            _say(f"Warning: {out}/report (made from the old results) is replaced with them; "
-                 f"rerun 'softobs report {out}'")
+    # --force replaces only what softobs wrote, and never a folder with an input in it
+    _check_folders(outs, force, keep=[*logs, pressure_path, marker_map, tables_path,
+                                      resolve(robot), resolve(observer)])
+    if not dask_address:                 # dask's workers read the files themselves
+        from softobs.io.results import check_table_format
+
+        # a typo in a path, or a missing pyarrow, is told before the second of the model
+        # and tables; the marker map and the pressure file are every log's, but several
+        # logs are each their own failure
+        check_inputs(logs[0] if len(logs) == 1 else None, marker_map=marker_map,
+                     pressure_path=pressure_path)
+        check_table_format(table_format)
+    # a report/ goes with the old results it was made from, once the new ones are in
+    reports = {out for out in outs if force and os.path.isdir(os.path.join(out, "report"))}
 
     from softobs.app.batch import Shared, run_many
     from softobs.app.pipeline import ReadOptions
@@ -559,6 +569,9 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
                     bar.say(msg, quiet and not msg.startswith("Warning"))
             if res.ok:                       # failures are listed at the end
                 bar.say("\n".join(res.lines), quiet)
+                if res.out in reports:
+                    bar.say(f"Warning: {res.out}/report (made from the old results) was "
+                            f"removed with them; rerun 'softobs report {res.out}'", False)
 
         results = run_many(shared, logs, outs, jobs=jobs, dask=dask_address, done=done,
                            progress=progress)

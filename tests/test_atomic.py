@@ -420,3 +420,75 @@ def test_a_failing_cache_hint_does_not_fail_the_write(tmp_path, monkeypatch):
     atomic.atomic_write_stream(tmp_path / "g.bin", lambda fh: fh.writelines(
         [data[:5000], data[5000:]]))
     assert (tmp_path / "g.bin").read_bytes() == data and len(calls) == 2
+
+
+def test_results_folder_parent_is_a_file(tmp_path):
+    """Refused by check(), before any work, naming the parent; nothing is created."""
+    (tmp_path / "f.csv").write_text("x")
+    rf = ResultsFolder(tmp_path / "f.csv" / "deeper" / "res")
+    with pytest.raises(DataError, match=r"a parent of it \(.*f\.csv\) is a file"):
+        rf.check()
+    with pytest.raises(DataError, match="is a file"):
+        with rf:
+            pass
+    assert _listing(tmp_path) == ["f.csv"]
+
+
+@pytest.mark.parametrize("exists", ["", "a", "a/b"])
+def test_results_folder_removes_the_parents_it_made_when_it_fails(tmp_path, exists):
+    """A failed run leaves no empty folders behind; folders that were there stay."""
+    if exists:
+        (tmp_path / exists).mkdir(parents=True)
+    with pytest.raises(ValueError):
+        with ResultsFolder(tmp_path / "a" / "b" / "c" / "res") as rf:
+            rf.write_text("x.txt", "x")
+            raise ValueError("the run failed")
+    kept = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
+    assert kept == ([] if not exists else ["a"] if exists == "a" else ["a", "a/b"])
+
+
+def test_results_folder_keeps_a_parent_another_run_uses(tmp_path):
+    """A parent made by a failed run but holding another run's folder is not removed."""
+    with pytest.raises(ValueError):
+        with ResultsFolder(tmp_path / "out" / "one"):
+            (tmp_path / "out" / "two").mkdir()     # another log's results, meanwhile
+            raise ValueError
+    assert _listing(tmp_path / "out") == ["two"]
+
+
+@pytest.mark.parametrize("where, target", [
+    ("results file", "res"), ("report file", "res"), ("report file", "res/report"),
+    ("link to a results file", "res")])
+def test_force_never_replaces_a_folder_holding_a_file_to_keep(tmp_path, where, target):
+    """An input in the folder (or linked from outside to a file in it) refuses --force."""
+    res = tmp_path / "res"
+    res.mkdir()
+    (res / "estimates.csv").write_text("t\n")
+    (res / "manifest.json").write_text(
+        '{"softobs_version": "0", "files": ["estimates.csv", "manifest.json"]}')
+    (res / "report").mkdir()
+    (res / "report" / "index.html").write_text("report made by softobs 0")
+    (res / "report" / "errors.csv").write_text("e\n")
+    keep = {"results file": res / "estimates.csv", "report file": res / "report" / "errors.csv",
+            "link to a results file": tmp_path / "link.csv"}[where]
+    if where.startswith("link"):
+        keep.symlink_to(res / "estimates.csv")
+    outside = tmp_path / "log.csv"
+    outside.write_text("t\n")
+    ResultsFolder(tmp_path / target, force=True, keep=[outside]).check()   # elsewhere: fine
+    with pytest.raises(DataError, match="an input of this run; --force would delete it"):
+        ResultsFolder(tmp_path / target, force=True, keep=[outside, keep]).check()
+
+
+def test_a_report_folder_with_another_csv_is_not_softobs_s(tmp_path):
+    """A report folder holds figures, pages and its errors.csv; any other CSV is a user's."""
+    from softobs.atomic import softobs_wrote
+
+    rep = tmp_path / "report"
+    rep.mkdir()
+    (rep / "index.html").write_text("report made by softobs 0")
+    (rep / "errors.csv").write_text("e\n")
+    (rep / "fig.png").write_bytes(b"png")
+    assert softobs_wrote(rep)
+    (rep / "mylog.csv").write_text("t\n")
+    assert not softobs_wrote(rep)

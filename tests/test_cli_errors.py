@@ -377,3 +377,137 @@ def test_check_file_says_what_read_bytes_says(tmp_path):
             check_file(path)
         assert str(checked.value) == str(opened.value)
     check_file(str(tmp_path / "file"))      # a readable file passes
+
+
+@pytest.fixture
+def no_tables(monkeypatch):
+    """Make computing the tables fail the test: the refusal must come before them."""
+    import softobs.model.tables as tables
+
+    def not_wanted(*a, **k):
+        raise AssertionError("the tables were computed before the refusal")
+
+    monkeypatch.setattr(tables, "compute_tables", not_wanted)
+
+
+def _results_with_report(good, out):
+    """A results folder of the good log, with a report/ as softobs report leaves it."""
+    r = CliRunner().invoke(main, ["estimate", str(good / "log.csv"), "--tables",
+                                  str(good / "t.npz"), "-o", str(out), "--quiet"])
+    assert r.exit_code == 0, r.output
+    (out / "report").mkdir()
+    (out / "report" / "index.html").write_text("<p>report made by softobs</p>")
+    (out / "report" / "errors.csv").write_text("e\n")
+
+
+@pytest.mark.parametrize("case", ["log in the old report", "pressure from the old results"])
+def test_force_never_deletes_a_file_the_run_reads(tmp_path, good, case):
+    """A log kept in the old results' report/, or their estimates.csv read as the pressure
+    file: --force refuses before any work, and everything stays.
+    """
+    out = tmp_path / "out"
+    _results_with_report(good, out)
+    if case == "log in the old report":
+        log = out / "report" / "mylog.csv"
+        shutil.copyfile(good / "log.csv", log)
+        args, held = [str(log)], out / "report"
+        expected = (f"Error: {out}: exists and was not written by softobs (no softobs "
+                    "manifest.json, or it holds other files); --force replaces only "
+                    "softobs's own results: choose another -o or move the folder away")
+    else:
+        held = out / "estimates.csv"
+        args = [str(good / "log.csv"), "--pressure", str(held)]
+        expected = (f"Error: {out}: holds {held}, an input of this run; --force would delete "
+                    "it with the old results: move it out of the folder or choose another -o")
+    before = {str(p): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    r = CliRunner().invoke(main, ["estimate", *args, "--tables", str(good / "t.npz"), "-o",
+                                  str(out), "--force"])
+    assert outcome_message(r, 1) == expected
+    assert {str(p): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert held.exists()
+
+
+def test_the_old_report_is_said_removed_only_once_it_is(tmp_path, good):
+    """A failed --force run keeps the old results and their report, and says nothing of it."""
+    out = tmp_path / "out"
+    _results_with_report(good, out)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,pressure\n0,1\n")
+    args = ["--tables", str(good / "t.npz"), "-o", str(out), "--force", "--quiet"]
+    r = CliRunner().invoke(main, ["estimate", str(bad), *args])
+    assert r.exit_code == 1 and "Warning" not in r.stderr, r.stderr
+    assert (out / "report" / "index.html").exists()
+    r = CliRunner().invoke(main, ["estimate", str(good / "log.csv"), *args])
+    assert r.exit_code == 0, r.output
+    assert r.stderr.splitlines()[-1] == (f"Warning: {out}/report (made from the old results) "
+                                         f"was removed with them; rerun 'softobs report {out}'")
+    assert not (out / "report").exists()
+
+
+@pytest.mark.parametrize("n_logs", [1, 2])
+def test_a_parent_of_the_results_folder_that_is_a_file(tmp_path, good, no_tables, n_logs):
+    """Refused before any work, naming the parent (several logs: their common folder's)."""
+    (tmp_path / "f.csv").write_text("x")
+    shutil.copyfile(good / "log.csv", tmp_path / "other.csv")
+    logs = [str(good / "log.csv"), str(tmp_path / "other.csv")][:n_logs]
+    out = tmp_path / "f.csv" / "x"
+    r = CliRunner().invoke(main, ["estimate", *logs, "-o", str(out)])
+    msg = outcome_message(r, 1)
+    assert msg.startswith(f"Error: {out}"), msg
+    assert msg.endswith(f": a parent of it ({tmp_path / 'f.csv'}) is a file, not a folder; "
+                        "choose another -o"), msg
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.csv", "other.csv"]
+
+
+def test_parquet_without_pyarrow_is_refused_before_any_work(tmp_path, good, no_tables):
+    import importlib.util
+
+    if importlib.util.find_spec("pyarrow") is not None:
+        pytest.skip("pyarrow is installed")
+    r = CliRunner().invoke(main, ["estimate", str(good / "log.csv"), "-o",
+                                  str(tmp_path / "deep" / "er" / "out"), "--parquet"])
+    assert outcome_message(r, 1) == "Error: --parquet needs pyarrow: pip install " \
+                                    "'softobs[parquet]'"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_missing_marker_map_of_several_logs_is_told_once(tmp_path, good, no_tables):
+    mm = tmp_path / "nomap.yaml"
+    shutil.copyfile(good / "log.csv", tmp_path / "other.csv")
+    r = CliRunner().invoke(main, ["estimate", str(good / "log.csv"), str(tmp_path / "other.csv"),
+                                  "--marker-map", str(mm), "-o", str(tmp_path / "out")])
+    assert r.exit_code == 1 and r.stderr == (f"Error: {mm}: file not found (looked for {mm}); "
+                                             "check the path\n"), r.stderr
+
+
+def test_jobs_and_dask_exclude_each_other(tmp_path, good):
+    r = CliRunner().invoke(main, ["estimate", str(good / "log.csv"), "--jobs", "2", "--dask",
+                                  "tcp://127.0.0.1:1", "-o", str(tmp_path / "out")])
+    assert r.exit_code == 2, r.output
+    assert r.stderr.splitlines()[-1] == ("Error: --jobs and --dask exclude each other (the "
+                                         "scheduler's workers are the processes)")
+
+
+def test_a_pipe_is_refused_not_waited_on(tmp_path, good, no_tables):
+    """A named pipe as the log: one Error line, at once (reading it twice would hang)."""
+    import os
+    import threading
+
+    fifo = tmp_path / "log.csv"
+    os.mkfifo(fifo)
+
+    def unblock():     # had the command opened the pipe, each open ends (at EOF), in time
+        import time
+
+        for _ in range(30):
+            time.sleep(1)
+            try:
+                os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+            except OSError:
+                pass                  # no reader: nothing waits on the pipe
+
+    threading.Thread(target=unblock, daemon=True).start()
+    r = CliRunner().invoke(main, ["estimate", str(fifo), "-o", str(tmp_path / "out")])
+    assert outcome_message(r, 1) == (f"Error: {fifo}: is a pipe, not a file (softobs reads a "
+                                     "file more than once); save the stream to a file and "
+                                     "give that")

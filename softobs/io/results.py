@@ -227,6 +227,27 @@ def _settings(cfg) -> dict:
 STARTUP_SKIP_S = 1.0
 #: how the three tables can be stored (``--compress``: csv.gz; ``--parquet``)
 TABLE_FORMATS = ("csv", "csv.gz", "parquet")
+_NO_PYARROW = "--parquet needs pyarrow: pip install 'softobs[parquet]'"
+
+
+def check_table_format(table_format: str) -> None:
+    """Refuse, before any work, a table format this installation cannot write.
+
+    Raises
+    ------
+    ValueError
+        Not one of :data:`TABLE_FORMATS`.
+    ConfigError
+        ``'parquet'`` without pyarrow (the ``softobs[parquet]`` extra).
+    """
+    import importlib.util
+
+    from softobs.errors import ConfigError
+
+    if table_format not in TABLE_FORMATS:
+        raise ValueError(f"table_format must be one of {TABLE_FORMATS}, got {table_format!r}")
+    if table_format == "parquet" and importlib.util.find_spec("pyarrow") is None:
+        raise ConfigError(_NO_PYARROW)
 
 
 def _named_floor(level: dict, coords) -> dict:
@@ -259,8 +280,7 @@ def _write_table(rf, stem: str, frames, fmt: str) -> tuple[str, list]:
             import pyarrow as pa
             import pyarrow.parquet as pq
         except ImportError:
-            raise ConfigError("--parquet needs pyarrow: pip install 'softobs[parquet]'") \
-                from None
+            raise ConfigError(_NO_PYARROW) from None
         name = f"{stem}.parquet"
         writer = None
         try:
@@ -295,8 +315,7 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
     """
     from softobs.io.columns import columns_json
 
-    if table_format not in TABLE_FORMATS:
-        raise ValueError(f"table_format must be one of {TABLE_FORMATS}, got {table_format!r}")
+    check_table_format(table_format)
     coords = model.coord_names
     intervals, level, identified = contacts.intervals, contacts.level, contacts.identified
     structured = getattr(contacts, "structured", None)
@@ -338,7 +357,7 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
     errors = truth_errors(est, log, coords, tau=tau, model=model)
     if errors:
         summary["errors_vs_truth"] = errors
-    with ResultsFolder(out_dir, force=force) as rf:
+    with ResultsFolder(out_dir, force=force, keep=inputs) as rf:
         T = est.time.shape[0]
         if not per_sample_forces:
             forces = None

@@ -1194,7 +1194,8 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
     if not force and os.path.isdir(out_abs) and os.listdir(out_abs):
         raise DataError(f"{os.fspath(out_dir)}: report folder exists; pass --force to "
                         "replace it or choose another -o")
-    ResultsFolder(out_dir, force=force).check()   # --force: only a folder softobs wrote
+    keep = [robot] if robot else []               # the config given, never deleted
+    ResultsFolder(out_dir, force=force, keep=keep).check()  # --force: what softobs wrote
     if index_href is None:
         index_href = _index_href(out_abs)
     tell = progress or (lambda done, total: None)
@@ -1216,7 +1217,7 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
     gif = plots.pillow_available()
     step()
 
-    with ResultsFolder(out_dir, force=force) as rf:
+    with ResultsFolder(out_dir, force=force, keep=keep) as rf:
         def paths(name):
             return [rf.file_path(f"{name}.png"), rf.file_path(f"{name}.pdf")]
 

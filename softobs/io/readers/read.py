@@ -34,16 +34,16 @@ _READERS = {"motive": read_motive, "vicon": read_vicon, "c3d": read_c3d}
 
 
 def check_inputs(
-    path: str | os.PathLike[str],
+    path: str | os.PathLike[str] | None,
     *,
     marker_map: str | os.PathLike[str] | Mapping[str, object] | None = None,
     pressure_path: str | os.PathLike[str] | None = None,
 ) -> None:
     """Refuse a missing or unreadable file among those :func:`read_any` would read.
 
-    The marker map, the log and the pressure file, in the order :func:`read_any` reads
-    them, with its messages; none is opened (a named pipe keeps its stream). A command
-    can so refuse a typo in a path before it spends a second on the model and tables.
+    The marker map, the log (None: not checked) and the pressure file, in the order
+    :func:`read_any` reads them, with its messages; none is opened. A command can so
+    refuse a typo in a path before it spends a second on the model and tables.
 
     Raises
     ------
