@@ -238,11 +238,9 @@ def check_writable(path: str | os.PathLike[str], what: str = "output") -> None:
     path = os.fspath(path)
     if os.path.isdir(path):
         raise DataError(f"{path}: is a folder; give a file name ({what})")
-    here = os.path.dirname(os.path.abspath(path))
-    while not os.path.isdir(here):
-        if os.path.lexists(here):
-            raise DataError(f"{path}: a parent of it is a file, not a folder ({what})")
-        here = os.path.dirname(here)
+    missing = _missing_folders(os.path.dirname(os.path.abspath(path)), path,
+                               f"give another path ({what})")
+    here = os.path.dirname(missing[-1]) if missing else os.path.dirname(os.path.abspath(path))
     try:
         fd, tmp = _open_temp(here, os.path.basename(path) or "probe")
     except OSError as exc:
@@ -251,6 +249,34 @@ def check_writable(path: str | os.PathLike[str], what: str = "output") -> None:
     os.close(fd)
     with contextlib.suppress(OSError):
         os.remove(tmp)
+
+
+def _missing_folders(folder: str, subject: str, fix: str) -> list[str]:
+    """Return `folder` and its parents that do not exist yet, deepest first.
+
+    Parameters
+    ----------
+    folder : str
+        An absolute folder path.
+    subject, fix : str
+        The output the folder is for, and the fix, for the message.
+
+    Raises
+    ------
+    DataError
+        When one of them is a file, or a link to nowhere, in the place of a folder.
+    """
+    missing = []
+    here = folder
+    while not os.path.isdir(here):
+        if os.path.islink(here) and not os.path.exists(here):
+            raise DataError(f"{subject}: a parent of it ({here}) is a link to nowhere; {fix}")
+        if os.path.lexists(here):
+            raise DataError(f"{subject}: a parent of it ({here}) is a file, not a folder; "
+                            f"{fix}")
+        missing.append(here)
+        here = os.path.dirname(here)
+    return missing
 
 
 def _open_temp(directory: str, name: str) -> tuple[int, str]:
@@ -1116,19 +1142,8 @@ class ResultsFolder:
                 )
 
     def _missing_parents(self) -> list[str]:
-        """Return the parents of the folder that do not exist yet, deepest first.
-
-        Raises DataError when one of them is a file (or a link to one), not a folder.
-        """
-        missing = []
-        here = self._parent
-        while not os.path.isdir(here):
-            if os.path.lexists(here):
-                raise DataError(f"{self._given}: a parent of it ({here}) is a file, not a "
-                                "folder; choose another -o")
-            missing.append(here)
-            here = os.path.dirname(here)
-        return missing
+        """Return the parents of the folder that do not exist yet (:func:`_missing_folders`)."""
+        return _missing_folders(self._parent, self._given, "choose another -o")
 
     def check(self) -> ResultsFolder:
         """Raise now what entering the block would raise; nothing is created or removed.
@@ -1167,13 +1182,13 @@ class ResultsFolder:
             if os.path.lexists(self.staging):  # left over by an earlier run with our pid
                 _remove(self.staging)
             for attempt in (1, 2, 3):
-                os.makedirs(self._parent, exist_ok=True)
                 try:
+                    os.makedirs(self._parent, exist_ok=True)
                     os.mkdir(self.staging)
                     break
                 except FileNotFoundError:
                     # a run beside this one (another log of --jobs) failed and removed
-                    # the parent it had made, between the two calls: make it again
+                    # the parents it had made while these were made: make them again
                     if attempt == 3:
                         raise
         except OSError as exc:

@@ -515,8 +515,8 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
         from softobs.io.results import check_table_format
 
         # a typo in a path, or a missing pyarrow, is told before the second of the model
-        # and tables; the marker map and the pressure file are every log's, but several
-        # logs are each their own failure
+        # and tables; the marker map is every log's, but several logs are each their own
+        # failure (and --pressure goes with one log)
         check_inputs(logs[0] if len(logs) == 1 else None, marker_map=marker_map,
                      pressure_path=pressure_path)
         check_table_format(table_format)

@@ -492,3 +492,35 @@ def test_a_report_folder_with_another_csv_is_not_softobs_s(tmp_path):
     assert softobs_wrote(rep)
     (rep / "mylog.csv").write_text("t\n")
     assert not softobs_wrote(rep)
+
+
+@pytest.mark.parametrize("step", ["makedirs", "mkdir"])
+def test_results_folder_makes_its_parents_again_when_a_failed_run_removes_them(
+        tmp_path, monkeypatch, step):
+    """Another log's failed run removes the new parent it made while this one makes it."""
+    import softobs.atomic as atomic
+
+    real = {"makedirs": os.makedirs, "mkdir": os.mkdir}
+    hit = []
+
+    def racing(path, *a, **k):
+        if not hit:
+            hit.append(path)
+            real[step](path, *a, **k) if step == "makedirs" else None
+            os.rmdir(tmp_path / "new" / "sub")       # the other run's clean-up
+            os.rmdir(tmp_path / "new")
+            raise FileNotFoundError(2, "No such file or directory", str(path))
+        return real[step](path, *a, **k)
+
+    if step == "mkdir":
+        os.makedirs(tmp_path / "new" / "sub")         # made by the other run, still there
+    monkeypatch.setattr(atomic.os, step, racing)      # (makedirs calls the real mkdir)
+    with ResultsFolder(tmp_path / "new" / "sub" / "res") as rf:
+        rf.write_text("a.txt", "a")
+    assert hit and (tmp_path / "new" / "sub" / "res" / "a.txt").read_text() == "a"
+
+
+def test_results_folder_parent_that_links_nowhere(tmp_path):
+    (tmp_path / "gone").symlink_to(tmp_path / "nowhere")
+    with pytest.raises(DataError, match=r"a parent of it \(.*gone\) is a link to nowhere"):
+        ResultsFolder(tmp_path / "gone" / "res").check()

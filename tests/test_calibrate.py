@@ -186,7 +186,8 @@ def _assert_one_error(res, tmp_path, *words):
 def test_missing_log_is_one_error(tmp_path, nominal):
     res = _run(tmp_path, "calibration:\n  logs:\n    - log: nowhere.csv.gz\n",
                robot_yaml(nominal))
-    _assert_one_error(res, tmp_path, "nowhere.csv.gz", "no such file", "logs[0]")
+    _assert_one_error(res, tmp_path, "nowhere.csv.gz", "file not found", "check the path",
+                      "logs[0]", "relative paths are taken from the calibration file's folder")
 
 
 def test_load_on_missing_disc_is_one_error(tmp_path, nominal):

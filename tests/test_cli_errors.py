@@ -508,6 +508,6 @@ def test_a_pipe_is_refused_not_waited_on(tmp_path, good, no_tables):
 
     threading.Thread(target=unblock, daemon=True).start()
     r = CliRunner().invoke(main, ["estimate", str(fifo), "-o", str(tmp_path / "out")])
-    assert outcome_message(r, 1) == (f"Error: {fifo}: is a pipe, not a file (softobs reads a "
-                                     "file more than once); save the stream to a file and "
-                                     "give that")
+    assert outcome_message(r, 1) == (f"Error: {fifo}: is a pipe, not a file (a log is read "
+                                     "more than once); save the stream to a file and give "
+                                     "that")

@@ -508,7 +508,8 @@ def test_merge_keys_are_not_duplicates():
 
 def test_file_errors_name_the_file(tmp_path):
     missing = tmp_path / "nope.yaml"
-    with pytest.raises(ConfigError, match=re.escape(f"{missing}: no such file")):
+    said = f"{missing}: file not found (looked for {missing}); check the path"
+    with pytest.raises(ConfigError, match=re.escape(said)):
         load_robot_config(missing)
     with pytest.raises(ConfigError, match=re.escape(f"{tmp_path}: is a directory")):
         load_observer_config(tmp_path)

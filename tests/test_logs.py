@@ -837,3 +837,31 @@ def test_the_marker_unit_message_gives_a_value_in_m_once(unit, said):
         check_marker_range("log.csv", y, unit)
     assert f"log.csv: the markers' median distance from the root-disc origin {said}; " \
         in str(exc.value), str(exc.value)
+
+
+def test_a_pipe_is_read_once_as_a_pressure_file_but_refused_as_a_log(tmp_path):
+    """A pressure file or marker map is read once: a stream will do; a log will not."""
+    import os
+    import threading
+
+    from softobs.io.readers import check_inputs
+    from softobs.io.text import read_bytes, refuse_pipe
+
+    fifo = tmp_path / "p.csv"
+    os.mkfifo(fifo)
+    text = b"time,pressure\n0,3\n1,3\n"
+
+    def write():
+        with open(fifo, "wb") as fh:
+            fh.write(text)
+
+    writer = threading.Thread(target=write, daemon=True)
+    writer.start()
+    check_inputs(None, pressure_path=str(fifo), marker_map=str(fifo))   # not opened
+    assert read_bytes(str(fifo)) == text
+    writer.join(10)
+    with pytest.raises(DataError, match=r"p\.csv: is a pipe, not a file \(a log is read"):
+        check_inputs(str(fifo))
+    with pytest.raises(DataError, match="is a pipe"):
+        refuse_pipe(str(fifo))
+    refuse_pipe(str(tmp_path / "nowhere.csv"))      # missing: left to the reading

@@ -60,7 +60,7 @@ def test_marker_range_median_is_numpys(monkeypatch, T):
     monkeypatch.setattr(logs, "_RANGE_BLOCK", 3)
     with pytest.raises(DataError) as exc:
         logs.check_marker_range("log.csv", y, "m")
-    assert f"= {median:.4g} m" in str(exc.value)
+    assert f"origin is {median:.4g} m, " in str(exc.value)   # in m: the value once
     y = y * 1e-3                                             # in range: no error
     logs.check_marker_range("log.csv", y, "m")
     logs.check_marker_range("log.csv", np.full((T, 2, 3), np.nan), "m")   # none: no check

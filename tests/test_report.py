@@ -239,6 +239,11 @@ def test_report_refuses_existing_and_self(runs, tmp_path):
     with pytest.raises(DataError, match="replace the results folder"):
         report.build_report(res, res, force=True)
     assert (res / "estimates.csv").is_file()
+    link = tmp_path / "link"          # the same folder by another path: refused too
+    link.symlink_to(res.parent)
+    with pytest.raises(DataError, match="replace the results folder"):
+        report.build_report(link / res.name, res, force=True)
+    assert (res / "estimates.csv").is_file()
 
 
 def test_truth_of_a_changed_log_is_not_used(runs, tmp_path):

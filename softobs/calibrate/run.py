@@ -28,6 +28,7 @@ from softobs.config.parse import RobotConfig
 from softobs.errors import DataError, SoftobsError
 from softobs.io.readers import read_any
 from softobs.io.registration import register_log
+from softobs.io.text import check_file
 
 __all__ = ["Calibration", "calibrate", "write_calibration"]
 
@@ -84,9 +85,11 @@ def _read(cal: CalibrationConfig, rcfg: RobotConfig, model):
             if load.disc > rcfg.n_discs:
                 raise DataError(f"{spec.where}.loads[{j}].disc: the robot ({rcfg.source}) has "
                                 f"discs 1..{rcfg.n_discs}, got {load.disc}")
-        if not os.path.isfile(spec.path):
-            raise DataError(f"{spec.where}.log: {spec.path}: no such file; check the path "
-                            "(relative paths are taken from the calibration file's folder)")
+        try:
+            check_file(spec.path)
+        except DataError as exc:
+            raise DataError(f"{spec.where}.log: {exc} (relative paths are taken from the "
+                            "calibration file's folder)") from None
         try:
             log = read_any(spec.path, rcfg.marker_names, fmt=spec.fmt,
                            pressure_path=spec.pressure_path, pressure_unit=spec.pressure_unit,

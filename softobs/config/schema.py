@@ -430,7 +430,7 @@ def read_text(path: str | PathLike[str]) -> str:
     Raises
     ------
     ConfigError
-        ``<path>: no such file``, ``<path>: is a directory, not a file``,
+        ``<path>: file not found ...``, ``<path>: is a directory, not a file``,
         ``<path>: cannot read: ...`` or ``<path>: line L: not valid UTF-8 text``.
     """
     name = str(path)
@@ -443,8 +443,8 @@ def read_text(path: str | PathLike[str]) -> str:
         if len(data) > cap:
             raise LimitError(limits.message("config_bytes", f"{name}: the file"))
     except FileNotFoundError:
-        raise _error(f"{name}: no such file (looked for {os.path.abspath(name)}); check the "
-                     "path") from None
+        raise _error(f"{name}: file not found (looked for {os.path.abspath(name)}); check "
+                     "the path") from None
     except IsADirectoryError:
         raise _error(f"{name}: is a directory, not a file") from None
     except PermissionError:

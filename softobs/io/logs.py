@@ -273,7 +273,7 @@ def read_log_text(path: str) -> str:
 def _read_raw(path: str) -> bytes:
     """Return the file's bytes, gunzipped if gzip (capped: ``softobs.limits``)."""
     cap = int(limits.value("input_bytes"))
-    raw = read_bytes(path, cap + 1)   # the file errors of every reader (devices, pipes too)
+    raw = read_bytes(path, cap + 1)   # the file errors of every reader (devices too)
     if len(raw) > cap:
         raise LimitError(limits.message("input_bytes", f"{path}: the file"))
 

@@ -2,7 +2,8 @@
 
 :func:`read_bytes` turns the operating system's errors into one
 :class:`~softobs.errors.DataError` naming the file and the fix, and :func:`check_file`
-gives the same errors without opening the file; :func:`check_time` refuses
+gives the same errors without opening the file (:func:`refuse_pipe`: a log must be a
+file); :func:`check_time` refuses
 a time column that is too short, not finite or not strictly increasing, naming the
 sample (a line, a frame or an array index) where it goes wrong.
 """
@@ -33,7 +34,7 @@ def read_bytes(path: str, n: int | None = None) -> bytes:
     Parameters
     ----------
     path : str
-        The file.
+        The file (a pipe's stream too: it is read once).
     n : int, optional
         How many bytes; None reads the whole file.
 
@@ -44,9 +45,9 @@ def read_bytes(path: str, n: int | None = None) -> bytes:
     Raises
     ------
     DataError
-        When the file is missing, a folder or unreadable.
+        When the file is missing, a folder, a device or unreadable.
     """
-    _check_kind(path)
+    _refuse_device(path, _mode(path))
     try:
         with open(path, "rb") as fh:
             return fh.read() if n is None else fh.read(n)
@@ -57,7 +58,7 @@ def read_bytes(path: str, n: int | None = None) -> bytes:
 def check_file(path: str) -> None:
     """Refuse what :func:`read_bytes` refuses, with its messages, without opening the file.
 
-    A missing file, a folder, a device, a pipe or a file this process may not read.
+    A missing file, a folder, a device or a file this process may not read.
 
     Parameters
     ----------
@@ -69,29 +70,46 @@ def check_file(path: str) -> None:
     DataError
         With :func:`read_bytes`' message for the same fault.
     """
-    mode = _check_kind(path)
+    mode = _mode(path)
+    _refuse_device(path, mode)
     if stat.S_ISDIR(mode):
         raise _file_error(path, IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR)))
     if not os.access(path, os.R_OK):
         raise _file_error(path, PermissionError(errno.EACCES, os.strerror(errno.EACCES)))
 
 
-def _check_kind(path: str) -> int:
-    """Refuse a device or a pipe; return the file's mode.
+def refuse_pipe(path: str) -> None:
+    """Refuse a named pipe given as a log: a log is read more than once.
 
-    A device may never end; a pipe's stream can be read only once, and softobs reads a
-    file's start for its format, then the whole file.
+    Its start tells its format, then it is read whole, then hashed for the manifest; a
+    pipe's stream would end after the first (and a second opening waits for ever). A
+    pressure file or a marker map is read once and may be a pipe.
+
+    Raises
+    ------
+    DataError
+        When `path` is a named pipe (anything else is left to the reading).
     """
     try:
         mode = os.stat(path).st_mode
+    except OSError:
+        return                          # the reading says what is wrong
+    if stat.S_ISFIFO(mode):
+        raise DataError(f"{path}: is a pipe, not a file (a log is read more than once); "
+                        "save the stream to a file and give that")
+
+
+def _mode(path: str) -> int:
+    try:
+        return os.stat(path).st_mode
     except OSError as exc:
         raise _file_error(path, exc) from None
+
+
+def _refuse_device(path: str, mode: int) -> None:
+    """Refuse a device (``/dev/zero``, a disk): it is not a file and may never end."""
     if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
         raise DataError(f"{path}: is a device, not a file; give a file")
-    if stat.S_ISFIFO(mode) or stat.S_ISSOCK(mode):
-        raise DataError(f"{path}: is a pipe, not a file (softobs reads a file more than "
-                        "once); save the stream to a file and give that")
-    return mode
 
 
 def _file_error(path: str, exc: OSError) -> DataError:

@@ -1187,15 +1187,15 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
 
     res = load_results(results_dir)
     out_abs = os.path.abspath(os.fspath(out_dir))
-    res_abs = os.path.abspath(res.path)
-    if out_abs == res_abs or res_abs.startswith(out_abs.rstrip(os.sep) + os.sep):
+    # the real paths: a results folder reached through a link is the same folder
+    out_real, res_real = os.path.realpath(out_abs), os.path.realpath(res.path)
+    if out_real == res_real or res_real.startswith(out_real.rstrip(os.sep) + os.sep):
         raise DataError(f"{os.fspath(out_dir)}: the report folder would replace the results "
                         "folder itself; choose another -o (default DIR/report)")
     if not force and os.path.isdir(out_abs) and os.listdir(out_abs):
         raise DataError(f"{os.fspath(out_dir)}: report folder exists; pass --force to "
                         "replace it or choose another -o")
-    keep = [robot] if robot else []               # the config given, never deleted
-    ResultsFolder(out_dir, force=force, keep=keep).check()  # --force: what softobs wrote
+    ResultsFolder(out_dir, force=force).check()   # --force: only a folder softobs wrote
     if index_href is None:
         index_href = _index_href(out_abs)
     tell = progress or (lambda done, total: None)
@@ -1217,7 +1217,7 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
     gif = plots.pillow_available()
     step()
 
-    with ResultsFolder(out_dir, force=force, keep=keep) as rf:
+    with ResultsFolder(out_dir, force=force) as rf:
         def paths(name):
             return [rf.file_path(f"{name}.png"), rf.file_path(f"{name}.pdf")]
 
