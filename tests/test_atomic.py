@@ -504,7 +504,8 @@ def test_results_folder_makes_its_parents_again_when_a_failed_run_removes_them(
     hit = []
 
     def racing(path, *a, **k):
-        if not hit:
+        staging = os.path.basename(path).startswith(".res.tmp-")
+        if not hit and (step == "makedirs" or staging):   # mkdir: that of the staging folder
             hit.append(path)
             real[step](path, *a, **k) if step == "makedirs" else None
             os.rmdir(tmp_path / "new" / "sub")       # the other run's clean-up
