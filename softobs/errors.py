@@ -3,8 +3,11 @@
 Every error a user can cause derives from :class:`SoftobsError`; the command-line
 layer (``softobs.cli``) alone turns them into a single ``Error: ...`` line and an
 exit status of 1. The numerical core raises them with a message that names the
-object, the place and, where there is one, the fix.
+object, the place and, where there is one, the fix; :func:`not_found` is the one message
+of a missing file.
 """
+
+import os
 
 
 class SoftobsError(Exception):
@@ -25,3 +28,8 @@ class ComputationError(SoftobsError):
 
 class LimitError(DataError):
     """An input would cost more than a resource limit allows (softobs.limits)."""
+
+
+def not_found(path) -> str:
+    """Return the message of a missing file: where it was looked for, and the fix."""
+    return f"{path}: file not found (looked for {os.path.abspath(path)}); check the path"

@@ -65,7 +65,6 @@ from __future__ import annotations
 
 import difflib
 import math
-import os
 import re
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -76,7 +75,7 @@ from typing import Any
 import yaml
 
 from softobs import limits
-from softobs.errors import ConfigError, LimitError
+from softobs.errors import ConfigError, LimitError, not_found
 
 __all__ = [
     "REQUIRED",
@@ -443,8 +442,7 @@ def read_text(path: str | PathLike[str]) -> str:
         if len(data) > cap:
             raise LimitError(limits.message("config_bytes", f"{name}: the file"))
     except FileNotFoundError:
-        raise _error(f"{name}: file not found (looked for {os.path.abspath(name)}); check "
-                     "the path") from None
+        raise _error(not_found(name)) from None
     except IsADirectoryError:
         raise _error(f"{name}: is a directory, not a file") from None
     except PermissionError:

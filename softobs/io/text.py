@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from softobs.errors import DataError
+from softobs.errors import DataError, not_found
 
 if TYPE_CHECKING:      # pandas is imported where a cell needs it, not with the module
     import pandas as pd
@@ -115,8 +115,7 @@ def _refuse_device(path: str, mode: int) -> None:
 def _file_error(path: str, exc: OSError) -> DataError:
     """Return the one message of each way a file cannot be read."""
     if isinstance(exc, FileNotFoundError):
-        return DataError(
-            f"{path}: file not found (looked for {os.path.abspath(path)}); check the path")
+        return DataError(not_found(path))
     if isinstance(exc, IsADirectoryError):
         return DataError(f"{path}: is a folder, not a file; give the file's path")
     return DataError(f"{path}: cannot read the file: {exc.strerror or exc}")
