@@ -74,6 +74,26 @@ def residual_mm(lg, e):
     return 1e3 * rms(np.linalg.norm(lg.markers - e.markers, axis=2)[late][~miss[late]])
 
 
+def torque_errors(logs, coords):
+    """The torque rows' two measures, as functions of a tau^ (T, n): relative to the
+    contact's RMS torque in its steady window (contact.yaml, 2.5-4.0 s), the steady
+    error on contact.yaml and the false torque after 1 s on ramp_free.yaml.
+    """
+    lg, ramp = logs["contact"], logs["ramp_free"]
+    tt, tr = truth(lg, "tau", coords), truth(ramp, "tau", coords)
+    steady = (lg.time >= 2.5) & (lg.time < 4.0)
+    late = ramp.time >= 1.0
+    contact_rms = rms(tt[steady])
+
+    def steady_error(tau):
+        return rms((tau - tt)[steady]) / contact_rms
+
+    def false_torque(tau):
+        return rms((tau - tr)[late]) / contact_rms
+
+    return steady_error, false_torque
+
+
 def departures(est, logs, coords, default, paper) -> list:
     """The numbers of docs/observer.md's departures from the paper: (what, measured)."""
     rows = []
@@ -104,22 +124,17 @@ def departures(est, logs, coords, default, paper) -> list:
             rows.append((f"case 1, torque state, {form} form, explicit, {k} substeps", got))
     # L and the torque filter (causal) on contact.yaml; L on ramp_free.yaml
     causal = dataclasses.replace(default, torque_filter_phase="causal")
-    lg = logs["contact"]
-    tt = truth(lg, "tau", coords)
-    steady = (lg.time >= 2.5) & (lg.time < 4.0)
-    contact_rms = rms(tt[steady])
-    ramp = logs["ramp_free"]
-    late = ramp.time >= 1.0
+    steady_error, false_torque = torque_errors(logs, coords)
     for L in (20.0, 100.0, 2000.0):
         errs = []
         for f in (0.0, 0.1, 0.25):
             e = est("contact", dataclasses.replace(with_gains(causal, L=L), torque_filter=f))
-            errs.append(f"{100 * rms((e.tau - tt)[steady]) / contact_rms:.3g} %")
-        e2 = est("ramp_free", with_gains(causal, L=L))
-        false = rms((e2.tau - truth(ramp, "tau", coords))[late]) / contact_rms
+            errs.append(f"{100 * steady_error(e.tau):.3g} %")
+        false = false_torque(est("ramp_free", with_gains(causal, L=L)).tau)
         rows.append((f"L = {L:g}: contact steady tau error with filter 0 / 0.1 / 0.25 s; "
                      "ramp_free false tau (0.25 s); contact marker residual",
-                     f"{' / '.join(errs)}; {100 * false:.3g} %; {residual_mm(lg, e):.3g} mm"))
+                     f"{' / '.join(errs)}; {100 * false:.3g} %; "
+                     f"{residual_mm(logs['contact'], e):.3g} mm"))
     # a linear gain k2 fits the noisy markers more tightly (experiment)
     lg = logs["experiment"]
     late = lg.time >= 1.0
@@ -146,9 +161,15 @@ def main():
                  logs["case1"].markers)
     rows = []
 
+    runs = {}
+
     def est(name, cfg):
-        lg = logs[name]
-        return run_observer(model, tables, cfg, lg.time, lg.pressure, lg.markers)
+        """The observer on log ``name`` with ``cfg``; a run asked for again is not redone."""
+        if (name, cfg) not in runs:
+            lg = logs[name]
+            runs[name, cfg] = run_observer(model, tables, cfg, lg.time, lg.pressure,
+                                           lg.markers)
+        return runs[name, cfg]
 
     # case 1: angles within 1e-3 rad, 0.3 s after each switch
     lg = logs["case1"]
@@ -178,14 +199,7 @@ def main():
     # tails into the 1.5-s steady window from both of its ends; and it writes tau_* from
     # the structured contact estimate: both beside it, for comparison.
     causal = dataclasses.replace(default, torque_filter_phase="causal")
-    lg = logs["contact"]
-    tt = truth(lg, "tau", coords)
-    steady = (lg.time >= 2.5) & (lg.time < 4.0)
-    contact_rms = rms(tt[steady])
-
-    def steady_error(tau):
-        return rms((tau - tt)[steady]) / contact_rms
-
+    steady_error, false_torque = torque_errors(logs, coords)
     model_errs = {}
     for name in ("frozen", "linearized", "nonlinear"):
         model_errs[name] = steady_error(est("contact", dataclasses.replace(causal,
@@ -202,27 +216,19 @@ def main():
                  "(for comparison)", f"{100 * steady_error(e.tau):.3g} %", None))
     rows.append(("contact", "  same, default config: the written tau_* (structured)",
                  "(for comparison)", f"{100 * steady_error(written.tau):.3g} %", None))
-    lg = logs["ramp_free"]
-    late = lg.time >= 1.0
-
-    def false_torque(cfg):
-        e2 = est("ramp_free", cfg)
-        return rms((e2.tau - truth(lg, "tau", coords))[late]) / contact_rms, e2
-
-    false, _ = false_torque(causal)
+    false = false_torque(est("ramp_free", causal).tau)
     rows.append(("ramp_free", "false tau RMS (after 1 s) / contact RMS (observer, causal "
                  "filter)", "<= 5 %", f"{100 * false:.2g} %", false <= 0.05))
     for name in ("frozen", "linearized"):
-        f2, _ = false_torque(dataclasses.replace(causal, model=name))
+        f2 = false_torque(est("ramp_free", dataclasses.replace(causal, model=name)).tau)
         rows.append(("ramp_free", f"  same with model {name}", "(for comparison)",
                      f"{100 * f2:.3g} %", None))
-    f2, e2 = false_torque(default)
-    rows.append(("ramp_free", "  same, default config: zero-phase filter (tau_observer_*)",
-                 "(for comparison)", f"{100 * f2:.3g} %", None))
+    e2 = est("ramp_free", default)
     written = analyse(model, e2, default).structured
-    f3 = rms((written.tau - truth(lg, "tau", coords))[late]) / contact_rms
+    rows.append(("ramp_free", "  same, default config: zero-phase filter (tau_observer_*)",
+                 "(for comparison)", f"{100 * false_torque(e2.tau):.3g} %", None))
     rows.append(("ramp_free", "  same, default config: the written tau_* (structured)",
-                 "(for comparison)", f"{100 * f3:.3g} %", None))
+                 "(for comparison)", f"{100 * false_torque(written.tau):.3g} %", None))
     # experiment: marker residual after the first second
     res = residual_mm(logs["experiment"], est("experiment", default))
     sigma = 0.1                                                      # mm, per axis
