@@ -8,6 +8,7 @@ shifted 1.2 m), on a moving base (drifting 5 deg and 20 mm), with no base marker
 declared, with two labels swapped, in the wrong unit, and as Motive and Vicon exports.
 """
 
+import dataclasses
 import json
 
 import numpy as np
@@ -288,6 +289,52 @@ def test_a_noisy_log_with_dropouts_passes_the_check(world, rng):
     assert not run.summary["registration"]["moving"]     # noise and gaps are no motion
 
 
+def test_an_estimate_that_does_not_follow_sound_markers_is_told(world, root_run):
+    """Sound markers, an estimate 0.3 rad off in its second half: no error, a warning."""
+    from softobs.observe.residual import check_residual, lag_warning
+
+    _, model, tables = world["plain"]
+    log, est = root_run.log, root_run.est
+    assert lag_warning(log.path, check_residual(log, est, model, tables)) is None
+    T = est.q.shape[0]
+    q = est.q.copy()
+    q[T // 2:, 0] += 0.3
+    info = check_residual(log, dataclasses.replace(est, q=q, markers=None), model, tables)
+    assert not info["exceeded"]
+    assert info["fit_residual_rms_m"] < info["limit_m"] < info["marker_residual_rms_m"]
+    # beyond the limit: the offset half, and the few samples where the sound estimate
+    # itself is (the contact's onset)
+    from softobs.io.results import marker_errors
+
+    settled = int(np.searchsorted(est.time, est.time[0] + 1.0))
+    robot = np.asarray(model.marker_disc) != 0
+    own = np.sqrt(np.nanmean(marker_errors(est, log, model)[:, robot] ** 2, axis=1))
+    beyond = (T - T // 2) + np.count_nonzero(own[settled:T // 2] > info["limit_m"])
+    assert info["samples_beyond_limit"] == pytest.approx(beyond / (T - settled), abs=1e-12)
+    line = lag_warning(log.path, info)
+    assert line.startswith(f"{log.path}: the estimate leaves the markers "), line
+    assert f"at {100 * info['samples_beyond_limit']:.3g} % of the samples" in line, line
+    assert "the observer did not follow the markers there" in line, line
+
+
+def test_an_observer_that_does_not_converge_is_warned_of(world):
+    """Through the command line: a start 0.5 rad off and L = 0.01 never catch up."""
+    text = (CONFIGS / "observer.yaml").read_text()
+    for old, new in (("    L: 100.0", "    L: 0.01"), ("    q: operating_point", "    q: 0.5")):
+        assert old in text
+        text = text.replace(old, new)
+    (world["dir"] / "slow.yaml").write_text(text)
+    r, out = _cli(world, "root.csv", "robot.yaml", "--observer",
+                  str(world["dir"] / "slow.yaml"), out="slow")
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "summary.json").read_text())
+    check = summary["marker_check"]
+    assert not check["exceeded"] and check["samples_beyond_limit"] > 0.9, check
+    lagging = [w for w in summary["warnings"] if "did not follow the markers" in w]
+    assert len(lagging) == 1 and lagging[0].startswith(f"{world['dir'] / 'root.csv'}: ")
+    assert f"Warning: {lagging[0]}" in r.output
+
+
 def _cli(world, log, robot, *extra, out="cli_out"):
     d = world["dir"]
     key = "base" if robot == "robot_base.yaml" else "plain"
@@ -332,6 +379,7 @@ def test_swapped_labels_are_an_error_naming_both(world, a, b, noise):
     assert r.exit_code == 0, r.output
     summary = json.loads((out / "summary.json").read_text())
     assert summary["marker_check"]["exceeded"] and summary["marker_check"]["forced"]
+    assert "samples_beyond_limit" not in summary["marker_check"]   # the data's, not a lag
     assert any("--force-residual" in w for w in summary["warnings"])
 
 

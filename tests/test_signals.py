@@ -117,6 +117,17 @@ def setup(tmp_path_factory, model, robot_cfg, observer_cfg):
     return d, args, time.perf_counter() - tic, (d / "out" / "estimates.csv").read_bytes()
 
 
+def _stage_line(p) -> str:
+    """Read ``p``'s stderr up to and with the next stage line (a warning may come first)."""
+    seen = line = ""
+    while not line.startswith("STAGE "):
+        line = p.stderr.readline()
+        seen += line
+        if not line:
+            break
+    return seen
+
+
 def _run(args, sig, delay, stage="start"):
     """Run softobs in a process; send `sig` after `delay` s (after the stage is reached)."""
     env = dict(os.environ, SIGTEST_STAGE=stage)
@@ -125,8 +136,8 @@ def _run(args, sig, delay, stage="start"):
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     head = ""
     if stage:
-        head = p.stderr.readline()              # wait until the stage is reached
-        assert head == f"STAGE {stage}\n", head
+        head = _stage_line(p)                   # wait until the stage is reached
+        assert head.endswith(f"STAGE {stage}\n"), head
     if sig is not None:
         time.sleep(delay)
         p.send_signal(sig)
@@ -349,8 +360,8 @@ def test_interrupt_of_logs_run_in_processes(setup, tmp_path, stage, sig, group):
                          stderr=subprocess.PIPE, env=env, text=True, preexec_fn=session)
     # the stage is reached by the warm-up in the command itself, then by each worker
     for _ in range(1 if stage == "worker-start" else 3):
-        head = p.stderr.readline()
-        assert head == f"STAGE {stage}\n", head
+        head = _stage_line(p)
+        assert head.endswith(f"STAGE {stage}\n"), head
     time.sleep(0.3)
     if group:
         os.killpg(p.pid, sig)
@@ -392,7 +403,8 @@ def test_a_killed_process_of_a_jobs_run_ends_them_all(setup, tmp_path, victim):
     p = subprocess.Popen([sys.executable, "-c", SHIM, *jargs], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, env=env, text=True, start_new_session=True)
     for _ in range(3):                          # the warm-up's, then both workers'
-        assert p.stderr.readline() == "STAGE computing-slow\n"
+        head = _stage_line(p)
+        assert head.endswith("STAGE computing-slow\n"), head
     workers = _children(p.pid)
     assert len(workers) == 2, workers
     if victim == "parent":

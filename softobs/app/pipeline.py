@@ -28,7 +28,7 @@ from softobs.io.outliers import reject_outliers
 from softobs.io.readers import read_any
 from softobs.io.results import marker_rows, write_results
 from softobs.observe.observer import run_observer
-from softobs.observe.residual import check_residual
+from softobs.observe.residual import check_residual, lag_warning
 
 __all__ = ["LogRun", "ReadOptions", "estimate", "read_root", "run_log", "without_base"]
 
@@ -231,6 +231,9 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
                 *checks.pressure_warnings(log, tables),
                 *checks.gap_warnings(log), *checks.estimate_warnings(log, est)]
     extra = {"marker_check": check}
+    lag = lag_warning(log.path, check)
+    if lag:
+        warnings.append(lag)
     if check.get("forced"):
         warnings.append(f"{log.path}: written with --force-residual although the marker "
                         f"residual exceeds what the noise allows; likely cause: "

@@ -23,7 +23,11 @@ Levenberg-Marquardt (the nonlinear measurement, no dynamics), and only when the 
 leaves the markers beyond the limit is the run stopped, by a DataError that names the
 likely cause (:func:`diagnose`): the marker unit, the frame (no base markers), the labels
 (the swap that fixes them, found by refitting with each candidate swap), the base
-markers, or the robot config.
+markers, or the robot config. When the best q does fit, the residual was the
+estimator's: the run goes on, and :func:`lag_warning` says at what share of the samples
+the estimate did not follow the markers (a catch-up after each jump, or an observer whose
+settings do not converge: the paper's torque state with 4 explicit substeps misses
+case 1 by 11 rad, and its residual is 47 mm RMS there).
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ from softobs.io.results import marker_rows
 from softobs.observe.measurement import measure_nonlinear
 
 __all__ = ["LIMIT_FLOOR_M", "LIMIT_NOISE", "check_residual", "diagnose", "fit_residual",
-           "residual_limit"]
+           "lag_warning", "residual_limit"]
 
 #: the limit in noise floors
 LIMIT_NOISE = 10.0
@@ -54,6 +58,59 @@ BLOCK_SAMPLES = 65536
 Q_STRAY_RAD = 1.5
 #: the worst markers whose pairs are tried as swaps
 SWAP_CANDIDATES = 4
+
+
+def _share_beyond(err, limit: float) -> float:
+    """Share of samples whose RMS over the markers seen exceeds ``limit``.
+
+    Parameters
+    ----------
+    err : (T, m) array
+        Per-sample, per-marker distances (m); NaN where a marker is missing.
+    limit : float
+        m.
+
+    Returns
+    -------
+    float
+        In [0, 1]; 0 when no sample has a marker.
+    """
+    seen = np.isfinite(err)
+    n = seen.sum(axis=1)
+    sq = np.where(seen, err, 0.0) ** 2
+    rows = n > 0
+    if not rows.any():
+        return 0.0
+    per = np.sqrt(sq[rows].sum(axis=1) / n[rows])          # per-sample RMS
+    return float(np.mean(per > limit))
+
+
+def lag_warning(path: str, info: dict) -> str | None:
+    """Return the warning of a residual that was the estimator's, or None.
+
+    Parameters
+    ----------
+    path : str
+        The log, for the message.
+    info : dict
+        :func:`check_residual`'s result.
+
+    Returns
+    -------
+    str or None
+        One line when the residual exceeded the limit while q fitted the markers within
+        it (``samples_beyond_limit`` in ``info``).
+    """
+    share = info.get("samples_beyond_limit")
+    if share is None:
+        return None
+    return (f"{path}: the estimate leaves the markers {_mm(info['marker_residual_rms_m'])} "
+            f"RMS after the first second, more than the noise allows "
+            f"({_mm(info['limit_m'])}), at {100 * share:.3g} % of the samples, although q "
+            f"fits them within {_mm(info['fit_residual_rms_m'])}: the observer did not "
+            f"follow the markers there (it catches up a jump of the state, or its settings "
+            f"do not converge: discretization, gains), and its torques there are not the "
+            f"robot's")
 
 
 def residual_limit(noise_3d: float) -> float:
@@ -300,6 +357,10 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
     B = _rms(fit)
     info["fit_residual_rms_m"] = B
     if not (B > limit or base_bad):
+        if A > limit:
+            # the markers are sound and the estimate does not follow them: say for how
+            # much of the log (a catch-up after a jump is short, a mistuned observer not)
+            info["samples_beyond_limit"] = _share_beyond(err[settled:], limit)
         return info
     cause = diagnose(model, tables, Y, sub, starts, fit, limit, reg=reg,
                      marker_unit=marker_unit)
