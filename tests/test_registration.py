@@ -291,6 +291,7 @@ def test_a_noisy_log_with_dropouts_passes_the_check(world, rng):
 
 def test_an_estimate_that_does_not_follow_sound_markers_is_told(world, root_run):
     """Sound markers, an estimate 0.3 rad off in its second half: no error, a warning."""
+    from softobs.io.results import marker_errors
     from softobs.observe.residual import check_residual, lag_warning
 
     _, model, tables = world["plain"]
@@ -304,17 +305,32 @@ def test_an_estimate_that_does_not_follow_sound_markers_is_told(world, root_run)
     assert info["fit_residual_rms_m"] < info["limit_m"] < info["marker_residual_rms_m"]
     # beyond the limit: the offset half, and the few samples where the sound estimate
     # itself is (the contact's onset)
-    from softobs.io.results import marker_errors
-
     settled = int(np.searchsorted(est.time, est.time[0] + 1.0))
     robot = np.asarray(model.marker_disc) != 0
     own = np.sqrt(np.nanmean(marker_errors(est, log, model)[:, robot] ** 2, axis=1))
     beyond = (T - T // 2) + np.count_nonzero(own[settled:T // 2] > info["limit_m"])
-    assert info["samples_beyond_limit"] == pytest.approx(beyond / (T - settled), abs=1e-12)
+    assert (info["samples_beyond_limit"], info["samples_with_markers"]) == (beyond,
+                                                                            T - settled)
     line = lag_warning(log.path, info)
-    assert line.startswith(f"{log.path}: the estimate leaves the markers "), line
-    assert f"at {100 * info['samples_beyond_limit']:.3g} % of the samples" in line, line
-    assert "the observer did not follow the markers there" in line, line
+    assert line.startswith(f"{log.path}: the marker residual after the first second is "), line
+    assert (f"at {beyond} of {T - settled} samples ({100 * beyond / (T - settled):.1f} %)"
+            in line), line
+    assert "the observer did not follow them there" in line, line
+
+
+def test_samples_beyond_the_limit_are_counted_among_those_with_markers():
+    """Per-sample RMS over the markers seen; a sample without markers is not counted."""
+    from softobs.observe import residual
+
+    nan = np.nan
+    err = np.array([[nan, nan], [3e-3, nan], [1e-3, 1e-3], [3e-3, 0.0], [2.5e-3, 1.5e-3]])
+    # RMS: -, 3, 1, 2.12, 2.06 mm against 2 mm
+    assert residual._count_beyond(err, 2e-3) == (3, 4)
+    # across blocks: the same counts
+    many = np.tile(err, (residual.BLOCK_SAMPLES // 5 + 3, 1))
+    reps = many.shape[0] // 5
+    assert residual._count_beyond(many, 2e-3) == (3 * reps, 4 * reps)
+    assert residual._count_beyond(np.full((3, 2), nan), 2e-3) == (0, 0)
 
 
 def test_an_observer_that_does_not_converge_is_warned_of(world):
@@ -329,8 +345,9 @@ def test_an_observer_that_does_not_converge_is_warned_of(world):
     assert r.exit_code == 0, r.output
     summary = json.loads((out / "summary.json").read_text())
     check = summary["marker_check"]
-    assert not check["exceeded"] and check["samples_beyond_limit"] > 0.9, check
-    lagging = [w for w in summary["warnings"] if "did not follow the markers" in w]
+    assert not check["exceeded"], check
+    assert check["samples_beyond_limit"] > 0.9 * check["samples_with_markers"] > 0, check
+    lagging = [w for w in summary["warnings"] if "did not follow them there" in w]
     assert len(lagging) == 1 and lagging[0].startswith(f"{world['dir'] / 'root.csv'}: ")
     assert f"Warning: {lagging[0]}" in r.output
 

@@ -118,9 +118,13 @@ def setup(tmp_path_factory, model, robot_cfg, observer_cfg):
 
 
 def _stage_line(p) -> str:
-    """Read ``p``'s stderr up to and with the next stage line (a warning may come first)."""
+    """Read ``p``'s stderr up to the next line that is not a warning, and return it all.
+
+    A log's warnings may come before its stage; anything else ends the read, and the
+    caller's check of the stage line sees it.
+    """
     seen = line = ""
-    while not line.startswith("STAGE "):
+    while not seen or line.startswith("Warning: "):
         line = p.stderr.readline()
         seen += line
         if not line:

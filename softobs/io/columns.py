@@ -104,7 +104,9 @@ _SUMMARY = {
                                     "observer's convergence)"),
     "warnings": ("", "warnings about the input and the estimate"),
     "marker_check": ("m", "the marker-residual check: residual after 1 s, noise floor, limit, "
-                          "whether it was exceeded (and forced), the likely cause"),
+                          "whether it was exceeded (and forced), the likely cause; when "
+                          "the estimate but not the markers exceeded it, the samples "
+                          "beyond the limit among those with markers (counts)"),
     "registration": ("", "the rigid transform from the base markers to the tracker's frame: "
                          "quaternion (xyzw), axis-angle (deg), translation (m), fit residual, "
                          "whether the base moved"),

@@ -24,7 +24,7 @@ leaves the markers beyond the limit is the run stopped, by a DataError that name
 likely cause (:func:`diagnose`): the marker unit, the frame (no base markers), the labels
 (the swap that fixes them, found by refitting with each candidate swap), the base
 markers, or the robot config. When the best q does fit, the residual was the
-estimator's: the run goes on, and :func:`lag_warning` says at what share of the samples
+estimator's: the run goes on, and :func:`lag_warning` says at how many of the samples
 the estimate did not follow the markers (a catch-up after each jump, or an observer whose
 settings do not converge: the paper's torque state with 4 explicit substeps misses
 case 1 by 11 rad, and its residual is 47 mm RMS there).
@@ -60,8 +60,8 @@ Q_STRAY_RAD = 1.5
 SWAP_CANDIDATES = 4
 
 
-def _share_beyond(err, limit: float) -> float:
-    """Share of samples whose RMS over the markers seen exceeds ``limit``.
+def _count_beyond(err, limit: float) -> tuple[int, int]:
+    """Count the samples whose RMS over the markers seen exceeds ``limit``.
 
     Parameters
     ----------
@@ -72,17 +72,19 @@ def _share_beyond(err, limit: float) -> float:
 
     Returns
     -------
-    float
-        In [0, 1]; 0 when no sample has a marker.
+    beyond, seen : int
+        The samples beyond ``limit``, among the ``seen`` samples with a marker.
     """
-    seen = np.isfinite(err)
-    n = seen.sum(axis=1)
-    sq = np.where(seen, err, 0.0) ** 2
-    rows = n > 0
-    if not rows.any():
-        return 0.0
-    per = np.sqrt(sq[rows].sum(axis=1) / n[rows])          # per-sample RMS
-    return float(np.mean(per > limit))
+    beyond = seen = 0
+    for lo in range(0, err.shape[0], BLOCK_SAMPLES):        # bounded temporaries
+        e = err[lo:lo + BLOCK_SAMPLES]
+        ok = np.isfinite(e)
+        n = ok.sum(axis=1)
+        sq = np.square(np.where(ok, e, 0.0)).sum(axis=1)    # per-sample sum of squares
+        rows = n > 0
+        seen += int(np.count_nonzero(rows))
+        beyond += int(np.count_nonzero(sq[rows] > limit * limit * n[rows]))
+    return beyond, seen
 
 
 def lag_warning(path: str, info: dict) -> str | None:
@@ -101,16 +103,17 @@ def lag_warning(path: str, info: dict) -> str | None:
         One line when the residual exceeded the limit while q fitted the markers within
         it (``samples_beyond_limit`` in ``info``).
     """
-    share = info.get("samples_beyond_limit")
-    if share is None:
+    beyond = info.get("samples_beyond_limit")
+    if beyond is None:
         return None
-    return (f"{path}: the estimate leaves the markers {_mm(info['marker_residual_rms_m'])} "
-            f"RMS after the first second, more than the noise allows "
-            f"({_mm(info['limit_m'])}), at {100 * share:.3g} % of the samples, although q "
-            f"fits them within {_mm(info['fit_residual_rms_m'])}: the observer did not "
-            f"follow the markers there (it catches up a jump of the state, or its settings "
-            f"do not converge: discretization, gains), and its torques there are not the "
-            f"robot's")
+    seen = info["samples_with_markers"]
+    return (f"{path}: the marker residual after the first second is "
+            f"{_mm(info['marker_residual_rms_m'])} RMS, beyond the limit "
+            f"({_mm(info['limit_m'])}) at {beyond} of {seen} samples "
+            f"({100 * beyond / seen:.1f} %), although q fits the markers within "
+            f"{_mm(info['fit_residual_rms_m'])}: the observer did not follow them there "
+            f"(it catches up a jump of the state, or its settings do not converge: "
+            f"discretization, gains), and its torques there are not the robot's")
 
 
 def residual_limit(noise_3d: float) -> float:
@@ -307,7 +310,9 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
     -------
     dict
         For ``summary.json``: the residual, the noise floor, the limit, the data fit's
-        residual when it was computed, ``exceeded`` and, when exceeded, the ``cause``.
+        residual when it was computed, ``exceeded`` and, when exceeded, the ``cause``;
+        when the residual exceeded the limit but the data fit did not (the estimator's),
+        ``samples_beyond_limit`` among ``samples_with_markers`` (after ``settle``).
 
     Raises
     ------
@@ -360,7 +365,8 @@ def check_residual(log, est, model, tables, *, reg=None, marker_unit: str = "m",
         if A > limit:
             # the markers are sound and the estimate does not follow them: say for how
             # much of the log (a catch-up after a jump is short, a mistuned observer not)
-            info["samples_beyond_limit"] = _share_beyond(err[settled:], limit)
+            beyond, seen = _count_beyond(err[settled:], limit)
+            info.update(samples_beyond_limit=beyond, samples_with_markers=seen)
         return info
     cause = diagnose(model, tables, Y, sub, starts, fit, limit, reg=reg,
                      marker_unit=marker_unit)
