@@ -42,6 +42,7 @@ __all__ = [
     "Table",
     "check_writable",
     "clean_stale",
+    "lies_in",
     "safe_name",
     "softobs_wrote",
     "atomic_write_bytes",
@@ -157,8 +158,11 @@ def softobs_wrote(path: str | os.PathLike[str]) -> bool:
         and os.path.isfile(os.path.join(path, e)) for e in entries)
 
 
-def _inside(path: str, folder: str) -> bool:
-    """Whether `path` (the name itself, or what it links to) lies in `folder`."""
+def lies_in(path: str | os.PathLike[str], folder: str | os.PathLike[str]) -> bool:
+    """Whether `path` (the name itself, or what it links to) is `folder` or lies in it.
+
+    The folder by its real path: a folder reached through a link is the same folder.
+    """
     top = os.path.realpath(folder).rstrip(os.sep) + os.sep
     return any((p.rstrip(os.sep) + os.sep).startswith(top)
                for p in (os.path.abspath(path), os.path.realpath(path)))
@@ -1122,8 +1126,7 @@ class ResultsFolder:
         a file of ``keep`` (an input of the run, such as an old ``estimates.csv`` read as
         the pressure file).
         """
-        cwd = os.path.abspath(os.getcwd())
-        if cwd == self.path or cwd.startswith(self.path.rstrip(os.sep) + os.sep):
+        if lies_in(os.getcwd(), self.path):
             raise DataError(
                 f"{self._given}: is the current folder or one of its parents; --force "
                 "replaces only a folder softobs wrote: choose another -o"
@@ -1135,7 +1138,7 @@ class ResultsFolder:
                 "own results: choose another -o or move the folder away"
             )
         for k in self._keep:          # a file softobs wrote there, read by this run
-            if _inside(k, self.path):
+            if lies_in(k, self.path):
                 raise DataError(
                     f"{self._given}: holds {k}, an input of this run; --force would delete "
                     "it with the old results: move it out of the folder or choose another -o"

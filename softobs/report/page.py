@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from softobs import __version__, limits
-from softobs.atomic import ResultsFolder, csv_bytes, sha256_file
+from softobs.atomic import ResultsFolder, csv_bytes, lies_in, sha256_file
 from softobs.errors import ConfigError, DataError, LimitError
 from softobs.units import PSI
 
@@ -1187,9 +1187,7 @@ def build_report(results_dir, out_dir, *, robot=None, all_coords: bool = False,
 
     res = load_results(results_dir)
     out_abs = os.path.abspath(os.fspath(out_dir))
-    # the real paths: a results folder reached through a link is the same folder
-    out_real, res_real = os.path.realpath(out_abs), os.path.realpath(res.path)
-    if out_real == res_real or res_real.startswith(out_real.rstrip(os.sep) + os.sep):
+    if lies_in(res.path, out_abs):      # through a link too
         raise DataError(f"{os.fspath(out_dir)}: the report folder would replace the results "
                         "folder itself; choose another -o (default DIR/report)")
     if not force and os.path.isdir(out_abs) and os.listdir(out_abs):
