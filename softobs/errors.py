@@ -3,8 +3,9 @@
 Every error a user can cause derives from :class:`SoftobsError`; the command-line
 layer (``softobs.cli``) alone turns them into a single ``Error: ...`` line and an
 exit status of 1. The numerical core raises them with a message that names the
-object, the place and, where there is one, the fix; :func:`not_found` is the one message
-of a missing file.
+object, the place and, where there is one, the fix; :func:`file_message` is the one
+message of each way a file cannot be read (:func:`not_found`: a missing one), for the
+readers of logs and of configs alike.
 """
 
 import os
@@ -33,3 +34,17 @@ class LimitError(DataError):
 def not_found(path) -> str:
     """Return the message of a missing file: where it was looked for, and the fix."""
     return f"{path}: file not found (looked for {os.path.abspath(path)}); check the path"
+
+
+def file_message(path, exc: OSError) -> str:
+    """Return the message of a file that cannot be read, for the error ``exc``."""
+    if isinstance(exc, FileNotFoundError):
+        return not_found(path)
+    if isinstance(exc, IsADirectoryError):
+        return f"{path}: is a folder, not a file; give the file's path"
+    return f"{path}: cannot read the file: {exc.strerror or exc}"
+
+
+def device_message(path) -> str:
+    """Return the message of a device given for a file (``/dev/zero``: it may never end)."""
+    return f"{path}: is a device, not a file; give a file"

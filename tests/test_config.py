@@ -506,12 +506,27 @@ def test_merge_keys_are_not_duplicates():
     assert robot.springs[0][1].stiffness == 1.0
 
 
+def test_a_config_and_a_log_that_cannot_be_read_say_the_same(tmp_path):
+    """One message for each fault, whether the file is a config or a log."""
+    from softobs.config.schema import read_text
+    from softobs.errors import DataError
+    from softobs.io.text import read_bytes
+
+    for path in (tmp_path / "nope.yaml", tmp_path, "/dev/null"):
+        with pytest.raises(ConfigError) as config:
+            read_text(path)
+        with pytest.raises(DataError) as log:
+            read_bytes(str(path))
+        assert str(config.value) == str(log.value)
+
+
 def test_file_errors_name_the_file(tmp_path):
     missing = tmp_path / "nope.yaml"
     said = f"{missing}: file not found (looked for {missing}); check the path"
     with pytest.raises(ConfigError, match=re.escape(said)):
         load_robot_config(missing)
-    with pytest.raises(ConfigError, match=re.escape(f"{tmp_path}: is a directory")):
+    folder = f"{tmp_path}: is a folder, not a file; give the file's path"
+    with pytest.raises(ConfigError, match=re.escape(folder)):
         load_observer_config(tmp_path)
     bad = tmp_path / "bad.yaml"
     bad.write_bytes(b"robot:\n  name: \xff\xfe\n")

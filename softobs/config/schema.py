@@ -75,7 +75,7 @@ from typing import Any
 import yaml
 
 from softobs import limits
-from softobs.errors import ConfigError, LimitError, not_found
+from softobs.errors import ConfigError, LimitError, device_message, file_message
 
 __all__ = [
     "REQUIRED",
@@ -429,26 +429,21 @@ def read_text(path: str | PathLike[str]) -> str:
     Raises
     ------
     ConfigError
-        ``<path>: file not found ...``, ``<path>: is a directory, not a file``,
-        ``<path>: cannot read: ...`` or ``<path>: line L: not valid UTF-8 text``.
+        ``<path>: file not found ...``, ``<path>: is a folder, not a file ...``,
+        ``<path>: cannot read the file: ...``, ``<path>: is a device ...`` or
+        ``<path>: line L: not valid UTF-8 text``.
     """
     name = str(path)
     cap = int(limits.value("config_bytes"))
     try:
         if Path(path).is_char_device() or Path(path).is_block_device():
-            raise _error(f"{name}: is a device, not a file")
+            raise _error(device_message(name))
         with open(path, "rb") as fh:
             data = fh.read(cap + 1)
         if len(data) > cap:
             raise LimitError(limits.message("config_bytes", f"{name}: the file"))
-    except FileNotFoundError:
-        raise _error(not_found(name)) from None
-    except IsADirectoryError:
-        raise _error(f"{name}: is a directory, not a file") from None
-    except PermissionError:
-        raise _error(f"{name}: cannot read: permission denied") from None
-    except OSError as exc:
-        raise _error(f"{name}: cannot read: {exc.strerror or exc}") from None
+    except OSError as exc:                  # the readers' messages (softobs.errors)
+        raise _error(file_message(name, exc)) from None
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:

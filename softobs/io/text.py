@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from softobs.errors import DataError, not_found
+from softobs.errors import DataError, device_message, file_message
 
 if TYPE_CHECKING:      # pandas is imported where a cell needs it, not with the module
     import pandas as pd
@@ -109,16 +109,12 @@ def _mode(path: str) -> int:
 def _refuse_device(path: str, mode: int) -> None:
     """Refuse a device (``/dev/zero``, a disk): it is not a file and may never end."""
     if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
-        raise DataError(f"{path}: is a device, not a file; give a file")
+        raise DataError(device_message(path))
 
 
 def _file_error(path: str, exc: OSError) -> DataError:
-    """Return the one message of each way a file cannot be read."""
-    if isinstance(exc, FileNotFoundError):
-        return DataError(not_found(path))
-    if isinstance(exc, IsADirectoryError):
-        return DataError(f"{path}: is a folder, not a file; give the file's path")
-    return DataError(f"{path}: cannot read the file: {exc.strerror or exc}")
+    """Return the DataError of a file that cannot be read (:func:`~softobs.errors.file_message`)."""
+    return DataError(file_message(path, exc))
 
 
 #: the largest plausible |time| (s), and the smallest time step read as a sampling interval
