@@ -1207,7 +1207,9 @@ class ResultsFolder:
         for d in self._made:
             try:
                 os.rmdir(d)
-            except OSError:          # another run's folder is in it now, or it is gone
+            except FileNotFoundError:   # gone already (another failed run): its parents next
+                continue
+            except OSError:             # another run's folder is in it now: it stays
                 break
 
     def __exit__(

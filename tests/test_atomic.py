@@ -447,6 +447,17 @@ def test_results_folder_removes_the_parents_it_made_when_it_fails(tmp_path, exis
     assert kept == ([] if not exists else ["a"] if exists == "a" else ["a", "a/b"])
 
 
+def test_a_failed_run_removes_its_parents_when_another_removed_the_deepest(tmp_path):
+    """The deepest parent it made is gone already (another failed run): the rest go too."""
+    import shutil
+
+    with pytest.raises(ValueError):
+        with ResultsFolder(tmp_path / "a" / "b" / "res"):
+            shutil.rmtree(tmp_path / "a" / "b")        # with this run's staging folder
+            raise ValueError("the run failed")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_results_folder_keeps_a_parent_another_run_uses(tmp_path):
     """A parent made by a failed run but holding another run's folder is not removed."""
     with pytest.raises(ValueError):
