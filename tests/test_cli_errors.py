@@ -335,18 +335,23 @@ def test_results_folders_get_distinct_names(tmp_path, good):
     assert sorted(p.name for p in out.iterdir()) == ["a_run", "b_run"]
 
 
-@pytest.mark.parametrize("missing, named", [
-    (("log",), "log"), (("pressure",), "pressure"), (("map",), "map"),
-    (("log", "pressure"), "log"), (("map", "log"), "map")])
-def test_a_missing_file_of_one_log_is_told_before_the_tables(tmp_path, good, monkeypatch,
-                                                             missing, named):
-    """A typo in a path: the one Error line read_any would give, and no tables computed."""
+@pytest.fixture
+def no_tables(monkeypatch):
+    """Make computing the tables fail the test: the refusal must come before them."""
     import softobs.model.tables as tables
 
     def not_wanted(*a, **k):
-        raise AssertionError("the tables were computed for a log that is not there")
+        raise AssertionError("the tables were computed before the refusal")
 
     monkeypatch.setattr(tables, "compute_tables", not_wanted)
+
+
+@pytest.mark.parametrize("missing, named", [
+    (("log",), "log"), (("pressure",), "pressure"), (("map",), "map"),
+    (("log", "pressure"), "log"), (("map", "log"), "map")])
+def test_a_missing_file_of_one_log_is_told_before_the_tables(tmp_path, good, no_tables,
+                                                             missing, named):
+    """A typo in a path: the one Error line read_any would give, and no tables computed."""
     files = {"log": good / "log.csv", "pressure": tmp_path / "p.csv",
              "map": tmp_path / "map.yaml"}
     files["pressure"].write_text("time,pressure\n0,3\n10,3\n")
@@ -377,17 +382,6 @@ def test_check_file_says_what_read_bytes_says(tmp_path):
             check_file(path)
         assert str(checked.value) == str(opened.value)
     check_file(str(tmp_path / "file"))      # a readable file passes
-
-
-@pytest.fixture
-def no_tables(monkeypatch):
-    """Make computing the tables fail the test: the refusal must come before them."""
-    import softobs.model.tables as tables
-
-    def not_wanted(*a, **k):
-        raise AssertionError("the tables were computed before the refusal")
-
-    monkeypatch.setattr(tables, "compute_tables", not_wanted)
 
 
 def _results_with_report(good, out):
