@@ -845,7 +845,7 @@ def test_a_pipe_is_read_once_as_a_pressure_file_but_refused_as_a_log(tmp_path):
     import threading
 
     from softobs.io.readers import check_inputs
-    from softobs.io.text import read_bytes, refuse_pipe
+    from softobs.io.text import check_file, read_bytes
 
     fifo = tmp_path / "p.csv"
     os.mkfifo(fifo)
@@ -863,5 +863,4 @@ def test_a_pipe_is_read_once_as_a_pressure_file_but_refused_as_a_log(tmp_path):
     with pytest.raises(DataError, match=r"p\.csv: is a pipe, not a file \(a log is read"):
         check_inputs(str(fifo))
     with pytest.raises(DataError, match="is a pipe"):
-        refuse_pipe(str(fifo))
-    refuse_pipe(str(tmp_path / "nowhere.csv"))      # missing: left to the reading
+        check_file(str(fifo), stream_ok=False)

@@ -2,8 +2,8 @@
 
 :func:`read_bytes` turns the operating system's errors into one
 :class:`~softobs.errors.DataError` naming the file and the fix, and :func:`check_file`
-gives the same errors without opening the file (:func:`refuse_pipe`: a log must be a
-file); :func:`check_time` refuses
+gives the same errors without opening the file (and refuses a pipe where a file is read
+more than once); :func:`check_time` refuses
 a time column that is too short, not finite or not strictly increasing, naming the
 sample (a line, a frame or an array index) where it goes wrong.
 """
@@ -55,48 +55,36 @@ def read_bytes(path: str, n: int | None = None) -> bytes:
         raise _file_error(path, exc) from None
 
 
-def check_file(path: str) -> None:
+def check_file(path: str, stream_ok: bool = True) -> None:
     """Refuse what :func:`read_bytes` refuses, with its messages, without opening the file.
 
-    A missing file, a folder, a device or a file this process may not read.
+    A missing file, a folder, a device or a file this process may not read; and, with
+    ``stream_ok=False``, a named pipe: a log is read more than once (its start tells its
+    format, then it is read whole, then hashed for the manifest), and a pipe's stream
+    would end after the first (a second opening waits for ever). A pressure file or a
+    marker map is read once and may be a pipe.
 
     Parameters
     ----------
     path : str
         The file.
+    stream_ok : bool, optional
+        Whether a named pipe will do.
 
     Raises
     ------
     DataError
-        With :func:`read_bytes`' message for the same fault.
+        With :func:`read_bytes`' message for the same fault, or the pipe's.
     """
     mode = _mode(path)
     _refuse_device(path, mode)
+    if not stream_ok and stat.S_ISFIFO(mode):
+        raise DataError(f"{path}: is a pipe, not a file (a log is read more than once); "
+                        "save the stream to a file and give that")
     if stat.S_ISDIR(mode):
         raise _file_error(path, IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR)))
     if not os.access(path, os.R_OK):
         raise _file_error(path, PermissionError(errno.EACCES, os.strerror(errno.EACCES)))
-
-
-def refuse_pipe(path: str) -> None:
-    """Refuse a named pipe given as a log: a log is read more than once.
-
-    Its start tells its format, then it is read whole, then hashed for the manifest; a
-    pipe's stream would end after the first (and a second opening waits for ever). A
-    pressure file or a marker map is read once and may be a pipe.
-
-    Raises
-    ------
-    DataError
-        When `path` is a named pipe (anything else is left to the reading).
-    """
-    try:
-        mode = os.stat(path).st_mode
-    except OSError:
-        return                          # the reading says what is wrong
-    if stat.S_ISFIFO(mode):
-        raise DataError(f"{path}: is a pipe, not a file (a log is read more than once); "
-                        "save the stream to a file and give that")
 
 
 def _mode(path: str) -> int:

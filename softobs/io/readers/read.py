@@ -27,7 +27,7 @@ from softobs.io.readers.markermap import load_marker_map, resolve_markers
 from softobs.io.readers.motive import read_motive
 from softobs.io.readers.softobs_log import read_softobs
 from softobs.io.readers.vicon import read_vicon
-from softobs.io.text import check_file, refuse_pipe
+from softobs.io.text import check_file
 from softobs.units import LENGTH_UNITS, PRESSURE_UNITS
 
 _READERS = {"motive": read_motive, "vicon": read_vicon, "c3d": read_c3d}
@@ -51,11 +51,12 @@ def check_inputs(
         The first file that is missing, a folder, a device or not readable, or a log
         that is a pipe.
     """
-    for f in (marker_map, path, pressure_path):
-        if f is not None and not isinstance(f, Mapping):
-            check_file(os.fspath(f))
-            if f is path:
-                refuse_pipe(os.fspath(f))
+    if marker_map is not None and not isinstance(marker_map, Mapping):
+        check_file(os.fspath(marker_map))
+    if path is not None:
+        check_file(os.fspath(path), stream_ok=False)          # read more than once
+    if pressure_path is not None:
+        check_file(os.fspath(pressure_path))
 
 
 def read_any(
@@ -130,7 +131,7 @@ def read_any(
         mapping = load_marker_map(marker_map, names)
         map_src = "marker_map" if isinstance(marker_map, Mapping) else os.fspath(marker_map)
 
-    refuse_pipe(path)       # after the marker map: check_inputs' order
+    check_file(os.fspath(path), stream_ok=False)   # after the marker map: check_inputs' order
     kind = detect_format(path) if fmt == "auto" else fmt
     if kind == "softobs":
         return read_softobs(path, names, mapping, pressure_path=pressure_path,
