@@ -290,7 +290,6 @@ def _check_folders(paths, force: bool, keep=()) -> None:
     """
     from softobs.atomic import ResultsFolder
 
-    keep = [k for k in keep if k and os.path.lexists(k)]
     for path in paths:
         ResultsFolder(path, force=force, keep=keep).check()
 
@@ -504,13 +503,14 @@ def estimate(logs, pressure_path, hold_pressure, tables_path, robot, observer, m
              per_sample_forces, markers_frame, force_residual, compress, parquet, quiet,
              jobs, dask_address, contacts=None):
     """Run the observer over marker logs and write one results folder per log."""
-    from softobs.io.readers import check_inputs
+    from softobs.io.readers import check_inputs, input_files
 
     outs = result_folders(logs, output)        # their names are checked (_estimate_usage)
     table_format = "parquet" if parquet else "csv.gz" if compress else "csv"
     # --force replaces only what softobs wrote, and never a folder with an input in it
-    _check_folders(outs, force, keep=[*logs, pressure_path, marker_map, tables_path,
-                                      resolve(robot), resolve(observer)])
+    _check_folders(outs, force, keep=input_files(
+        logs, marker_map=marker_map, pressure_path=pressure_path, tables_path=tables_path,
+        configs=(resolve(robot), resolve(observer))))
     if not dask_address:                 # dask's workers read the files themselves
         from softobs.io.results import check_table_format
 

@@ -839,6 +839,25 @@ def test_the_marker_unit_message_gives_a_value_in_m_once(unit, said):
         in str(exc.value), str(exc.value)
 
 
+def test_input_files_are_those_there_in_one_order(tmp_path):
+    """What --force keeps and the manifest hashes: existing paths, pipes too, no mapping."""
+    import os
+
+    from softobs.io.readers import input_files
+
+    for name in ("log.csv", "p.csv", "t.npz", "robot.yaml"):
+        (tmp_path / name).write_text("x")
+    os.mkfifo(tmp_path / "map.yaml")
+    got = input_files([tmp_path / "log.csv", tmp_path / "gone.csv"],
+                      marker_map=tmp_path / "map.yaml", pressure_path=tmp_path / "p.csv",
+                      tables_path=tmp_path / "t.npz",
+                      configs=(tmp_path / "robot.yaml", "", tmp_path / "nope.yaml"))
+    assert got == [str(tmp_path / n) for n in ("log.csv", "p.csv", "t.npz", "map.yaml",
+                                                "robot.yaml")]
+    assert input_files([tmp_path / "log.csv"], marker_map={"m1": "a"}) == [
+        str(tmp_path / "log.csv")]
+
+
 def test_a_pipe_is_read_once_as_a_pressure_file_but_refused_as_a_log(tmp_path):
     """A pressure file or marker map is read once: a stream will do; a log will not."""
     import os

@@ -15,7 +15,6 @@ for each of its logs; each step is a function of the previous one's value:
 from __future__ import annotations
 
 import dataclasses
-import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -25,7 +24,7 @@ from softobs.contact.analysis import analyse, reads_raw_torque
 from softobs.contact.structured import offline_torque
 from softobs.io import checks, registration
 from softobs.io.outliers import reject_outliers
-from softobs.io.readers import read_any
+from softobs.io.readers import input_files, read_any
 from softobs.io.results import marker_rows, write_results
 from softobs.observe.observer import run_observer
 from softobs.observe.residual import check_residual, lag_warning
@@ -245,8 +244,8 @@ def run_log(path, out, *, rcfg, ocfg, model, tables, read: ReadOptions = ReadOpt
                             f"few base markers for a transform: skipped (measured = 0)")
     for w in warnings:
         tell(f"Warning: {w}")
-    inputs = [path] + [p for p in (read.pressure_path, tables_path, read.marker_map,
-                                   rcfg.source, ocfg.source) if p and os.path.isfile(p)]
+    inputs = input_files([path], marker_map=read.marker_map, pressure_path=read.pressure_path,
+                         tables_path=tables_path, configs=(rcfg.source, ocfg.source))
     log_w, est_w = log, est
     if markers_frame == "tracker" and reg is not None:
         log_w = dataclasses.replace(log, markers=registration.to_tracker(reg, log.markers))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 
 import numpy as np
 
@@ -385,7 +386,7 @@ def write_results(out_dir, *, est, log, model, tables, cfg, contacts, warnings=(
             "softobs_version": __version__,
             "command": command,
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            "inputs": {str(p): sha256_file(p) for p in inputs},
+            "inputs": {str(p): sha256_file(p) for p in inputs if os.path.isfile(p)},
             "configs": configs or {},
             "files": files,
         }

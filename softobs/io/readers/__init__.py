@@ -42,6 +42,7 @@ the shared parts (:mod:`~softobs.io.readers.common`) and :func:`read_any`
 
 from softobs.io.readers.detect import FORMATS, detect_format
 from softobs.io.readers.markermap import load_marker_map
-from softobs.io.readers.read import check_inputs, read_any
+from softobs.io.readers.read import check_inputs, input_files, read_any
 
-__all__ = ["FORMATS", "check_inputs", "detect_format", "load_marker_map", "read_any"]
+__all__ = ["FORMATS", "check_inputs", "detect_format", "input_files", "load_marker_map",
+           "read_any"]

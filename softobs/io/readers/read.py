@@ -59,6 +59,30 @@ def check_inputs(
         check_file(os.fspath(pressure_path))
 
 
+def input_files(logs, *, marker_map=None, pressure_path=None, tables_path=None,
+                configs=()) -> list[str]:
+    """Return the files a run reads that are there (links and pipes too), in one order.
+
+    The logs, the pressure file, the tables file, the marker map (a path, not a
+    mapping) and the configs' files: what ``--force`` must never delete with an old
+    results folder, and (the regular files among them) what ``manifest.json`` hashes.
+
+    Parameters
+    ----------
+    logs : sequence of str or path-like
+    marker_map, pressure_path, tables_path : str, path-like or None, optional
+    configs : sequence of str or path-like, optional
+        The robot and observer configs' files (a name that is not a file is left out).
+
+    Returns
+    -------
+    list of str
+    """
+    given = (*logs, pressure_path, tables_path, marker_map, *configs)
+    return [os.fspath(p) for p in given if p is not None and not isinstance(p, Mapping)
+            and os.fspath(p) and os.path.lexists(p)]
+
+
 def read_any(
     path: str | os.PathLike[str],
     marker_names: Sequence[str],
