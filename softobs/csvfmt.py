@@ -13,7 +13,8 @@ formatter instead, so every cell is exact.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from softobs.compiled import Library, njit
 
 __all__ = ["format_rows", "supported"]
 
@@ -247,7 +248,7 @@ def format_rows(V: np.ndarray, kinds: np.ndarray, P: int, text=()) -> bytes:
     kinds = np.ascontiguousarray(kinds, dtype=np.int64)
     T = V.shape[0]
     tol = 8.0 * 2.0 ** -52 * 10.0 ** P + 1e-12
-    N, E, ok = _scan(V, kinds, P, tol)
+    N, E, ok = AOT._scan(V, kinds, P, tol)
     if not ok.all():                     # near a rounding boundary: Python rounds
         for t, c in zip(*np.nonzero(~ok), strict=True):
             mant, exp = (f"%.{P - 1}e" % abs(V[t, c])).split("e")
@@ -265,4 +266,12 @@ def format_rows(V: np.ndarray, kinds: np.ndarray, P: int, text=()) -> bytes:
         toff = np.zeros(1, np.int64)
         raw = np.zeros(0, np.uint8)
     width = max(P + 8, 22)
-    return _write(V, N, E, kinds, P, raw, toff, ntext, width).tobytes() if T else b""
+    return AOT._write(V, N, E, kinds, P, raw, toff, ntext, width).tobytes() if T else b""
+
+
+#: the kernels above that Python calls, compiled ahead of time (:mod:`softobs.compiled`)
+AOT = Library(__name__, {
+    "_scan": ("f8[:, ::1]", "i8[::1]", "i8", "f8"),
+    "_write": ("f8[:, ::1]", "i8[:, ::1]", "i8[:, ::1]", "i8[::1]", "i8", "u1[::1]",
+               "i8[::1]", "i8", "i8"),
+})

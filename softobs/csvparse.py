@@ -23,7 +23,8 @@ time; :func:`gather_lines` leaves out the blank lines of a block, and
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from softobs.compiled import Library, njit
 
 __all__ = ["MAX_SLOW_CELLS", "MAX_SLOW_SHARE", "NA_TOKENS", "gather_lines", "integer_zeros",
            "kernel_bytes", "parse_block_into", "parse_columns", "scan_lines", "scan_state",
@@ -45,7 +46,8 @@ def kernel_bytes(buf: np.ndarray) -> np.ndarray:
     numba compiles, caches and loads a kernel once for each type of its arguments. A
     file's reused buffer is writeable and a gzip log's decompressed bytes are not; with
     one type the same kernels serve every log, and those a process has loaded (the
-    warm-up before ``--jobs`` forks its workers) are the ones every log calls.
+    warm-up before ``--jobs`` forks its workers, where the compiled library :data:`AOT`
+    is not there) are the ones every log calls.
 
     Parameters
     ----------
@@ -312,8 +314,8 @@ def parse_columns(body: bytes, n_fields: int, fields, n_rows: int, *,
     tok, toff = _tokens()
     if max_slow is None:
         max_slow = slow_budget(n_rows * len(fields))
-    values, integer, slow, ok = _parse(buf, n_fields, want, len(fields), n_rows, p10, tok,
-                                       toff, max(int(max_slow), 0))
+    values, integer, slow, ok = AOT._parse(buf, n_fields, want, len(fields), n_rows, p10,
+                                           tok, toff, max(int(max_slow), 0))
     if not ok:
         return (None, None, 0) if with_integer else None
     if slow.shape[0]:                          # beyond the exact fast path: Python's float
@@ -435,7 +437,7 @@ def _scan_lines(buf, offset, state, final):
 
 def scan_lines(buf: np.ndarray, offset: int, state: np.ndarray, final: bool) -> None:
     """Take ``buf`` into the line state: :func:`_scan_lines` on :func:`kernel_bytes`."""
-    _scan_lines(kernel_bytes(buf), offset, state, final)
+    AOT._scan_lines(kernel_bytes(buf), offset, state, final)
 
 
 @njit(cache=True)
@@ -490,7 +492,7 @@ def _gather_lines(buf, line0, out, row_lines, k0):
 def gather_lines(buf: np.ndarray, line0: int, out: np.ndarray, row_lines: np.ndarray,
                  k0: int) -> tuple[int, int, int]:
     """Copy the lines that are not blank: :func:`_gather_lines` on :func:`kernel_bytes`."""
-    return _gather_lines(kernel_bytes(buf), line0, out, row_lines, k0)
+    return AOT._gather_lines(kernel_bytes(buf), line0, out, row_lines, k0)
 
 
 def parse_block_into(block, n_fields: int, want: np.ndarray, n_rows: int, da: np.ndarray,
@@ -527,7 +529,7 @@ def parse_block_into(block, n_fields: int, want: np.ndarray, n_rows: int, da: np
     p10 = np.array([10.0 ** k for k in range(23)])
     tok, toff = _tokens()
     block = kernel_bytes(block)
-    slow, ok = _parse_into(block, n_fields, want, n_rows, p10, tok, toff,
+    slow, ok = AOT._parse_into(block, n_fields, want, n_rows, p10, tok, toff,
                            max(int(max_slow), 0), da, db, row0, integer)
     if not ok:
         return None
@@ -541,3 +543,13 @@ def parse_block_into(block, n_fields: int, want: np.ndarray, n_rows: int, da: np
         else:
             db[c - na, row0 + t] = x
     return int(slow.shape[0])
+
+
+#: the kernels above that Python calls, compiled ahead of time (:mod:`softobs.compiled`)
+AOT = Library(__name__, {
+    "_parse_into": ("u1[::1]", "i8", "i8[::1]", "i8", "f8[::1]", "u1[::1]", "i8[::1]", "i8",
+                    "f8[:, ::1]", "f8[:, ::1]", "i8", "b1[::1]"),
+    "_scan_lines": ("u1[::1]", "i8", "i8[::1]", "b1"),
+    "_gather_lines": ("u1[::1]", "i8", "u1[::1]", "i8[::1]", "i8"),
+    "_parse": ("u1[::1]", "i8", "i8[::1]", "i8", "i8", "f8[::1]", "u1[::1]", "i8[::1]", "i8"),
+})

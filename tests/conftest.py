@@ -40,3 +40,15 @@ def tables(model, observer_cfg):
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261212)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels():
+    """Build the compiled kernels (softobs.compiled) once, before any test runs.
+
+    A first build takes about a minute: here rather than inside a test that times its
+    subprocesses.
+    """
+    from softobs.app.warm import load_kernels
+
+    load_kernels()

@@ -104,10 +104,12 @@ print("loaded after:", loaded[before:])
 
 @pytest.mark.parametrize("compressed", [False, True])
 def test_warm_loads_every_kernel_a_log_calls(logs, tmp_path, compressed):
-    """After warm(), a real log loads no kernel: forked workers start with them all.
+    """After warm(), a real log loads no numba kernel: forked workers start with them all.
 
-    The warm-up's log is an uncompressed CSV; a gzip log's blocks must be of the same type
-    (read-only uint8) for its kernels to be the warm-up's.
+    The warm-up serves numba's kernels, where the compiled libraries are not there
+    (``SOFTOBS_KERNELS=jit`` here; with them, nothing is loaded at all:
+    tests/test_compiled.py). The warm-up's log is an uncompressed CSV; a gzip log's blocks
+    must be of the same type (read-only uint8) for its kernels to be the warm-up's.
     """
     import gzip
     import subprocess
@@ -119,7 +121,8 @@ def test_warm_loads_every_kernel_a_log_calls(logs, tmp_path, compressed):
         log = tmp_path / "log.csv.gz"
         log.write_bytes(gzip.compress(paths[0].read_bytes(), mtime=0))
     r = subprocess.run([sys.executable, "-c", WARM_CHECK, str(d / "t.npz"), str(log),
-                        str(tmp_path / "out")], capture_output=True, text=True)
+                        str(tmp_path / "out")], capture_output=True, text=True,
+                       env=dict(os.environ, SOFTOBS_KERNELS="jit"))
     assert r.returncode == 0, r.stderr
     lines = dict(line.split(": ", 1) for line in r.stdout.strip().splitlines())
     assert "_lm_loop" in lines["warmed"] and "static_batch" in lines["warmed"]

@@ -298,7 +298,8 @@ def test_every_block_the_parser_gets_is_read_only(tmp_path, monkeypatch, source,
     """One array type for the compiled parser, whatever the log: one kernel each (issue 17).
 
     A file's buffer is writeable and a gzip log's bytes are not; numba loads a kernel per
-    type, so a reader that mixed them would load kernels the warm-up of ``--jobs`` had not.
+    type, so a reader that mixed them would load kernels the warm-up of ``--jobs`` had not
+    (where the compiled library is not there, :mod:`softobs.compiled`).
     Every kernel's bytes are looked at as it is called (:func:`softobs.csvparse.kernel_bytes`
     makes them one type): in one thread and in two, where the blocks are copies.
     """
@@ -307,13 +308,13 @@ def test_every_block_the_parser_gets_is_read_only(tmp_path, monkeypatch, source,
     seen = []
 
     def spy(name):
-        kernel = getattr(cp, name)
+        kernel = getattr(cp.AOT, name)
 
         def call(buf, *args):
             seen.append((name, buf.dtype, buf.flags.c_contiguous, buf.flags.writeable))
             return kernel(buf, *args)
 
-        monkeypatch.setattr(cp, name, call)
+        monkeypatch.setattr(cp.AOT, name, call)
 
     for name in ("_scan_lines", "_gather_lines", "_parse_into"):
         spy(name)

@@ -362,8 +362,9 @@ def test_interrupt_of_logs_run_in_processes(setup, tmp_path, stage, sig, group):
 
     p = subprocess.Popen([sys.executable, "-c", SHIM, *jargs], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, env=env, text=True, preexec_fn=session)
-    # the stage is reached by the warm-up in the command itself, then by each worker
-    for _ in range(1 if stage == "worker-start" else 3):
+    # the stage is reached by each worker (and first by the warm-up in the command
+    # itself, where the compiled kernels are not there: softobs.app.warm)
+    for _ in range(1 if stage == "worker-start" else 2 + _warms_up()):
         head = _stage_line(p)
         assert head.endswith(f"STAGE {stage}\n"), head
     time.sleep(0.3)
@@ -380,6 +381,13 @@ def test_interrupt_of_logs_run_in_processes(setup, tmp_path, stage, sig, group):
             time.sleep(0.1)
     assert not out.exists() or not list(out.iterdir())    # no log went on running
     assert not [n for n in os.listdir(tmp_path) if n.startswith(".")]
+
+
+def _warms_up() -> int:
+    """Whether ``--jobs`` runs a warm-up log before it forks (numba's kernels): 1 or 0."""
+    from softobs.app.warm import load_kernels
+
+    return int(not load_kernels())
 
 
 def _children(pid: int) -> list:
@@ -406,7 +414,7 @@ def test_a_killed_process_of_a_jobs_run_ends_them_all(setup, tmp_path, victim):
     env = dict(os.environ, SIGTEST_STAGE="computing-slow")
     p = subprocess.Popen([sys.executable, "-c", SHIM, *jargs], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, env=env, text=True, start_new_session=True)
-    for _ in range(3):                          # the warm-up's, then both workers'
+    for _ in range(2 + _warms_up()):            # the warm-up's, if any, both workers'
         head = _stage_line(p)
         assert head.endswith("STAGE computing-slow\n"), head
     workers = _children(p.pid)

@@ -478,6 +478,10 @@ def _env():
               "MKL_NUM_THREADS"):
         env[k] = "1"
     env["PYTHONDONTWRITEBYTECODE"] = "1"
+    # numba's kernels, not the compiled libraries: a mutant of a kernel file would build
+    # its library again (softobs.compiled), about a minute, where numba compiles only
+    # the kernels a test calls
+    env["SOFTOBS_KERNELS"] = "jit"
     # the hypothesis plugin alone costs about 1 s of CPU per pytest session; the test
     # subsets do not need any plugin
     env["PYTEST_DISABLE_PLUGIN_AUTOLOAD"] = "1"

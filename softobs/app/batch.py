@@ -354,9 +354,10 @@ def run_many(shared: Shared, logs: Sequence[str], outs: Sequence[str], *, jobs: 
     ctx, forked = _context()
     if forked:
         # the kernels load here, once; the forked workers inherit them, and the model
-        from softobs.app.warm import warm
+        from softobs.app.warm import load_kernels, warm
 
-        warm(shared)
+        if not load_kernels():         # numba's kernels: load them by a run
+            warm(shared)
     init = _init_forked if forked else _init_worker
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=init,
                              initargs=(shared,)) as pool:

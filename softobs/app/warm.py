@@ -1,9 +1,12 @@
 """Load a process's compiled kernels once, before it forks the workers of ``--jobs``.
 
-A numba kernel is loaded from its cache at its first call in a process (for the first
-kernel, numba's compiler context too; then each kernel's own code).
-Workers forked from a process that has made those first calls inherit the loaded code
-and start at once. :func:`warm` makes them: it runs the whole pipeline of
+The kernels a run calls are compiled ahead of time (:mod:`softobs.compiled`):
+:func:`load_kernels` loads their libraries (building any not built yet, once, here
+rather than in every worker). Where a library cannot be built (no C compiler), its
+numba kernels run instead, each loaded from numba's cache at its first call in a
+process (for the first kernel, numba's compiler context too). Workers forked from a
+process that has made those first calls inherit the loaded code and start at once.
+:func:`warm` makes them: it runs the whole pipeline of
 :func:`softobs.app.pipeline.run_log` on a short synthetic log of the robot at rest, in a
 temporary folder that it removes. The types of the arrays (float64, C order, read-only
 log arrays) are those of every real log, whatever its length or robot, so the kernels
@@ -17,15 +20,29 @@ from pathlib import Path
 
 import numpy as np
 
+from softobs import csvfmt, csvparse
 from softobs.app.pipeline import run_log
+from softobs.contact import whiten
+from softobs.model import kernels
+from softobs.observe import measurement, smo_kernels
 from softobs.units import PSI
 
-__all__ = ["synthetic_log", "warm"]
+__all__ = ["libraries", "load_kernels", "synthetic_log", "warm"]
 
 #: the synthetic log's length (samples) and rate (Hz): long enough that every step of
 #: the pipeline (the observer's start, the contact analysis) runs its kernels
 SAMPLES = 480
 RATE_HZ = 240.0
+
+
+def libraries() -> tuple:
+    """Return the compiled libraries of the kernels a run calls (:mod:`softobs.compiled`)."""
+    return tuple(m.AOT for m in (kernels, csvparse, csvfmt, measurement, smo_kernels, whiten))
+
+
+def load_kernels() -> bool:
+    """Load (or build) every compiled library; whether all of them are there to call."""
+    return all(lib.functions() is not None for lib in libraries())
 
 
 def synthetic_log(path, model, tables, samples: int = SAMPLES, seed: int = 0) -> Path:

@@ -49,16 +49,16 @@ def damping_regressors(model: Model, Q, V) -> np.ndarray:
     for k in range(T):
         q = np.ascontiguousarray(Q[k])
         qd = V[k]
-        xa, Ja = kernels.points(q, model.lengths, model.spring_pair, model.spring_a)
-        xb, Jb = kernels.points(q, model.lengths, model.spring_pair + 1, model.spring_b)
+        xa, Ja = kernels.AOT.points(q, model.lengths, model.spring_pair, model.spring_a)
+        xb, Jb = kernels.AOT.points(q, model.lengths, model.spring_pair + 1, model.spring_b)
         d = xb - xa
         u = d / np.linalg.norm(d, axis=1)[:, None]
         g = np.einsum("si,sij->sj", u, Jb - Ja)             # (S, n)
         out[k, :, :S] = (g * (g @ qd)[:, None]).T
-        _, _, _, Dm = kernels.dynamic_terms(q, np.ascontiguousarray(qd), model.lengths,
-                                            model.centroid, model.mass, model.inertia,
-                                            model.spring_pair, model.spring_a, model.spring_b,
-                                            zeros_s, zeros_n, 1.0)
+        _, _, _, Dm = kernels.AOT.dynamic_terms(q, np.ascontiguousarray(qd), model.lengths,
+                                                model.centroid, model.mass, model.inertia,
+                                                model.spring_pair, model.spring_a, model.spring_b,
+                                                zeros_s, zeros_n, 1.0)
         out[k, :, S] = Dm
         out[k, :, S + 1:] = np.diag(qd)
     return out
@@ -73,9 +73,9 @@ def load_torque(model, q, time, loads) -> np.ndarray:
     for disc, local, force, env in loads:
         s = env(time)
         for k in np.nonzero(s != 0.0)[0]:
-            _, J = kernels.points(np.ascontiguousarray(q[k]), model.lengths,
-                                  np.array([disc], np.int64),
-                                  np.ascontiguousarray(local.reshape(1, 3)))
+            _, J = kernels.AOT.points(np.ascontiguousarray(q[k]), model.lengths,
+                                      np.array([disc], np.int64),
+                                      np.ascontiguousarray(local.reshape(1, 3)))
             tau[k] += J[0].T @ (s[k] * force)
     return tau
 

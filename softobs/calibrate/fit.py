@@ -81,13 +81,13 @@ class Problem:
     def _static(self, q, P, arrays, loads):
         k, kq, rest, d0, _ = arrays
         m = self.m
-        dV, b = kernels.static_terms(q, m.lengths, m.centroid, m.mass, m.gravity,
-                                     m.spring_pair, m.spring_a, m.spring_b, k, d0, kq, rest,
-                                     m.pressure_area)
+        dV, b = kernels.AOT.static_terms(q, m.lengths, m.centroid, m.mass, m.gravity,
+                                         m.spring_pair, m.spring_a, m.spring_b, k, d0, kq, rest,
+                                         m.pressure_area)
         r = -dV + P * b
         for disc, local, force in loads:
-            _, J = kernels.points(q, m.lengths, np.array([disc], np.int64),
-                                  np.ascontiguousarray(local.reshape(1, 3)))
+            _, J = kernels.AOT.points(q, m.lengths, np.array([disc], np.int64),
+                                      np.ascontiguousarray(local.reshape(1, 3)))
             r = r + J[0].T @ force
         return r
 
@@ -103,7 +103,7 @@ class Problem:
         out = np.empty(self.n_res)
         m = self.m
         for h, hold in enumerate(self.holds):
-            x, _ = kernels.points(np.ascontiguousarray(Q[h]), m.lengths, m.marker_disc, local)
+            x, _ = kernels.AOT.points(np.ascontiguousarray(Q[h]), m.lengths, m.marker_disc, local)
             e = (x.reshape(-1) - hold.y) / hold.sigma
             e[~np.isfinite(hold.y)] = 0.0
             r = self._static(np.ascontiguousarray(Q[h]), hold.pressure, arrays, hold.loads)
@@ -133,8 +133,8 @@ class Problem:
             row = h * (nm3 + n)
             col = p + h * n
             q = np.ascontiguousarray(Q[h])
-            _, J = kernels.points(q, m.lengths, m.marker_disc, local)
-            R, _, _, _ = kernels.chain(q, m.lengths)
+            _, J = kernels.AOT.points(q, m.lengths, m.marker_disc, local)
+            R, _, _, _ = kernels.AOT.chain(q, m.lengths)
             inv_s = np.where(np.isfinite(hold.y), 1.0 / hold.sigma, 0.0)
             Jac[row:row + nm3, col:col + n] = sw * J.reshape(nm3, n) * inv_s[:, None]
             for c, entry in zip(self.marker_cols, self.marker_entry, strict=True):
@@ -173,8 +173,8 @@ class Problem:
         local = np.ascontiguousarray(self.space.static_arrays(self.theta_full(th))[4])
         out = np.empty(self.H)
         for h, hold in enumerate(self.holds):
-            x, _ = kernels.points(np.ascontiguousarray(Q[h]), self.m.lengths,
-                                  self.m.marker_disc, local)
+            x, _ = kernels.AOT.points(np.ascontiguousarray(Q[h]), self.m.lengths,
+                                      self.m.marker_disc, local)
             d = (x.reshape(-1) - hold.y)[np.isfinite(hold.y)]
             out[h] = float(np.sqrt(np.mean(d ** 2))) if d.size else np.nan
         return out
@@ -221,7 +221,7 @@ def _ik(model, y, q0, local, iters: int = 30):
     q = np.array(q0, dtype=float)
     use = np.isfinite(y)
     for _ in range(iters):
-        x, J = kernels.points(q, model.lengths, model.marker_disc, local)
+        x, J = kernels.AOT.points(q, model.lengths, model.marker_disc, local)
         e = (y - x.reshape(-1))[use]
         A = J.reshape(-1, model.n)[use]
         dq = np.linalg.lstsq(A, e, rcond=None)[0]

@@ -167,8 +167,8 @@ class ParameterSpace:
         d0 = m.spring_rest.astype(dt)
         if self.rest_free.any():
             rc = np.ascontiguousarray(rest)
-            xa, _ = kernels.points(rc, m.lengths, m.spring_pair, m.spring_a)
-            xb, _ = kernels.points(rc, m.lengths, m.spring_pair + 1, m.spring_b)
+            xa, _ = kernels.AOT.points(rc, m.lengths, m.spring_pair, m.spring_a)
+            xb, _ = kernels.AOT.points(rc, m.lengths, m.spring_pair + 1, m.spring_b)
             diff = xb - xa
             L = np.sqrt(np.sum(diff * diff, axis=1))
             d0 = np.where(self.rest_free, L, d0)

@@ -11,7 +11,8 @@ number of rows around it (seen with one CPU's kernels and not another's).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from softobs.compiled import Library, njit
 
 __all__ = ["whiten_into"]
 
@@ -61,5 +62,11 @@ def whiten_into(x, W, out) -> np.ndarray:
         raise ValueError(f"whiten_into: out must be a writeable float64 array in C order "
                          f"(got {out.dtype}, C order {out.flags.c_contiguous}, writeable "
                          f"{out.flags.writeable})")
-    _whiten_kernel(x, Wt, out, np.empty(x.shape[1]))
+    AOT._whiten_kernel(x, Wt, out, np.empty(x.shape[1]))
     return out
+
+
+#: the kernel above, compiled ahead of time (:mod:`softobs.compiled`)
+AOT = Library(__name__, {
+    "_whiten_kernel": ("f8[:, ::1]", "f8[:, ::1]", "f8[:, ::1]", "f8[::1]"),
+})

@@ -155,8 +155,8 @@ class Model:
         if np.any(np.isnan(rest_len)):
             q = self._q(self.rest)
             ends = _frozen(self.spring_pair + 1, np.int64)
-            xa, _ = kernels.points(q, self.lengths, self.spring_pair, self.spring_a)
-            xb, _ = kernels.points(q, self.lengths, ends, self.spring_b)
+            xa, _ = kernels.AOT.points(q, self.lengths, self.spring_pair, self.spring_a)
+            xb, _ = kernels.AOT.points(q, self.lengths, ends, self.spring_b)
             d0 = np.linalg.norm(xb - xa, axis=1)
             rest_len = np.where(np.isnan(rest_len), d0, rest_len)
         set_(self, "spring_rest", _as("spring_rest", rest_len, (S,)))
@@ -235,12 +235,12 @@ class Model:
 
     def frames(self, q):
         """Disc frames at q: R (N, 3, 3), o (N, 3) (MODEL.md 1)."""
-        R, o, _, _ = kernels.chain(self._q(q), self.lengths)
+        R, o, _, _ = kernels.AOT.chain(self._q(q), self.lengths)
         return R, o
 
     def joint_axes(self, q):
         """Joint axes (n, 3) and points on them (n, 3), world frame."""
-        _, _, axes, origins = kernels.chain(self._q(q), self.lengths)
+        _, _, axes, origins = kernels.AOT.chain(self._q(q), self.lengths)
         return axes, origins
 
     def points(self, q, discs, local):
@@ -252,7 +252,7 @@ class Model:
         local = _frozen(np.reshape(local, (-1, 3)))
         if discs.shape[0] != local.shape[0]:
             raise ValueError("Model.points: discs and local must have the same length")
-        return kernels.points(self._q(q), self.lengths, discs, local)
+        return kernels.AOT.points(self._q(q), self.lengths, discs, local)
 
     def centroids(self, q) -> np.ndarray:
         """Disc centroids c_i in the world frame, (N, 3)."""
@@ -261,12 +261,12 @@ class Model:
 
     def markers(self, q) -> np.ndarray:
         """Marker positions stacked m1_x, m1_y, m1_z, m2_x, ... (3 n_markers,)."""
-        x, _ = kernels.points(self._q(q), self.lengths, self.marker_disc, self.marker_local)
+        x, _ = kernels.AOT.points(self._q(q), self.lengths, self.marker_disc, self.marker_local)
         return x.reshape(-1)
 
     def marker_jacobian(self, q):
         """Marker positions (3 n_markers,) and their Jacobian C1 (3 n_markers, n)."""
-        x, J = kernels.points(self._q(q), self.lengths, self.marker_disc, self.marker_local)
+        x, J = kernels.AOT.points(self._q(q), self.lengths, self.marker_disc, self.marker_local)
         return x.reshape(-1), J.reshape(-1, self.n)
 
     def tip_normal(self, q) -> np.ndarray:
@@ -286,7 +286,7 @@ class Model:
 
     def potential(self, q) -> float:
         """Potential energy V(q), J (gravity + wall springs + joint stiffness)."""
-        return kernels.potential(self._q(q), *self._static_args())
+        return kernels.AOT.potential(self._q(q), *self._static_args())
 
     def kinetic(self, q, qd) -> float:
         """Kinetic energy T = 1/2 qd^T M qd, J."""
@@ -295,7 +295,7 @@ class Model:
 
     def static(self, q):
         """dV/dq (n,) and the pressure vector b (n,) at q."""
-        return kernels.static_terms(self._q(q), *self._static_args(), self.pressure_area)
+        return kernels.AOT.static_terms(self._q(q), *self._static_args(), self.pressure_area)
 
     def grad_potential(self, q) -> np.ndarray:
         """dV/dq, (n,) N m."""
@@ -307,7 +307,7 @@ class Model:
 
     # ------------------------------------------------------------------ dynamics
     def _dynamic(self, q, qd):
-        return kernels.dynamic_terms(
+        return kernels.AOT.dynamic_terms(
             self._q(q), self._q(qd, "qd"), self.lengths, self.centroid, self.mass,
             self.inertia, self.spring_pair, self.spring_a, self.spring_b, self.spring_c,
             self.joint_damping, self.mass_damping)
@@ -360,7 +360,7 @@ class Model:
         The kernels are generic in dtype, so dV/dq(q + i h e_j) gives column j to
         round-off with h = 1e-30 (no subtractive cancellation); compiled, in one call.
         """
-        return kernels.static_jacobians(self._q(q), *self._static_args(), self.pressure_area)
+        return kernels.AOT.static_jacobians(self._q(q), *self._static_args(), self.pressure_area)
 
     def stiffness(self, q, pressure) -> np.ndarray:
         """K = -dr/dq = d2V/dq2 - P db/dq, (n, n); not symmetric (follower force)."""
@@ -397,7 +397,7 @@ class Model:
                         or x.dtype != np.float64 or not x.flags.c_contiguous):
                     raise ValueError(f"Model.inverse_dynamics: out {name} must be a "
                                      f"C-contiguous float64 array of shape {Q.shape}")
-        split_rows(len(Q), lambda a, b: kernels.inverse_dynamics_batch(
+        split_rows(len(Q), lambda a, b: kernels.AOT.inverse_dynamics_batch(
             Q[a:b], V[a:b], A[a:b], P[a:b], self.lengths, self.centroid,
             self.mass, self.inertia, self.gravity, self.spring_pair, self.spring_a,
             self.spring_b, self.spring_k, self.spring_c, self.spring_rest,
@@ -433,7 +433,7 @@ class Model:
         """
         Q, P = np.ascontiguousarray(Q, dtype=float), np.ascontiguousarray(P, dtype=float)
         out, args = np.empty(Q.shape), self._static_args()
-        split_rows(len(Q), lambda a, b: kernels.static_batch(
+        split_rows(len(Q), lambda a, b: kernels.AOT.static_batch(
             Q[a:b], P[a:b], *args, self.pressure_area, out[a:b]))
         return out
 
@@ -441,6 +441,6 @@ class Model:
         """Marker positions (T, n_markers, 3) for coordinates Q (T, n); NaN rows stay NaN."""
         Q = np.ascontiguousarray(Q, dtype=float)
         out = np.empty((len(Q), len(self.marker_disc), 3))
-        split_rows(len(Q), lambda a, b: kernels.markers_batch(
+        split_rows(len(Q), lambda a, b: kernels.AOT.markers_batch(
             Q[a:b], self.lengths, self.marker_disc, self.marker_local, out[a:b]))
         return out

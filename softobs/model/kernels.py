@@ -2,9 +2,11 @@
 
 Plain loops compiled by numba (``cache=True``), over preallocated arrays, in the
 style of PyElastica: the :class:`softobs.model.dynamics.Model` class is a thin wrapper that
-holds the robot's arrays and calls these. Every kernel is written generic in the
-dtype of ``q`` so that it also runs on complex input; ``Model.stiffness`` uses that
-for complex-step derivatives (exact to round-off, no step-size trade-off).
+holds the robot's arrays and calls these, through their library compiled ahead of time
+(:data:`AOT`, :mod:`softobs.compiled`) for the real arrays it passes. Every kernel is
+written generic in the dtype of ``q`` so that it also runs on complex input;
+:func:`static_jacobians` (``Model.stiffness``) uses that for complex-step derivatives
+(exact to round-off, no step-size trade-off).
 
 Conventions (MODEL.md 1): N discs, disc 0 is the root (disc 1 in files), ``nt = N-1``
 threads, ``n = 5 nt`` coordinates ordered (alpha, beta, gamma, psi, phi) per thread.
@@ -22,7 +24,8 @@ o (N, 3) disc origins, axes/origins (n, 3).
 """
 
 import numpy as np
-from numba import njit
+
+from softobs.compiled import Library, njit
 
 
 @njit(cache=True)
@@ -734,3 +737,22 @@ def markers_batch(Q, lengths, discs, local, out):
                     out[k, a, r] = x[3 * a + r]
         else:
             out[k] = np.nan
+
+
+#: the kernels :mod:`softobs.model.dynamics` and :mod:`softobs.calibrate` call, compiled
+#: ahead of time (:mod:`softobs.compiled`), with the argument types they pass
+_F1, _F2, _F3, _I1 = "f8[::1]", "f8[:, ::1]", "f8[:, :, ::1]", "i8[::1]"
+_STATIC = (_F1, _F1, _F2, _F1, _F1, _I1, _F2, _F2, _F1, _F1, _F1, _F1, "f8")
+AOT = Library(__name__, {
+    "chain": (_F1, _F1),
+    "points": (_F1, _F1, _I1, _F2),
+    "potential": _STATIC[:-1],
+    "static_terms": _STATIC,
+    "static_jacobians": _STATIC,
+    "dynamic_terms": (_F1, _F1, _F1, _F2, _F1, _F2, _I1, _F2, _F2, _F1, _F1, "f8"),
+    "inverse_dynamics_batch": (_F2, _F2, _F2, _F1, _F1, _F2, _F1, _F2, _F1, _I1, _F2, _F2,
+                               _F1, _F1, _F1, _F1, _F1, _F1, "f8", "f8", _F2, _F2),
+    "static_batch": (_F2, _F1, _F1, _F2, _F1, _F1, _I1, _F2, _F2, _F1, _F1, _F1, _F1, "f8",
+                     _F2),
+    "markers_batch": (_F2, _F1, _I1, _F2, _F3),
+})

@@ -15,8 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from softobs.compiled import Library, njit
 from softobs.errors import ComputationError
 from softobs.model import kernels
 from softobs.model.dynamics import Model
@@ -279,9 +279,9 @@ def measure_nonlinear(model: Model, tables: OperatingTables, Y, sub, q_start=Non
     if q_start is None:
         first = int(np.argmax(use)) if use.any() else 0
         q_start = tables.q[sub[first]]
-    Q, _ = _lm_loop(np.ascontiguousarray(Y.reshape(T, 3 * nm)), use,
-                    np.asarray(q_start, dtype=float), model.lengths, model.marker_disc,
-                    model.marker_local, max_iter, tol)
+    Q, _ = AOT._lm_loop(np.ascontiguousarray(Y.reshape(T, 3 * nm)), use,
+                        np.asarray(q_start, dtype=float), model.lengths, model.marker_disc,
+                        model.marker_local, max_iter, tol)
     return Measurement(Q, use, conds[inverse])
 
 
@@ -342,3 +342,10 @@ def fill_gaps(t, q, measured):
     for i in range(q.shape[1]):
         out[:, i] = np.interp(t, tm, q[measured, i])
     return out
+
+
+#: the kernel above that Python calls, compiled ahead of time (:mod:`softobs.compiled`)
+AOT = Library(__name__, {
+    "_lm_loop": ("f8[:, ::1]", "b1[::1]", "f8[::1]", "f8[::1]", "i8[::1]", "f8[:, ::1]",
+                 "i8", "f8"),
+})

@@ -205,8 +205,8 @@ def differentiate(cfg, tables: OperatingTables, t, qm, measured, sub, q0, qd0):
     gains = gains_array(cfg, tables.n_points)
     z0 = np.stack([q0, qd0, np.zeros(tables.n)])
     method = smo_kernels.IMPLICIT if cfg.method == "implicit" else smo_kernels.EXPLICIT
-    Z, fail = smo_kernels.differentiator_loop(t, qm, measured, sub, gains, z0, method,
-                                              cfg.substeps)
+    Z, fail = smo_kernels.AOT.differentiator_loop(t, qm, measured, sub, gains, z0, method,
+                                                  cfg.substeps)
     if fail >= 0:
         raise _diverged(cfg, t[fail], fail)
     return Z
@@ -267,9 +267,9 @@ def low_pass(t, x, tau_f: float, zero_phase: bool = False, out=None):
         out[...] = x
         return out
     alpha = 1.0 - np.exp(-np.diff(np.asarray(t, dtype=float)) / tau_f)
-    smo_kernels.first_order_filter_into(x, alpha, out)
+    smo_kernels.AOT.first_order_filter_into(x, alpha, out)
     if zero_phase:
-        smo_kernels.first_order_filter_backward(out, alpha)
+        smo_kernels.AOT.first_order_filter_backward(out, alpha)
     return out
 
 
@@ -342,9 +342,9 @@ def run_observer(model: Model, tables: OperatingTables, cfg, time, pressure, mar
         gains = gains_array(cfg, tables.n_points)
         Minv = np.linalg.inv(tables.M)
         x0 = np.stack([q0, tables.M[sub[0]] @ qd0, np.zeros(n)])
-        X, fail = smo_kernels.torque_form_loop(t, qm, meas.measured, sub, gains, tables.M, Minv,
-                                               tables.Theta, x0, cfg.form == "scaled",
-                                               cfg.substeps)
+        X, fail = smo_kernels.AOT.torque_form_loop(t, qm, meas.measured, sub, gains, tables.M,
+                                                   Minv, tables.Theta, x0,
+                                                   cfg.form == "scaled", cfg.substeps)
         if fail >= 0:
             raise _diverged(cfg, t[fail], fail)
         q_hat = X[:, 0]

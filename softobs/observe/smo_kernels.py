@@ -32,7 +32,8 @@ mass-scaled, with a frozen Theta_j: explicit only.
 """
 
 import numpy as np
-from numba import njit
+
+from softobs.compiled import Library, njit
 
 EXPLICIT, IMPLICIT = 0, 1
 DIVERGED = 1e8   # |state| above this is divergence
@@ -217,3 +218,15 @@ def first_order_filter_backward(y, alpha):
     for k in range(y.shape[0] - 2, -1, -1):
         for i in range(y.shape[1]):
             y[k, i] = y[k + 1, i] + alpha[k] * (y[k, i] - y[k + 1, i])
+
+
+#: the kernels :mod:`softobs.observe.observer` calls, compiled ahead of time
+#: (:mod:`softobs.compiled`), with the argument types it passes
+AOT = Library(__name__, {
+    "differentiator_loop": ("f8[::1]", "f8[:, ::1]", "b1[::1]", "i8[::1]", "f8[:, ::1]",
+                            "f8[:, ::1]", "i8", "i8"),
+    "first_order_filter_into": ("f8[:, ::1]", "f8[::1]", "f8[:, :]"),
+    "first_order_filter_backward": ("f8[:, :]", "f8[::1]"),
+    "torque_form_loop": ("f8[::1]", "f8[:, ::1]", "b1[::1]", "i8[::1]", "f8[:, ::1]",
+                         "f8[:, :, ::1]", "f8[:, :, ::1]", "f8[:, ::1]", "f8[:, ::1]", "b1", "i8"),
+})

@@ -1,0 +1,240 @@
+"""The kernels compiled ahead of time, and the numba kernels made at their first call.
+
+:mod:`softobs.compiled` (issue 17): a run must call the compiled libraries only with the
+types they were built for, give numba's numbers bit for bit, never import numba when the
+libraries are there, and fall back to numba's kernels when a library cannot be built.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from softobs import compiled
+from softobs.compiled import Library, _conforms, _parse_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+
+DEMO = '''
+from softobs.compiled import Library, njit
+
+
+@njit(cache=True)
+def _twice(x):
+    return {factor} * x
+
+
+@njit(cache=True)
+def scale(x, out):
+    for i in range(x.shape[0]):
+        out[i] = _twice(x[i])
+
+
+AOT = Library(__name__, {{"scale": ("f8[::1]", "f8[::1]")}})
+'''
+
+
+@pytest.fixture
+def demo(tmp_path, monkeypatch):
+    """A module of two numba kernels and its library, built in a cache folder of its own."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("SOFTOBS_KERNELS", raising=False)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    made = []
+
+    def load(factor=2.0, name="aotdemo"):
+        (tmp_path / f"{name}.py").write_text(DEMO.format(factor=factor))
+        sys.modules.pop(name, None)
+        importlib.invalidate_caches()
+        made.append(name)
+        return importlib.import_module(name)
+
+    yield load
+    for name in made:
+        sys.modules.pop(name, None)
+
+
+def test_specs_and_the_arguments_that_conform_to_them():
+    specs = tuple(_parse_spec(s) for s in ("f8[::1]", "i8[:, ::1]", "f8[:, :]", "i8", "f8",
+                                           "b1"))
+    x, k, a = np.zeros(3), np.zeros((2, 2), np.int64), np.zeros((4, 3))
+    assert _conforms(specs, (x, k, a[::2], 1, 1.0, True))
+    assert _conforms(specs, (x, k, a, np.int64(1), np.float64(1.0), np.bool_(False)))
+    bad = [
+        (x.astype(np.float32), k, a, 1, 1.0, True),        # dtype
+        (x[::2], k, a, 1, 1.0, True),                      # not C order
+        (x[None], k, a, 1, 1.0, True),                     # dimensions
+        (x, k.astype(np.int32), a, 1, 1.0, True),          # int32 for int64
+        (x, k, a, 1.0, 1.0, True),                         # a float for an int
+        (x, k, a, True, 1.0, True),                        # a bool for an int
+        (x, k, a, 1, 1, True),                             # an int for a float
+        (x, k, a, 1, 1.0, 1),                              # an int for a bool
+        (list(x), k, a, 1, 1.0, True),                     # not an array
+        (x, k, a, 1, 1.0),                                 # one too few
+    ]
+    for args in bad:
+        assert not _conforms(specs, args)
+
+
+def test_a_library_is_built_once_and_gives_numbas_numbers(demo):
+    mod = demo()
+    x = np.linspace(-1.0, 1.0, 7)
+    out = np.empty_like(x)
+    assert isinstance(mod.scale, compiled._Deferred)      # no numba yet
+    mod.AOT.scale(x, out)
+    lib = mod.AOT.functions()
+    assert lib is not None and mod.AOT.path().exists()
+    np.testing.assert_array_equal(out, 2.0 * x)
+    # numba's own kernel, made now, gives the same bits
+    ref = np.empty_like(x)
+    compiled.dispatcher(mod.scale)(x, ref)
+    assert ref.tobytes() == out.tobytes()
+    # a second process of the same sources finds it built
+    again = demo()
+    assert again.AOT.path() == mod.AOT.path()
+
+
+def test_a_call_of_other_types_goes_to_numba(demo):
+    mod = demo()
+    lib = mod.AOT.functions()
+    assert lib is not None
+
+    called = []
+
+    class Spy:
+        def scale(self, *args):
+            called.append(args)
+            return lib.scale(*args)
+
+    mod.AOT._functions = Spy()
+    x = np.arange(8.0)
+    out = np.empty(4)
+    mod.AOT.scale(x[::2], out)                      # strided: numba's kernel
+    np.testing.assert_array_equal(out, 2.0 * x[::2])
+    assert called == []
+    assert type(mod.scale).__name__ == "CPUDispatcher"   # made at that call
+    out32 = np.empty(4, np.float32)
+    mod.AOT.scale(x[:4].astype(np.float32), out32)  # float32: numba's
+    assert called == []
+    mod.AOT.scale(x[:4], out)                       # conforming: the library's
+    assert len(called) == 1
+
+
+def test_a_change_of_the_sources_builds_another_library(demo):
+    first = demo(2.0)
+    path = first.AOT.path()
+    first.AOT.functions()
+    second = demo(3.0)
+    assert second.AOT.path() != path
+    x, out = np.ones(3), np.empty(3)
+    second.AOT.scale(x, out)
+    np.testing.assert_array_equal(out, 3.0)
+    assert second.AOT.path().exists() and not path.exists()   # the old one is removed
+
+
+def test_a_library_that_cannot_be_built_is_tried_once(demo, monkeypatch):
+    def no_compiler(*a, **k):
+        raise OSError("no C compiler")
+
+    monkeypatch.setattr(compiled, "_compile", no_compiler)
+    mod = demo()
+    x, out = np.arange(3.0), np.empty(3)
+    mod.AOT.scale(x, out)                              # numba's kernel runs
+    np.testing.assert_array_equal(out, 2.0 * x)
+    assert mod.AOT.functions() is None
+    failed = mod.AOT.path().with_name(mod.AOT.path().name.split(".")[0] + ".failed")
+    assert failed.read_text() == "OSError: no C compiler\n"
+
+    def must_not_build(*a, **k):
+        raise AssertionError("built again")
+
+    monkeypatch.setattr(compiled, "_compile", must_not_build)
+    again = demo()
+    again.AOT.scale(x, out)
+    assert again.AOT.functions() is None
+    np.testing.assert_array_equal(out, 2.0 * x)
+
+
+def test_softobs_kernels_jit_skips_the_libraries(demo, monkeypatch):
+    monkeypatch.setenv("SOFTOBS_KERNELS", "jit")
+
+    def must_not_build(*a, **k):
+        raise AssertionError("built")
+
+    monkeypatch.setattr(compiled, "_compile", must_not_build)
+    mod = demo()
+    x, out = np.arange(3.0), np.empty(3)
+    mod.AOT.scale(x, out)
+    assert mod.AOT.functions() is None
+    np.testing.assert_array_equal(out, 2.0 * x)
+
+
+def test_an_unknown_kernel_is_named():
+    lib = Library("softobs.csvfmt", {"_scan": ("f8[:, ::1]", "i8[::1]", "i8", "f8")})
+    with pytest.raises(AttributeError, match="softobs.csvfmt exports no kernel '_wirte'"):
+        lib._wirte  # noqa: B018
+
+
+RUN = textwrap.dedent("""
+    import sys
+    from softobs import cli
+    from softobs.app.warm import load_kernels
+    print("libraries:", load_kernels())
+    try:
+        cli.main(standalone_mode=False, args=sys.argv[1:])
+    except SystemExit as exc:
+        assert not exc.code, exc.code
+    print("numba imported:", "numba" in sys.modules)
+""")
+
+
+def _estimate(log, out, *extra, env=None):
+    r = subprocess.run([sys.executable, "-c", RUN, "estimate", str(log), "-o", str(out),
+                        "--quiet", *extra], cwd=ROOT, capture_output=True, text=True,
+                       env=dict(os.environ, **(env or {})))
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip().splitlines()[-2:]
+
+
+def test_an_estimate_imports_no_numba_and_gives_its_bytes(tmp_path):
+    """The default estimate calls every kernel with the types it was built for.
+
+    Had one argument another type, its numba kernel would run (and numba be imported).
+    The same log through numba's kernels alone gives the same files, byte for byte.
+    """
+    log = ROOT / "data" / "contact.csv.gz"
+    assert _estimate(log, tmp_path / "aot", "--forces") == ["libraries: True",
+                                                            "numba imported: False"]
+    assert _estimate(log, tmp_path / "jit", "--forces", env={"SOFTOBS_KERNELS": "jit"}) == [
+        "libraries: False", "numba imported: True"]
+    for name in ("estimates.csv", "markers.csv", "contacts.csv", "columns.json"):
+        assert (tmp_path / "aot" / name).read_bytes() == (tmp_path / "jit" / name).read_bytes()
+
+
+@pytest.mark.parametrize("case", ["blank lines", "torque state"])
+def test_other_paths_import_no_numba(tmp_path, case):
+    """A log with blank lines (the parser's line gathering) and the paper's torque state."""
+    import gzip
+
+    log, extra = ROOT / "data" / "contact.csv.gz", []
+    if case == "blank lines":
+        lines = gzip.decompress(log.read_bytes()).decode().splitlines()
+        log = tmp_path / "blank.csv"
+        log.write_text("\n".join(lines[:40] + [""] + lines[40:]) + "\n")
+    else:
+        text = (ROOT / "configs" / "observer-paper.yaml").read_text()
+        for old, new in (("parameterization: acceleration", "parameterization: torque"),
+                         ("method: implicit", "method: explicit")):
+            assert old in text
+            text = text.replace(old, new)
+        (tmp_path / "obs.yaml").write_text(text)
+        extra = ["--observer", str(tmp_path / "obs.yaml")]
+    assert _estimate(log, tmp_path / "out", *extra) == ["libraries: True",
+                                                        "numba imported: False"]
