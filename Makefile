@@ -81,3 +81,4 @@ mutants: $(STAMP)
 
 clean:
 	rm -rf build .pytest_cache .ruff_cache
+	find softobs -name '_kernels_softobs_*' -delete   # the compiled kernels (softobs/compiled.py)

@@ -4,7 +4,8 @@
                                      [--only-long] [--steps]
 
 - the whole ``softobs estimate data/experiment.csv.gz`` (50 s at 240 Hz, default settings,
-  tables computed in memory), warm numba cache: median wall and CPU time of the runs;
+  tables computed in memory), compiled kernels built: median wall and CPU time of the
+  runs;
 - the nonlinear measurement per sample (in this process, median of the runs);
 - CSV output: the compiled formatter against pandas' writer with the same format;
 - 4 copies of the 50-s log with ``--jobs 2`` against ``--jobs 1`` (and identical bytes);
@@ -12,7 +13,8 @@
   (identical bytes), when dask.distributed is installed;
 - a log of ``--minutes`` minutes (the 50-s log tiled, made in a temporary folder):
   wall time and peak resident memory of the command;
-- with ``--cold``: the first call with an empty numba cache (the compile time);
+- with ``--cold``: the first call with an empty cache (``NUMBA_CACHE_DIR``: the build of
+  the compiled kernels, softobs.compiled), then the second;
 - with ``--only-long``: only the long log's row;
 - with ``--steps``: each step of the 50-s log's estimate (and of the long log's), wall and
   CPU time, from one run in a fresh process (the configs, model and tables; reading;
@@ -257,7 +259,7 @@ def cold(tmp: Path) -> list:
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp / "numba-cache"))
     w0, c0 = softobs("estimate", LOG, "-o", tmp / "cold", "--force", "--quiet", env=env)
     w1, c1 = softobs("estimate", LOG, "-o", tmp / "cold", "--force", "--quiet", env=env)
-    return [("first call, empty numba cache", f"{w0:.1f} s wall, {c0:.1f} s CPU "
+    return [("first call, empty cache (the kernels built)", f"{w0:.1f} s wall, {c0:.1f} s CPU "
              f"(then {w1:.1f} s wall, {c1:.1f} s CPU)", "")]
 
 
@@ -266,7 +268,7 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--minutes", type=float, default=60.0,
                     help="length of the long log (0: skip it)")
-    ap.add_argument("--cold", action="store_true", help="also time an empty numba cache")
+    ap.add_argument("--cold", action="store_true", help="also time an empty kernel cache")
     ap.add_argument("--no-dask", action="store_true")
     ap.add_argument("--only-long", action="store_true", help="only the long log's row")
     ap.add_argument("--steps", action="store_true",

@@ -548,8 +548,8 @@ def parse_block_into(block, n_fields: int, want: np.ndarray, n_rows: int, da: np
 #: the kernels above that Python calls, compiled ahead of time (:mod:`softobs.compiled`)
 AOT = Library(__name__, {
     "_parse_into": ("u1[::1]", "i8", "i8[::1]", "i8", "f8[::1]", "u1[::1]", "i8[::1]", "i8",
-                    "f8[:, ::1]", "f8[:, ::1]", "i8", "b1[::1]"),
-    "_scan_lines": ("u1[::1]", "i8", "i8[::1]", "b1"),
-    "_gather_lines": ("u1[::1]", "i8", "u1[::1]", "i8[::1]", "i8"),
+                    "f8[:, ::1]!", "f8[:, ::1]!", "i8", "b1[::1]!"),
+    "_scan_lines": ("u1[::1]", "i8", "i8[::1]!", "b1"),
+    "_gather_lines": ("u1[::1]", "i8", "u1[::1]!", "i8[::1]!", "i8"),
     "_parse": ("u1[::1]", "i8", "i8[::1]", "i8", "i8", "f8[::1]", "u1[::1]", "i8[::1]", "i8"),
 })

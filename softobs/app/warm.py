@@ -42,7 +42,8 @@ def libraries() -> tuple:
 
 def load_kernels() -> bool:
     """Load (or build) every compiled library; whether all of them are there to call."""
-    return all(lib.functions() is not None for lib in libraries())
+    loaded = [lib.functions() is not None for lib in libraries()]   # each, not up to one
+    return all(loaded)
 
 
 def synthetic_log(path, model, tables, samples: int = SAMPLES, seed: int = 0) -> Path:

@@ -68,5 +68,5 @@ def whiten_into(x, W, out) -> np.ndarray:
 
 #: the kernel above, compiled ahead of time (:mod:`softobs.compiled`)
 AOT = Library(__name__, {
-    "_whiten_kernel": ("f8[:, ::1]", "f8[:, ::1]", "f8[:, ::1]", "f8[::1]"),
+    "_whiten_kernel": ("f8[:, ::1]", "f8[:, ::1]", "f8[:, ::1]!", "f8[::1]!"),
 })

@@ -751,8 +751,9 @@ AOT = Library(__name__, {
     "static_jacobians": _STATIC,
     "dynamic_terms": (_F1, _F1, _F1, _F2, _F1, _F2, _I1, _F2, _F2, _F1, _F1, "f8"),
     "inverse_dynamics_batch": (_F2, _F2, _F2, _F1, _F1, _F2, _F1, _F2, _F1, _I1, _F2, _F2,
-                               _F1, _F1, _F1, _F1, _F1, _F1, "f8", "f8", _F2, _F2),
+                               _F1, _F1, _F1, _F1, _F1, _F1, "f8", "f8", _F2 + "!",
+                               _F2 + "!"),
     "static_batch": (_F2, _F1, _F1, _F2, _F1, _F1, _I1, _F2, _F2, _F1, _F1, _F1, _F1, "f8",
-                     _F2),
-    "markers_batch": (_F2, _F1, _I1, _F2, _F3),
+                     _F2 + "!"),
+    "markers_batch": (_F2, _F1, _I1, _F2, _F3 + "!"),
 })

@@ -225,8 +225,8 @@ def first_order_filter_backward(y, alpha):
 AOT = Library(__name__, {
     "differentiator_loop": ("f8[::1]", "f8[:, ::1]", "b1[::1]", "i8[::1]", "f8[:, ::1]",
                             "f8[:, ::1]", "i8", "i8"),
-    "first_order_filter_into": ("f8[:, ::1]", "f8[::1]", "f8[:, :]"),
-    "first_order_filter_backward": ("f8[:, :]", "f8[::1]"),
+    "first_order_filter_into": ("f8[:, ::1]", "f8[::1]", "f8[:, :]!"),
+    "first_order_filter_backward": ("f8[:, :]!", "f8[::1]"),
     "torque_form_loop": ("f8[::1]", "f8[:, ::1]", "b1[::1]", "i8[::1]", "f8[:, ::1]",
                          "f8[:, :, ::1]", "f8[:, :, ::1]", "f8[:, ::1]", "f8[:, ::1]", "b1", "i8"),
 })
