@@ -15,15 +15,16 @@ second. Two things here take it away.
 The library:
 
 - The kernels stay numba functions in their modules, the one source of truth. A library
-  is built from them at its first call in a process where it is not built yet (about a
-  minute for all of them: numba's own first compile took as long), and kept in numba's
-  cache folder (``NUMBA_CACHE_DIR`` if set, else the package's ``__pycache__``, else the
-  user's cache folder). Its file name is the module's and a key of every source file
-  its kernels' code comes from, of numba's, numpy's and Python's versions and of the
-  processor: a change of any of them builds another (the others stay, for another
-  installation or processor that shares the folder). It is compiled for this processor
-  and its features, as numba's kernels are. A source changed since its module was
-  imported is not compiled ahead: numba's kernel runs, uncached.
+  is built from them at its first call in a process where it is not built yet (a
+  minute or two for all of them; numba's own first compile of them took about 45 s),
+  and kept in numba's cache folder (``NUMBA_CACHE_DIR`` if set, else the package's
+  ``__pycache__``, else the user's cache folder). Its file name is the module's and a
+  key of every source file its kernels' code comes from, of numba's, numpy's and
+  Python's versions and of the processor: a change of any of them builds another (the
+  others stay, for another installation or processor that shares the folder). It is
+  compiled for this processor and its features, as numba's kernels are. A source
+  changed since its module was imported is not compiled ahead: numba's kernel runs,
+  uncached.
 - Each kernel is exported with one signature (``exports``). A call whose arguments are
   not of those types (dtype, dimensions, C order, writeable where the kernel writes)
   goes to the numba kernel, which compiles or loads that specialisation as it always
