@@ -61,6 +61,18 @@ def demo(tmp_path, monkeypatch):
         sys.modules.pop(name, None)
 
 
+def _no_builds(monkeypatch) -> list:
+    """Record any build from here on (a build's own error would be taken for a failure)."""
+    builds = []
+
+    def record(module, exports, stem, out):
+        builds.append(stem)
+        raise OSError("not built in this test")
+
+    monkeypatch.setattr(compiled, "_compile", record)
+    return builds
+
+
 def test_specs_and_the_arguments_that_conform_to_them():
     specs = tuple(_parse_spec(s) for s in ("f8[::1]", "i8[:, ::1]", "f8[:, :]!", "i8", "f8",
                                            "b1"))
@@ -102,20 +114,17 @@ def test_a_library_is_built_once_and_gives_numbas_numbers(demo):
     ref = np.empty_like(x)
     compiled.dispatcher(mod.scale)(x, ref)
     assert ref.tobytes() == out.tobytes()
-    # a second process of the same sources finds it built
 
 
 def test_a_library_built_is_found_by_the_next_process(demo, monkeypatch):
     mod = demo()
     assert mod.AOT.functions() is not None
 
-    def must_not_build(*a, **k):
-        raise AssertionError("built again")
-
-    monkeypatch.setattr(compiled, "_compile", must_not_build)
+    builds = _no_builds(monkeypatch)
     again = demo()                                  # the module imported afresh
     assert again.AOT is not mod.AOT and again.AOT.path() == mod.AOT.path()
     assert again.AOT.functions() is not None
+    assert builds == []
 
 
 def test_a_call_of_other_types_goes_to_numba(demo):
@@ -182,28 +191,23 @@ def test_a_library_that_cannot_be_built_is_tried_once(demo, monkeypatch):
     failed = mod.AOT.path().with_name(mod.AOT.stem + ".failed")
     assert failed.read_text() == "OSError: no C compiler\n"
 
-    def must_not_build(*a, **k):
-        raise AssertionError("built again")
-
-    monkeypatch.setattr(compiled, "_compile", must_not_build)
+    builds = _no_builds(monkeypatch)
     again = demo()
     again.AOT.scale(x, out)
     assert again.AOT.functions() is None
     np.testing.assert_array_equal(out, 2.0 * x)
+    assert builds == []
 
 
 def test_softobs_kernels_jit_skips_the_libraries(demo, monkeypatch):
     monkeypatch.setenv("SOFTOBS_KERNELS", "jit")
-
-    def must_not_build(*a, **k):
-        raise AssertionError("built")
-
-    monkeypatch.setattr(compiled, "_compile", must_not_build)
+    builds = _no_builds(monkeypatch)
     mod = demo()
     x, out = np.arange(3.0), np.empty(3)
     mod.AOT.scale(x, out)
     assert mod.AOT.functions() is None
     np.testing.assert_array_equal(out, 2.0 * x)
+    assert builds == [] and not mod.AOT.path().parent.exists()
 
 
 def test_a_compiler_ended_by_a_signal_is_not_a_failure(demo, monkeypatch):
